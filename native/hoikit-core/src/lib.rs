@@ -1,6 +1,13 @@
 //! hoikit core: body models, mocap formats and geometry. No Python, no Blender.
 pub mod error;
+pub mod lbs;
 pub mod model;
+pub mod npz;
+pub mod obj;
+pub mod open_body;
+pub mod ply;
+pub mod pose;
+pub mod rotation;
 
 pub use error::{ModelError, Result};
 pub use model::{BodyModel, ModelKind};
