@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Runs every test: Rust unit tests, then pytest against the real bpy wheel (including the
+# extension build + headless install test). Sets up what it needs first.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scripts/setup.sh
+cargo test --release -p hoikit-core 2>&1 | tail -n 30
+.venv/bin/python -m pytest -q "$@"
