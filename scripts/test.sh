@@ -4,5 +4,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
-cargo test --release -p hoikit-core 2>&1 | tail -n 30
+cargo test -p hoikit-core
 .venv/bin/python -m pytest -q "$@"

@@ -2,7 +2,8 @@
 //!
 //! Frames are processed in blocks: each block's vertex buffer is filled with the shaped
 //! template, pose correctives are added with one SGEMM (`B×P · P×3V`), then skinned in place.
-//! Blocks run in parallel with rayon; nothing is allocated per frame.
+//! The GEMM is split over threads by columns, the skinning by frames; nothing is allocated per
+//! frame.
 use crate::error::{ModelError, Result};
 use crate::model::BodyModel;
 use crate::rotation::{pose_features, Mat3};
@@ -81,11 +82,11 @@ impl JointBlend {
     }
 }
 
-/// Frames per block: large enough for an efficient GEMM, small enough to keep both cores busy.
-fn block_size(n: usize) -> usize {
-    let threads = rayon::current_num_threads().max(1);
-    n.div_ceil(threads).clamp(1, 64)
-}
+/// Frames per block. Larger blocks amortise the GEMM's packing of posedirs (61 MB for SMPL-X)
+/// over more frames; the block's GEMM itself is split over threads by column ranges.
+const BLOCK_FRAMES: usize = 128;
+/// Columns (of V·3) per parallel GEMM task.
+const GEMM_COLUMNS: usize = 2048;
 
 /// Evaluates N frames. `verts_out` is N×V×3, `joints_out` N×J×3 (posed skeleton joints + transl).
 pub fn forward(
@@ -103,21 +104,21 @@ pub fn forward(
     let shared_shape = (!input.betas.is_per_frame() && !input.expression.is_per_frame())
         .then(|| model.shaped_vertices(input.betas.frame(0), input.expression.frame(0)))
         .transpose()?;
-    let bs = block_size(n);
-    verts_out
-        .par_chunks_mut(bs * v3)
-        .zip(joints_out.par_chunks_mut(bs * j * 3))
-        .enumerate()
-        .for_each(|(blk, (verts, joints))| {
-            let first = blk * bs;
-            let frames = verts.len() / v3;
-            let block = Block { model, jb, input, first, frames };
-            block.fill_shaped(verts, shared_shape.as_deref());
-            block.add_correctives(verts);
-            block.skin(verts, joints);
-        });
+    let blocks = verts_out.chunks_mut(BLOCK_FRAMES * v3).zip(joints_out.chunks_mut(BLOCK_FRAMES * j * 3));
+    for (blk, (verts, joints)) in blocks.enumerate() {
+        let block = Block { model, jb, input, first: blk * BLOCK_FRAMES, frames: verts.len() / v3 };
+        block.fill_shaped(verts, shared_shape.as_deref());
+        block.add_correctives(verts);
+        block.skin(verts, joints);
+    }
     Ok(())
 }
+
+/// A raw pointer that may cross threads: each GEMM task writes a disjoint column range.
+#[derive(Clone, Copy)]
+struct SendPtr(*mut f32);
+unsafe impl Send for SendPtr {}
+unsafe impl Sync for SendPtr {}
 
 fn check_input(model: &BodyModel, input: &ForwardInput, nv: usize, nj: usize) -> Result<usize> {
     let (v3, j) = (model.v_template.len(), model.num_joints());
@@ -151,7 +152,7 @@ impl Block<'_> {
     fn fill_shaped(&self, verts: &mut [f32], shared: Option<&[f32]>) {
         let m = self.model;
         let v3 = m.v_template.len();
-        for (b, out) in verts.chunks_exact_mut(v3).enumerate() {
+        verts.par_chunks_exact_mut(v3).enumerate().for_each(|(b, out)| {
             match shared {
                 Some(s) => out.copy_from_slice(s),
                 None => out.copy_from_slice(&m.v_template),
@@ -161,7 +162,7 @@ impl Block<'_> {
                 crate::model::add_blend(out, &m.shapedirs, self.input.betas.frame(f));
                 crate::model::add_blend(out, &m.exprdirs, self.input.expression.frame(f));
             }
-        }
+        });
     }
 
     fn rotations(&self, b: usize) -> &[Mat3] {
@@ -182,31 +183,39 @@ impl Block<'_> {
         for (b, row) in pf.chunks_exact_mut(p).enumerate() {
             pose_features(self.rotations(b), row);
         }
-        // SAFETY: the slices have exactly the sizes given (frames×p, p×v3, frames×v3), row-major.
-        unsafe {
-            matrixmultiply::sgemm(
-                self.frames, p, v3, 1.0,
-                pf.as_ptr(), p as isize, 1,
-                m.posedirs.as_ptr(), v3 as isize, 1,
-                1.0, verts.as_mut_ptr(), v3 as isize, 1,
-            );
-        }
+        let (frames, out) = (self.frames, SendPtr(verts.as_mut_ptr()));
+        (0..v3).step_by(GEMM_COLUMNS).collect::<Vec<_>>().into_par_iter().for_each(|c0| {
+            let cols = GEMM_COLUMNS.min(v3 - c0);
+            let out = out;
+            // SAFETY: pf is frames×p, posedirs p×v3, verts frames×v3 (all row-major); this task
+            // reads and writes only columns c0..c0+cols, disjoint from every other task.
+            unsafe {
+                matrixmultiply::sgemm(
+                    frames, p, cols, 1.0,
+                    pf.as_ptr(), p as isize, 1,
+                    m.posedirs.as_ptr().add(c0), v3 as isize, 1,
+                    1.0, out.0.add(c0), v3 as isize, 1,
+                );
+            }
+        });
     }
 
     fn skin(&self, verts: &mut [f32], joints: &mut [f32]) {
         let m = self.model;
         let (v3, j) = (m.v_template.len(), m.num_joints());
-        let mut rest = vec![0f32; j * 3];
-        let mut a = vec![[0f32; 12]; j];
-        for (b, (vb, jbuf)) in verts.chunks_exact_mut(v3).zip(joints.chunks_exact_mut(j * 3)).enumerate() {
-            let f = self.first + b;
-            self.jb.joints(self.input.betas.frame(f), self.input.expression.frame(f), &mut rest);
-            chain(&m.parents, self.rotations(b), &rest, &mut a, jbuf);
-            let t = self.input.transl.frame(f);
-            let t = if t.is_empty() { [0.0; 3] } else { [t[0], t[1], t[2]] };
-            skin_frame(m, &a, vb, t);
-            jbuf.chunks_exact_mut(3).for_each(|p| (0..3).for_each(|c| p[c] += t[c]));
-        }
+        let frames = verts.par_chunks_exact_mut(v3).zip(joints.par_chunks_exact_mut(j * 3)).enumerate();
+        frames.for_each_init(
+            || (vec![0f32; j * 3], vec![[0f32; 12]; j]),
+            |(rest, a), (b, (vb, jbuf))| {
+                let f = self.first + b;
+                self.jb.joints(self.input.betas.frame(f), self.input.expression.frame(f), rest);
+                chain(&m.parents, self.rotations(b), rest, a, jbuf);
+                let t = self.input.transl.frame(f);
+                let t = if t.is_empty() { [0.0; 3] } else { [t[0], t[1], t[2]] };
+                skin_frame(m, a, vb, t);
+                jbuf.chunks_exact_mut(3).for_each(|p| (0..3).for_each(|c| p[c] += t[c]));
+            },
+        );
     }
 }
 
