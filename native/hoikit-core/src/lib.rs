@@ -1,4 +1,6 @@
 //! hoikit core: body models, mocap formats and geometry. No Python, no Blender.
+pub mod bvh;
+pub mod c3d;
 pub mod error;
 pub mod lbs;
 pub mod model;

@@ -9,6 +9,9 @@ use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedA
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use std::path::Path;
+
+mod bvh;
+mod c3d;
 use std::sync::{Arc, OnceLock};
 
 pyo3::create_exception!(_native, NativeModelError, PyValueError, "A model or data file is missing, malformed or of the wrong kind.");
@@ -402,6 +405,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("NativeModelError", m.py().get_type::<NativeModelError>())?;
     m.add_class::<PyModel>()?;
+    c3d::register(m)?;
+    bvh::register(m)?;
     for f in [
         wrap_pyfunction!(aa_to_matrix, m)?,
         wrap_pyfunction!(matrix_to_aa, m)?,
