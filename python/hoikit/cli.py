@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from . import __version__
 
@@ -24,6 +25,56 @@ def _body_info(args) -> int:
     return 0
 
 
+def _npz_kind(path: str) -> str:
+    """Which kind of .npz: a body model, an AMASS sequence or a GRAB sequence (by its keys)."""
+    import zipfile
+
+    try:
+        names = {n.removesuffix(".npy") for n in zipfile.ZipFile(path).namelist()}
+    except (zipfile.BadZipFile, OSError) as e:
+        raise ValueError(f"{path}: not a valid .npz archive ({e})") from None
+    if "v_template" in names:
+        return "model"
+    if "poses" in names:
+        return "amass"
+    if {"body", "object"} <= names or "framerate" in names:
+        return "grab"
+    raise ValueError(f"{path}: an .npz with neither model, AMASS nor GRAB keys")
+
+
+def inspect_file(path: str, frame: int | None = None) -> dict:
+    """One JSON-able description of any supported file (docs/inspect.md)."""
+    suffix = Path(path).suffix.lower()
+    if not Path(path).is_file():
+        raise ValueError(f"{path}: no such file")
+    if suffix == ".c3d":
+        from . import c3d
+
+        return c3d.inspect(path, frame=frame)
+    if suffix == ".bvh":
+        from . import bvh
+
+        return bvh.inspect(path, frame=frame)
+    if suffix in (".obj", ".gltf", ".glb", ".ply"):
+        from . import mesh
+
+        return mesh.inspect(path)
+    if suffix == ".npz":
+        if _npz_kind(path) == "model":
+            from . import load_model
+
+            return load_model(path).info()
+        from . import motion
+
+        return motion.inspect(path, frame=frame)
+    raise ValueError(f"{path}: unsupported file type '{suffix}' (c3d, bvh, npz, obj, gltf, glb, ply)")
+
+
+def _inspect(args) -> int:
+    print(json.dumps(inspect_file(args.file, args.frame)))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hoikit", description="hoikit: mocap of people handling objects, on a Rust core.")
     p.add_argument("--version", action="version", version=f"hoikit {__version__}")
@@ -33,6 +84,11 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("model", help="an SMPL-X/MANO .npz, or 'open' for the open body")
     info.add_argument("--json", action="store_true", help="print one JSON object")
     info.set_defaults(run=_body_info)
+    insp = verbs.add_parser("inspect", help="describe a mocap, model or mesh file as JSON")
+    insp.add_argument("file")
+    insp.add_argument("--json", action="store_true", help="print one JSON object (the only output form)")
+    insp.add_argument("--frame", type=int, default=None, help="0-based frame to include (motion files)")
+    insp.set_defaults(run=_inspect)
     return p
 
 
