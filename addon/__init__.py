@@ -1,0 +1,18 @@
+"""hoikit Blender extension: bodies from SMPL-X or the open body, built by the Rust core.
+
+The add-on only creates objects and writes data/keys; every computation happens in the
+`hoikit` package (bundled as a wheel).
+"""
+from . import keyframes, operators, panels, preferences  # noqa: F401  (keyframes: for importers/scripts)
+
+_MODULES = (preferences, operators, panels)
+
+
+def register():
+    for module in _MODULES:
+        module.register()
+
+
+def unregister():
+    for module in reversed(_MODULES):
+        module.unregister()
