@@ -50,7 +50,8 @@ def load_model(kind: str, path: str = ""):
         try:
             model = hoikit.load_model(str(file), kind=kind if kind in ("smplx", "mano") else None)
         except (ValueError, OSError) as err:  # hoikit.ModelError is a ValueError
-            raise BodyModelError(f"could not load {file.name}: {err}") from err
+            message = str(err) if file.name in str(err) else f"{file}: {err}"
+            raise BodyModelError(f"could not load the model: {message}") from err
         _cache.clear()  # keep one model: they are large
         _cache[key] = model
     return _cache[key]
