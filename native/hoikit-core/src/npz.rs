@@ -114,12 +114,18 @@ pub fn load(path: &Path, expect: Expect) -> Result<BodyModel> {
     let mut ar = Archive::open(path)?;
     let v_template = ar.require("v_template")?;
     let v = shape_check(path, "v_template", &v_template, &[None, Some(3)], "(V, 3)")?[0];
-    let weights = ar.require("weights")?;
-    let j = shape_check(path, "weights", &weights, &[Some(v), None], &format!("({v}, J)"))?[1];
+    // The skeleton (kintree_table) defines J; every other array is checked against it.
+    let parents = read_parents(&mut ar, path)?;
+    let j = parents.len();
     let kind = detect_kind(&mut ar, j, path)?;
     check_expected(path, kind, expect, j)?;
+    let weights = ar.require("weights")?;
+    let wj = shape_check(path, "weights", &weights, &[Some(v), None], &format!("(V, J) = ({v}, {j})"))?[1];
+    if wj != j {
+        let msg = format!("key 'weights' has shape {:?} (J = {wj}) but key 'kintree_table' lists {j} joints", weights.shape);
+        return Err(ModelError::invalid(path, msg));
+    }
     let faces = read_faces(&mut ar, path, v)?;
-    let parents = read_parents(&mut ar, path, j)?;
     let j_reg = ar.require("J_regressor")?;
     shape_check(path, "J_regressor", &j_reg, &[Some(j), Some(v)], &format!("(J, V) = ({j}, {v})"))?;
     let (shapedirs, num_betas, exprdirs, num_expression) = read_shape_space(&mut ar, path, kind, v)?;
@@ -193,9 +199,12 @@ fn read_faces(ar: &mut Archive, path: &Path, v: usize) -> Result<Vec<[u32; 3]>> 
 }
 
 /// Row 0 of `kintree_table`; the root's entry is −1 or the uint32 maximum.
-fn read_parents(ar: &mut Archive, path: &Path, j: usize) -> Result<Vec<i32>> {
+fn read_parents(ar: &mut Archive, path: &Path) -> Result<Vec<i32>> {
     let k = ar.require("kintree_table")?;
-    shape_check(path, "kintree_table", &k, &[Some(2), Some(j)], &format!("(2, J) = (2, {j})"))?;
+    let j = shape_check(path, "kintree_table", &k, &[Some(2), None], "(2, J)")?[1];
+    if j == 0 {
+        return Err(ModelError::invalid(path, "key 'kintree_table' lists no joints"));
+    }
     let parents: Vec<i32> = k.data[..j].iter().enumerate().map(|(i, &p)| if i == 0 { -1 } else { p as i32 }).collect();
     if let Some((i, p)) = parents.iter().enumerate().skip(1).find(|(i, &p)| p < 0 || p as usize >= *i) {
         return Err(ModelError::invalid(path, format!("key 'kintree_table': joint {i} has parent {p}, parents must precede children")));
