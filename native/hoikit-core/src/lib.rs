@@ -3,6 +3,7 @@ pub mod bvh;
 pub mod c3d;
 pub mod error;
 pub mod lbs;
+pub mod mesh;
 pub mod model;
 pub mod npz;
 pub mod obj;

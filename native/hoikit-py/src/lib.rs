@@ -12,6 +12,7 @@ use std::path::Path;
 
 mod bvh;
 mod c3d;
+mod mesh;
 use std::sync::{Arc, OnceLock};
 
 pyo3::create_exception!(_native, NativeModelError, PyValueError, "A model or data file is missing, malformed or of the wrong kind.");
@@ -407,6 +408,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyModel>()?;
     c3d::register(m)?;
     bvh::register(m)?;
+    mesh::register(m)?;
     for f in [
         wrap_pyfunction!(aa_to_matrix, m)?,
         wrap_pyfunction!(matrix_to_aa, m)?,
