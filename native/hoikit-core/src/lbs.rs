@@ -114,6 +114,51 @@ pub fn forward(
     Ok(())
 }
 
+/// Below this many frames the GEMM's packing of posedirs costs more than it saves: stream
+/// posedirs once instead (the single-frame case is bound by memory bandwidth).
+const SMALL_BATCH: usize = 8;
+
+/// out[b, c0..c0+cols] += Σ_p pf[b, p] · posedirs[p, c0..c0+cols], row by row so each posedirs
+/// row segment is read once from memory and reused from L1 for every frame.
+///
+/// # Safety
+/// `out` must point to `frames × v3` floats, and no other thread may touch these columns.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn axpy_columns(pf: &[f32], p: usize, posedirs: &[f32], v3: usize, c0: usize, cols: usize, frames: usize, out: *mut f32) {
+    for pi in 0..p {
+        let row = &posedirs[pi * v3 + c0..pi * v3 + c0 + cols];
+        for b in 0..frames {
+            let w = pf[b * p + pi];
+            if w != 0.0 {
+                let dst = std::slice::from_raw_parts_mut(out.add(b * v3 + c0), cols);
+                dst.iter_mut().zip(row).for_each(|(d, x)| *d += w * x);
+            }
+        }
+    }
+}
+
+/// Runs `axpy_columns` compiled for AVX2+FMA when the CPU has them (runtime check, so the
+/// wheel stays portable), else the baseline build.
+///
+/// # Safety
+/// As `axpy_columns`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn axpy_dispatch(pf: &[f32], p: usize, posedirs: &[f32], v3: usize, c0: usize, cols: usize, frames: usize, out: *mut f32) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        return axpy_columns_avx2(pf, p, posedirs, v3, c0, cols, frames, out);
+    }
+    axpy_columns(pf, p, posedirs, v3, c0, cols, frames, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn axpy_columns_avx2(pf: &[f32], p: usize, posedirs: &[f32], v3: usize, c0: usize, cols: usize, frames: usize, out: *mut f32) {
+    axpy_columns(pf, p, posedirs, v3, c0, cols, frames, out)
+}
+
 /// A raw pointer that may cross threads: each GEMM task writes a disjoint column range.
 #[derive(Clone, Copy)]
 struct SendPtr(*mut f32);
@@ -187,6 +232,11 @@ impl Block<'_> {
         (0..v3).step_by(GEMM_COLUMNS).collect::<Vec<_>>().into_par_iter().for_each(|c0| {
             let cols = GEMM_COLUMNS.min(v3 - c0);
             let out = out;
+            if frames < SMALL_BATCH {
+                // SAFETY: as below, this task touches only columns c0..c0+cols.
+                unsafe { axpy_dispatch(&pf, p, &m.posedirs, v3, c0, cols, frames, out.0) };
+                return;
+            }
             // SAFETY: pf is frames×p, posedirs p×v3, verts frames×v3 (all row-major); this task
             // reads and writes only columns c0..c0+cols, disjoint from every other task.
             unsafe {
