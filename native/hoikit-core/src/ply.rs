@@ -1,6 +1,7 @@
-//! Vertex positions from a PLY file (ascii, binary little/big endian): GRAB personal templates.
-//! Written here because only the vertex positions are needed and the PLY crates are unmaintained.
+//! PLY files (ascii, binary little/big endian): GRAB personal templates (vertices) and object
+//! meshes (vertices and faces). Written here because the PLY crates are unmaintained.
 use crate::error::{ModelError, Result};
+use crate::obj::fan_triangles;
 use std::path::Path;
 
 #[derive(Clone, Copy, PartialEq)]
@@ -36,15 +37,36 @@ fn scalar(ty: &str) -> Option<(usize, bool)> {
 
 /// Reads the `vertex` element's x, y, z as a flat V×3 array.
 pub fn read_vertices(path: &Path) -> Result<Vec<f32>> {
+    read(path, false).map(|m| m.vertices)
+}
+
+/// Vertices (V×3) and triangles of a PLY mesh; polygons are fan-triangulated and every index is
+/// checked against the vertex count.
+pub fn read_mesh(path: &Path) -> Result<Mesh> {
+    read(path, true)
+}
+
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Mesh {
+    pub vertices: Vec<f32>,
+    pub faces: Vec<[u32; 3]>,
+}
+
+fn read(path: &Path, faces: bool) -> Result<Mesh> {
     let bytes = std::fs::read(path).map_err(|e| ModelError::io(path, e))?;
     let bad = |m: String| ModelError::invalid(path, m);
     let (fmt, elements, body_start) = parse_header(&bytes).map_err(bad)?;
     let body = &bytes[body_start..];
-    match fmt {
-        Format::Ascii => read_ascii(body, &elements),
-        _ => read_binary(body, &elements, fmt == Format::Le),
+    let mesh = match fmt {
+        Format::Ascii => read_ascii(body, &elements, faces),
+        _ => read_binary(body, &elements, fmt == Format::Le, faces),
     }
-    .map_err(bad)
+    .map_err(bad)?;
+    let v = mesh.vertices.len() / 3;
+    if let Some(f) = mesh.faces.iter().find(|f| f.iter().any(|&i| i as usize >= v)) {
+        return Err(bad(format!("face {f:?} indexes past the {v} vertices")));
+    }
+    Ok(mesh)
 }
 
 fn parse_header(bytes: &[u8]) -> std::result::Result<(Format, Vec<Element>, usize), String> {
@@ -102,39 +124,75 @@ fn xyz_columns(e: &Element) -> std::result::Result<[usize; 3], String> {
     Ok([col("x")?, col("y")?, col("z")?])
 }
 
-fn read_ascii(body: &[u8], elements: &[Element]) -> std::result::Result<Vec<f32>, String> {
-    let text = std::str::from_utf8(body).map_err(|_| "ascii body is not text")?;
-    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
-    for e in elements {
-        if e.name != "vertex" {
-            lines.by_ref().take(e.count).count();
-            continue;
-        }
-        let cols = xyz_columns(e)?;
-        let mut out = Vec::with_capacity(e.count * 3);
-        for i in 0..e.count {
-            let line = lines.next().ok_or(format!("truncated: {i} of {} vertices", e.count))?;
-            let vals: Vec<&str> = line.split_whitespace().collect();
-            for &c in &cols {
-                let v: f32 = vals.get(c).and_then(|s| s.parse().ok()).ok_or(format!("vertex {i}: bad number"))?;
-                out.push(v);
-            }
-        }
-        return Ok(out);
-    }
-    unreachable!("parse_header guarantees a vertex element")
+/// The face element's list of corner indices (`vertex_indices` or `vertex_index`).
+fn corner_column(e: &Element) -> std::result::Result<usize, String> {
+    let is_corners = |p: &Property| p.list_count.is_some() && (p.name == "vertex_indices" || p.name == "vertex_index");
+    e.props.iter().position(is_corners).ok_or("face element has no vertex_indices list".into())
 }
 
-fn read_binary(body: &[u8], elements: &[Element], le: bool) -> std::result::Result<Vec<f32>, String> {
+/// What to keep of an element: vertex coordinates, face corners, or nothing.
+enum Wanted {
+    Xyz([usize; 3]),
+    Corners(usize),
+    Skip,
+}
+
+fn wanted(e: &Element, faces: bool) -> std::result::Result<Wanted, String> {
+    Ok(match e.name.as_str() {
+        "vertex" => Wanted::Xyz(xyz_columns(e)?),
+        "face" if faces => Wanted::Corners(corner_column(e)?),
+        _ => Wanted::Skip,
+    })
+}
+
+fn read_ascii(body: &[u8], elements: &[Element], faces: bool) -> std::result::Result<Mesh, String> {
+    let text = std::str::from_utf8(body).map_err(|_| "ascii body is not text")?;
+    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
+    let mut mesh = Mesh::default();
+    for e in elements {
+        let want = wanted(e, faces)?;
+        for i in 0..e.count {
+            let line = lines.next().ok_or(format!("truncated: {i} of {} {} rows", e.count, e.name))?;
+            match want {
+                Wanted::Xyz(cols) => {
+                    let vals: Vec<&str> = line.split_whitespace().collect();
+                    for &c in &cols {
+                        let v: f32 = vals.get(c).and_then(|s| s.parse().ok()).ok_or(format!("vertex {i}: bad number"))?;
+                        mesh.vertices.push(v);
+                    }
+                }
+                // ascii rows are only parsed up to the corner list, which PLY writers put first.
+                Wanted::Corners(0) => {
+                    let mut nums = line.split_whitespace().map(|s| s.parse::<u32>().map_err(|_| format!("face {i}: bad index '{s}'")));
+                    let n = nums.next().ok_or(format!("face {i}: empty row"))?? as usize;
+                    let corners = nums.take(n).collect::<std::result::Result<Vec<_>, _>>()?;
+                    if corners.len() != n {
+                        return Err(format!("face {i}: fewer than {n} indices"));
+                    }
+                    fan_triangles(&corners, &mut mesh.faces);
+                }
+                Wanted::Corners(_) => return Err("face rows with properties before the index list are not supported in ascii PLY".into()),
+                Wanted::Skip => {}
+            }
+        }
+        if matches!(want, Wanted::Xyz(_)) && !faces {
+            break;
+        }
+    }
+    Ok(mesh)
+}
+
+fn read_binary(body: &[u8], elements: &[Element], le: bool, faces: bool) -> std::result::Result<Mesh, String> {
     let mut pos = 0usize;
     let take = |pos: &mut usize, n: usize| -> std::result::Result<&[u8], String> {
-        let s = body.get(*pos..*pos + n).ok_or("truncated binary body")?;
+        let s = pos.checked_add(n).and_then(|end| body.get(*pos..end)).ok_or("truncated binary body")?;
         *pos += n;
         Ok(s)
     };
+    let mut mesh = Mesh::default();
     for e in elements {
-        let cols = if e.name == "vertex" { Some(xyz_columns(e)?) } else { None };
-        let mut out = Vec::with_capacity(if cols.is_some() { e.count * 3 } else { 0 });
+        let want = wanted(e, faces)?;
+        let mut corners = Vec::new();
         for _ in 0..e.count {
             let mut row = [0f32; 3];
             for (pi, p) in e.props.iter().enumerate() {
@@ -142,20 +200,30 @@ fn read_binary(body: &[u8], elements: &[Element], le: bool) -> std::result::Resu
                     Some(c) => number(take(&mut pos, c)?, false, le) as usize,
                     None => 1,
                 };
-                let raw = take(&mut pos, p.ty * count)?;
-                if let Some(k) = cols.and_then(|c| c.iter().position(|&x| x == pi)) {
-                    row[k] = number(raw, p.float, le) as f32;
+                let raw = take(&mut pos, p.ty.checked_mul(count).ok_or("list too long")?)?;
+                match want {
+                    Wanted::Xyz(cols) => {
+                        if let Some(k) = cols.iter().position(|&x| x == pi) {
+                            row[k] = number(raw, p.float, le) as f32;
+                        }
+                    }
+                    Wanted::Corners(c) if c == pi => {
+                        corners.clear();
+                        corners.extend(raw.chunks_exact(p.ty).map(|b| number(b, false, le) as u32));
+                        fan_triangles(&corners, &mut mesh.faces);
+                    }
+                    _ => {}
                 }
             }
-            if cols.is_some() {
-                out.extend_from_slice(&row);
+            if matches!(want, Wanted::Xyz(_)) {
+                mesh.vertices.extend_from_slice(&row);
             }
         }
-        if cols.is_some() {
-            return Ok(out);
+        if matches!(want, Wanted::Xyz(_)) && !faces {
+            break;
         }
     }
-    unreachable!("parse_header guarantees a vertex element")
+    Ok(mesh)
 }
 
 fn number(b: &[u8], float: bool, le: bool) -> f64 {
@@ -197,5 +265,23 @@ mod tests {
         let t = write("t.ply", &b[..b.len() - 3]);
         assert!(read_vertices(&t).unwrap_err().to_string().contains("truncated"));
         assert!(read_vertices(&write("n.ply", b"hello")).is_err());
+    }
+
+    #[test]
+    fn meshes_keep_faces_and_split_quads() {
+        let header = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nelement face 2\nproperty list uchar int vertex_indices\nend_header\n";
+        let a = write("q.ply", format!("{header}0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n3 0 2 3\n").as_bytes());
+        let m = read_mesh(&a).unwrap();
+        assert_eq!(m.vertices.len(), 12);
+        assert_eq!(m.faces, vec![[0, 1, 2], [0, 2, 3], [0, 2, 3]]);
+        let mut b = header.replace("ascii", "binary_big_endian").into_bytes();
+        (0..12).for_each(|i| b.extend_from_slice(&(i as f32).to_be_bytes()));
+        for f in [[0i32, 1, 2], [1, 2, 4]] {
+            b.push(3);
+            f.iter().for_each(|x| b.extend_from_slice(&x.to_be_bytes()));
+        }
+        let e = read_mesh(&write("bad.ply", &b)).unwrap_err().to_string();
+        assert!(e.contains("indexes past the 4 vertices"), "{e}");
+        assert_eq!(read_vertices(&write("bad.ply", &b)).unwrap().len(), 12);
     }
 }

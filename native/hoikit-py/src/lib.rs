@@ -12,6 +12,7 @@ use std::path::Path;
 
 mod bvh;
 mod c3d;
+mod motion;
 mod mesh;
 use std::sync::{Arc, OnceLock};
 
@@ -408,6 +409,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyModel>()?;
     c3d::register(m)?;
     bvh::register(m)?;
+    motion::register(m)?;
     mesh::register(m)?;
     for f in [
         wrap_pyfunction!(aa_to_matrix, m)?,
