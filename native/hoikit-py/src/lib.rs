@@ -12,6 +12,8 @@ use std::path::Path;
 
 mod bvh;
 mod c3d;
+mod contact;
+mod fit;
 mod motion;
 mod mesh;
 use std::sync::{Arc, OnceLock};
@@ -409,6 +411,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyModel>()?;
     c3d::register(m)?;
     bvh::register(m)?;
+    fit::register(m)?;
+    contact::register(m)?;
     motion::register(m)?;
     mesh::register(m)?;
     for f in [

@@ -1,0 +1,1 @@
+//! Fitting bodies and rigid objects to markers and joint targets (thesis §2.4, Table 2.1).
