@@ -162,7 +162,10 @@ class Model:
         if self.num_pose_correctives:
             arrays["posedirs"] = self.posedirs
         for side, tag in (("left", "l"), ("right", "r")):
-            if self.has_hand_pca(side):
-                arrays[f"hands_components{tag}"] = self.hand_components(side)
-                arrays[f"hands_mean{tag}"] = self.hand_mean(side)
+            if not self.has_hand_pca(side):
+                continue
+            if self.kind == "mano":  # MANO files hold one unsuffixed hand and say which
+                tag, arrays["hoikit_side"] = "", np.array([side])
+            arrays[f"hands_components{tag}"] = self.hand_components(side)
+            arrays[f"hands_mean{tag}"] = self.hand_mean(side)
         np.savez_compressed(path, **arrays)

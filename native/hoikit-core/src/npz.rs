@@ -269,7 +269,11 @@ fn read_hands(ar: &mut Archive, path: &Path, kind: ModelKind) -> Result<(Option<
     match kind {
         ModelKind::Mano => {
             let h = read_hand(ar, path, "hands_components", "hands_mean")?;
-            let left = path.file_name().is_some_and(|n| n.to_string_lossy().to_lowercase().contains("left"));
+            let side = ar.string("hoikit_side").and_then(|s| s.first().cloned());
+            let left = match side.as_deref() {
+                Some(s) => s == "left",
+                None => path.file_name().is_some_and(|n| n.to_string_lossy().to_lowercase().contains("left")),
+            };
             Ok(if left { (h, None) } else { (None, h) })
         }
         _ => Ok((read_hand(ar, path, "hands_componentsl", "hands_meanl")?, read_hand(ar, path, "hands_componentsr", "hands_meanr")?)),
