@@ -82,7 +82,10 @@ def _fill(fcurve, frames, values, interpolation):
     points.add(count)
     points.foreach_set("co", co)
     points.foreach_set("interpolation", np.full(count, interpolation, dtype=np.int32))
-    fcurve.update()
+    # Keys arrive sorted; only Bezier keys need the handle recalculation update() does
+    # (Blender's own bake skips it too, and it is a third of an import's time).
+    if interpolation == INTERPOLATION['BEZIER']:
+        fcurve.update()
 
 
 def pose_bone_path(bone_name, prop):
