@@ -4,5 +4,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
-cargo test -p hoikit-core
+cargo test -p hoikit-core -p hoikit-fit -p hoikit-contact
 .venv/bin/python -m pytest -q "$@"
