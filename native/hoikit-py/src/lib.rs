@@ -14,6 +14,7 @@ mod bvh;
 mod c3d;
 mod contact;
 mod fit;
+mod fit_rigid;
 mod motion;
 mod mesh;
 use std::sync::{Arc, OnceLock};
@@ -412,6 +413,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     c3d::register(m)?;
     bvh::register(m)?;
     fit::register(m)?;
+    fit_rigid::register(m)?;
     contact::register(m)?;
     motion::register(m)?;
     mesh::register(m)?;
