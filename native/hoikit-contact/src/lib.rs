@@ -1,1 +1,2 @@
 //! Spatial queries, GRAB contact annotation (thesis §2.4.5, App. A.2) and interaction metrics.
+pub mod spatial;

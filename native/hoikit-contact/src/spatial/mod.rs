@@ -1,0 +1,262 @@
+//! Spatial queries on triangle meshes: closest point (with triangle and barycentrics), generalized
+//! winding number, signed distance and exact triangle–triangle intersection, over one BVH.
+//!
+//! Why our own BVH rather than parry3d (the crate the research note measured): contact needs
+//! barycentrics, winding numbers that stay right on open meshes (parry's inside test needs a
+//! closed, consistently oriented mesh and gives no winding number), a list of intersecting
+//! triangle pairs between two meshes (parry answers yes/no per shape pair), and a BVH cheap
+//! enough to rebuild for the deforming body every frame. Those share one hierarchy here; the
+//! geometry kernels are the published ones (Ericson's closest point, Van Oosterom–Strackee solid
+//! angles, Guigue–Devillers with Shewchuk's exact predicates from the `robust` crate).
+//!
+//! Arithmetic is f64 on the f32 input coordinates, so results match an f64 brute force to well
+//! under 1e-7 m. Bad input has defined results: triangles with an index out of range or a
+//! non-finite corner are dropped (counted by `dropped_triangles`); degenerate triangles take
+//! part in closest-point queries (as segments or points) but intersect nothing and add no
+//! winding; an empty mesh gives `None`, +inf distance and winding 0; a non-finite query point
+//! gives `None`, +inf and 0. Nothing returns NaN.
+mod bvh;
+mod triangle;
+mod tritri;
+mod winding;
+
+use bvh::{Aabb, Node};
+use glam::DVec3;
+use rayon::prelude::*;
+use std::sync::OnceLock;
+use winding::Caps;
+
+/// The closest surface point to a query: `point = Σ bary[k] · corner k` of `triangle` (an index
+/// into the triangles given to `MeshIndex::new`), at Euclidean `distance`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Closest {
+    pub point: [f32; 3],
+    pub triangle: u32,
+    pub bary: [f32; 3],
+    pub distance: f32,
+}
+
+/// A bounding-volume hierarchy over a triangle mesh.
+pub struct MeshIndex {
+    nodes: Vec<Node>,
+    /// Triangle corners in BVH order.
+    tris: Vec<[DVec3; 3]>,
+    /// Input index of each triangle in `tris`.
+    ids: Vec<u32>,
+    dropped: usize,
+    caps: OnceLock<Caps>,
+}
+
+/// Query points per rayon task: small enough to balance, large enough to amortise scheduling.
+const CHUNK: usize = 64;
+
+fn dvec(p: [f32; 3]) -> DVec3 {
+    DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}
+
+impl MeshIndex {
+    /// Indexes `triangles` (counter-clockwise seen from outside) over `positions`. Empty and
+    /// degenerate meshes are allowed; invalid triangles are dropped (see the module docs).
+    pub fn new(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Self {
+        let mut kept = Vec::with_capacity(triangles.len());
+        let mut ids = Vec::with_capacity(triangles.len());
+        for (i, t) in triangles.iter().enumerate() {
+            let corners = t.map(|k| positions.get(k as usize).copied().map(dvec));
+            if let [Some(a), Some(b), Some(c)] = corners {
+                if a.is_finite() && b.is_finite() && c.is_finite() {
+                    kept.push([a, b, c]);
+                    ids.push(i as u32);
+                }
+            }
+        }
+        let dropped = triangles.len() - kept.len();
+        let (nodes, order) = bvh::build(&kept);
+        let tris = order.iter().map(|&k| kept[k as usize]).collect();
+        let ids = order.iter().map(|&k| ids[k as usize]).collect();
+        MeshIndex { nodes, tris, ids, dropped, caps: OnceLock::new() }
+    }
+
+    /// Number of indexed triangles.
+    pub fn len(&self) -> usize {
+        self.tris.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.tris.is_empty()
+    }
+    /// Triangles left out for an out-of-range index or a non-finite corner.
+    pub fn dropped_triangles(&self) -> usize {
+        self.dropped
+    }
+    /// (min, max) corners of the bounding box, or `None` when empty.
+    pub fn bounds(&self) -> Option<([f32; 3], [f32; 3])> {
+        self.nodes.first().map(|n| (n.bounds.min.as_vec3().to_array(), n.bounds.max.as_vec3().to_array()))
+    }
+    /// Closed: every edge (after welding bitwise-equal positions) is matched by its reverse.
+    pub fn is_closed(&self) -> bool {
+        self.caps().boundary_edges() == 0
+    }
+
+    pub fn closest_point(&self, p: [f32; 3]) -> Option<Closest> {
+        self.closest_within(p, f32::INFINITY)
+    }
+
+    /// The closest point if it is at most `max_distance` away, else `None`; far points are
+    /// rejected at the root box, which is what makes culling cheap.
+    pub fn closest_within(&self, p: [f32; 3], max_distance: f32) -> Option<Closest> {
+        let p = dvec(p);
+        if self.is_empty() || !p.is_finite() || !(max_distance >= 0.0) {
+            return None;
+        }
+        let limit = max_distance as f64;
+        let mut best_d2 = limit * limit;
+        let mut best: Option<(usize, DVec3, [f64; 3])> = None;
+        let mut stack = vec![(0usize, self.nodes[0].bounds.distance_squared(p))];
+        while let Some((i, d2)) = stack.pop() {
+            if d2 > best_d2 {
+                continue;
+            }
+            let n = &self.nodes[i];
+            if n.is_leaf() {
+                for slot in n.start as usize..n.end as usize {
+                    let (q, bary) = triangle::closest_point(p, &self.tris[slot]);
+                    let d2 = q.distance_squared(p);
+                    if d2 <= best_d2 {
+                        best_d2 = d2;
+                        best = Some((slot, q, bary));
+                    }
+                }
+                continue;
+            }
+            let (l, r) = (i + 1, n.right as usize);
+            let (dl, dr) = (self.nodes[l].bounds.distance_squared(p), self.nodes[r].bounds.distance_squared(p));
+            let (near, far) = if dl <= dr { ((l, dl), (r, dr)) } else { ((r, dr), (l, dl)) };
+            stack.push(far);
+            stack.push(near);
+        }
+        best.map(|(slot, q, bary)| Closest {
+            point: q.as_vec3().to_array(),
+            triangle: self.ids[slot],
+            bary: bary.map(|b| b as f32),
+            distance: best_d2.sqrt() as f32,
+        })
+    }
+
+    /// `closest_within` for every point, in parallel.
+    pub fn closest_points(&self, ps: &[[f32; 3]], max_distance: f32) -> Vec<Option<Closest>> {
+        ps.par_iter().with_min_len(CHUNK).map(|&p| self.closest_within(p, max_distance)).collect()
+    }
+
+    /// Generalized winding number: ≈1 inside and ≈0 outside a closed outward-facing mesh (exactly
+    /// so up to rounding), fractional near holes of an open one.
+    pub fn winding_number(&self, p: [f32; 3]) -> f32 {
+        self.caps().winding_number(&self.nodes, &self.tris, dvec(p)) as f32
+    }
+
+    pub fn winding_numbers(&self, ps: &[[f32; 3]]) -> Vec<f32> {
+        let caps = self.caps();
+        ps.par_iter().with_min_len(CHUNK).map(|&p| caps.winding_number(&self.nodes, &self.tris, dvec(p)) as f32).collect()
+    }
+
+    /// Distance to the surface, negative inside (winding number > 0.5); +inf for an empty mesh.
+    pub fn signed_distance(&self, p: [f32; 3]) -> f32 {
+        self.signed_within(p, f32::INFINITY)
+    }
+
+    /// `signed_distance` for every point, in parallel; points farther than `max_distance` from
+    /// the surface get ±inf (the sign still tells inside from outside).
+    pub fn signed_distances(&self, ps: &[[f32; 3]], max_distance: f32) -> Vec<f32> {
+        self.caps();
+        ps.par_iter().with_min_len(CHUNK).map(|&p| self.signed_within(p, max_distance)).collect()
+    }
+
+    fn signed_within(&self, p: [f32; 3], max_distance: f32) -> f32 {
+        let d = self.closest_within(p, max_distance).map_or(f32::INFINITY, |c| c.distance);
+        if self.winding_number(p) > 0.5 { -d } else { d }
+    }
+
+    fn caps(&self) -> &Caps {
+        self.caps.get_or_init(|| Caps::new(&self.nodes, &self.tris))
+    }
+
+    /// Every pair (triangle of `self`, triangle of `other`) whose closed triangles share a point,
+    /// by exact test, sorted. Touching counts; degenerate triangles never intersect.
+    pub fn intersecting_triangle_pairs(&self, other: &MeshIndex) -> Vec<(u32, u32)> {
+        if self.is_empty() || other.is_empty() {
+            return Vec::new();
+        }
+        let frontier = self.split_pairs(other, vec![(0, 0)], 4 * rayon::current_num_threads().max(1) * 8);
+        let mut pairs: Vec<(u32, u32)> =
+            frontier.par_iter().flat_map_iter(|&(a, b)| self.pairs_under(other, a, b)).collect();
+        pairs.sort_unstable();
+        pairs
+    }
+
+    /// Node pairs with overlapping boxes, refined breadth-first until there are `target` of them
+    /// (parallel work items) or only leaf pairs are left.
+    fn split_pairs(&self, other: &MeshIndex, mut pairs: Vec<(usize, usize)>, target: usize) -> Vec<(usize, usize)> {
+        while pairs.len() < target {
+            let mut next = Vec::with_capacity(pairs.len() * 2);
+            let mut split_any = false;
+            for (a, b) in pairs {
+                match self.children_of_pair(other, a, b) {
+                    Some(children) => {
+                        split_any = true;
+                        next.extend(children.into_iter().filter(|&(x, y)| self.nodes[x].bounds.overlaps(&other.nodes[y].bounds)));
+                    }
+                    None => next.push((a, b)),
+                }
+            }
+            pairs = next;
+            if !split_any {
+                break;
+            }
+        }
+        pairs.retain(|&(a, b)| self.nodes[a].bounds.overlaps(&other.nodes[b].bounds));
+        pairs
+    }
+
+    /// The two pairs from splitting the larger internal node, or `None` for two leaves.
+    fn children_of_pair(&self, other: &MeshIndex, a: usize, b: usize) -> Option<[(usize, usize); 2]> {
+        let (na, nb) = (&self.nodes[a], &other.nodes[b]);
+        let split_a = !na.is_leaf() && (nb.is_leaf() || na.bounds.extent().max_element() >= nb.bounds.extent().max_element());
+        if split_a {
+            Some([(a + 1, b), (na.right as usize, b)])
+        } else if !nb.is_leaf() {
+            Some([(a, b + 1), (a, nb.right as usize)])
+        } else {
+            None
+        }
+    }
+
+    fn pairs_under(&self, other: &MeshIndex, a: usize, b: usize) -> Vec<(u32, u32)> {
+        let mut out = Vec::new();
+        let mut stack = vec![(a, b)];
+        while let Some((a, b)) = stack.pop() {
+            if !self.nodes[a].bounds.overlaps(&other.nodes[b].bounds) {
+                continue;
+            }
+            match self.children_of_pair(other, a, b) {
+                Some(children) => stack.extend(children),
+                None => self.leaf_pairs(other, a, b, &mut out),
+            }
+        }
+        out
+    }
+
+    fn leaf_pairs(&self, other: &MeshIndex, a: usize, b: usize, out: &mut Vec<(u32, u32)>) {
+        let (na, nb) = (&self.nodes[a], &other.nodes[b]);
+        for i in na.start as usize..na.end as usize {
+            let ta = &self.tris[i];
+            let ba = Aabb::of(ta);
+            for j in nb.start as usize..nb.end as usize {
+                let tb = &other.tris[j];
+                if ba.overlaps(&Aabb::of(tb)) && tritri::overlap(ta, tb) {
+                    out.push((self.ids[i], other.ids[j]));
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;
