@@ -1,0 +1,409 @@
+//! Takes (docs/take-format.md): one body's motion (a body model reference, shape, per-frame pose
+//! and translation) and one rigid object (mesh and per-frame transform), in one world frame.
+//!
+//! Two file forms are read: hoikit's own take `.npz` (plain arrays, no pickles) and GRAB
+//! sequences, whose object motion is converted from GRAB's row-vector convention to column
+//! rotations here ([`grab::rigid_rotations`]), so nothing downstream knows about rows.
+use hoikit_core::grab::{self, GrabSequence};
+use hoikit_core::mesh::{self, TriMesh};
+use hoikit_core::model::BodyModel;
+use hoikit_core::pickle::{NpzValues, Value};
+use hoikit_core::pose::{self, HandOptions, SmplxParts};
+use hoikit_core::rotation::Mat3;
+use hoikit_core::lbs::Coeffs;
+use hoikit_core::{ply, ModelError, Result};
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
+
+/// Version written in `hoikit_take`; readers accept this and older.
+pub const TAKE_VERSION: i64 = 1;
+/// How far from orthonormal an object rotation may be (|RᵀR − I|, |det R − 1|).
+const ROTATION_TOLERANCE: f64 = 1e-3;
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum ModelRef {
+    /// The open body (`model = "open"`).
+    Open,
+    /// A model file, resolved against the take's folder.
+    File(PathBuf),
+    /// GRAB names no file, only the subject's gender: the caller picks the SMPL-X file.
+    Gender(String),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TakeFormat {
+    Hoikit,
+    Grab,
+}
+
+/// GRAB's SMPL-X parameters, assembled as GRAB does (PCA hands, `flat_hand_mean=False`) when the
+/// model has hand PCA data ([`Take::full_pose`]).
+#[derive(Debug, Clone)]
+pub struct GrabPose {
+    pub n_comps: usize,
+    /// (name, F × width) in SMPL-X part order.
+    pub parts: Vec<(&'static str, Vec<f32>, usize)>,
+}
+
+/// The rigid object: mesh in its own frame, `v_world = R v + t` per frame (column convention).
+#[derive(Debug, Clone, Default)]
+pub struct ObjectTrack {
+    pub name: String,
+    pub mesh: TriMesh,
+    pub rotations: Vec<Mat3>,
+    pub translations: Vec<[f32; 3]>,
+}
+
+#[derive(Debug, Clone)]
+pub struct Take {
+    pub path: PathBuf,
+    pub format: TakeFormat,
+    pub model: ModelRef,
+    /// A personal template (GRAB `vtemp`, or `model_template`): replaces the model's v_template.
+    pub template: Option<(PathBuf, Vec<f32>)>,
+    pub framerate: f64,
+    pub num_frames: usize,
+    pub num_joints: usize,
+    /// F × J × 3 axis-angle, the full pose in the model's joint order.
+    pub poses: Vec<f32>,
+    pub grab_pose: Option<GrabPose>,
+    pub betas: Vec<f32>,
+    /// F × `expression_width`, or empty.
+    pub expression: Vec<f32>,
+    pub expression_width: usize,
+    /// F × 3, added after skinning.
+    pub trans: Vec<f32>,
+    pub object: ObjectTrack,
+    /// World vertical axis: 1 (Y, model coordinates) or 2 (Z, GRAB).
+    pub up_axis: usize,
+    /// World height of the object's centroid per frame (for the lift rule).
+    pub object_heights: Vec<f32>,
+    pub warnings: Vec<String>,
+}
+
+/// Reads a hoikit take or a GRAB sequence (told apart by the `hoikit_take` key).
+pub fn read(path: &Path) -> Result<Take> {
+    let ar = NpzValues::open(path)?;
+    if ar.has("hoikit_take") {
+        return HoikitReader { ar, path }.read();
+    }
+    if ar.has("body") && ar.has("object") {
+        drop(ar);
+        return from_grab(grab::read(path, true)?);
+    }
+    Err(ModelError::invalid(path, "neither a hoikit take (no 'hoikit_take' key) nor a GRAB sequence (no 'body'/'object' keys)"))
+}
+
+impl Take {
+    fn bad(&self, msg: impl Into<String>) -> ModelError {
+        ModelError::invalid(&self.path, msg)
+    }
+
+    /// The model with this take's personal template, when it has one that fits; a template that
+    /// does not fit a model of another kind (the open body for a GRAB subject) is skipped with a
+    /// warning, one that does not fit an SMPL-X model is an error.
+    pub fn body_model<'m>(&self, base: &'m BodyModel, warnings: &mut Vec<String>) -> Result<Cow<'m, BodyModel>> {
+        let Some((tpath, verts)) = &self.template else { return Ok(Cow::Borrowed(base)) };
+        if verts.len() == base.v_template.len() {
+            let mut m = base.clone();
+            m.v_template = verts.clone();
+            m.validate()?;
+            return Ok(Cow::Owned(m));
+        }
+        let msg = format!("template {} has {} vertices, the {} model has {}", tpath.display(), verts.len() / 3, base.kind.as_str(), base.num_vertices());
+        if base.kind == hoikit_core::ModelKind::SmplX {
+            return Err(self.bad(msg));
+        }
+        warnings.push(format!("{}: {msg}; the template is not used", self.path.display()));
+        Ok(Cow::Borrowed(base))
+    }
+
+    /// F × J × 3 axis-angle for `model`: GRAB's PCA assembly when the take is GRAB and the model
+    /// has hand PCA, otherwise the stored full pose.
+    pub fn full_pose<'t>(&'t self, model: &BodyModel) -> Result<Cow<'t, [f32]>> {
+        if model.num_joints() != self.num_joints {
+            let msg = format!("the take has {} joints per frame, the {} model has {}", self.num_joints, model.kind.as_str(), model.num_joints());
+            return Err(self.bad(msg));
+        }
+        let Some(g) = self.grab_pose.as_ref().filter(|_| model.hand_left.is_some() && model.hand_right.is_some()) else {
+            return Ok(Cow::Borrowed(&self.poses));
+        };
+        let part = |i: usize| Coeffs::PerFrame { data: &g.parts[i].1, width: g.parts[i].2 };
+        let parts = SmplxParts {
+            global_orient: part(0),
+            body_pose: part(1),
+            jaw_pose: part(2),
+            leye_pose: part(3),
+            reye_pose: part(4),
+            left_hand_pose: part(5),
+            right_hand_pose: part(6),
+        };
+        let opts = HandOptions { use_pca: true, num_pca_comps: g.n_comps, flat_hand_mean: false };
+        pose::smplx_full_pose(model, self.num_frames, &parts, opts).map(Cow::Owned)
+    }
+}
+
+// ------------------------------------------------------------------------------ GRAB
+
+const GRAB_POSE_PARTS: [&str; 7] = ["global_orient", "body_pose", "jaw_pose", "leye_pose", "reye_pose", "left_hand_pose", "right_hand_pose"];
+
+fn from_grab(seq: GrabSequence) -> Result<Take> {
+    let p = &seq.body.params;
+    let get = |name: &str| p.get(name).cloned().unwrap_or_default();
+    let parts = GRAB_POSE_PARTS.iter().map(|&n| (n, get(n).data, get(n).width)).collect();
+    let o = &seq.object;
+    let orient = &o.params.get("global_orient").cloned().unwrap_or_default().data;
+    let transl = &o.params.get("transl").cloned().unwrap_or_default().data;
+    let expression = get("expression");
+    let template = seq.body.vtemp_path.clone().map(|path| (path, seq.body.template.clone()));
+    let object = ObjectTrack {
+        name: seq.obj_name.clone(),
+        mesh: TriMesh { positions: o.geometry.vertices.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(), triangles: o.geometry.faces.clone() },
+        rotations: grab::rigid_rotations(orient),
+        translations: transl.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+    };
+    let take = Take {
+        path: seq.path.clone(),
+        format: TakeFormat::Grab,
+        model: ModelRef::Gender(seq.gender.clone()),
+        template,
+        framerate: seq.framerate,
+        num_frames: seq.n_frames,
+        num_joints: 55,
+        poses: get("fullpose").data,
+        grab_pose: Some(GrabPose { n_comps: seq.n_comps, parts }),
+        betas: vec![],
+        expression: expression.data,
+        expression_width: expression.width,
+        trans: get("transl").data,
+        object,
+        up_axis: 2,
+        object_heights: vec![],
+        warnings: vec![],
+    };
+    finish(take)
+}
+
+// ------------------------------------------------------------------------------ hoikit take
+
+struct HoikitReader<'p> {
+    ar: NpzValues,
+    path: &'p Path,
+}
+
+impl HoikitReader<'_> {
+    fn bad(&self, key: &str, msg: impl std::fmt::Display) -> ModelError {
+        ModelError::invalid(self.path, format!("key '{key}' {msg}"))
+    }
+
+    fn string(&mut self, key: &str) -> Result<Option<String>> {
+        let Some(v) = self.ar.get(key)? else { return Ok(None) };
+        v.as_str().map(|s| Some(s.to_string())).ok_or_else(|| self.bad(key, format!("must be a string, got a {}", v.item().type_name())))
+    }
+
+    fn number(&mut self, key: &str) -> Result<f64> {
+        let v = self.ar.require(key)?;
+        v.as_f64().filter(|x| x.is_finite()).ok_or_else(|| self.bad(key, "must be a finite number"))
+    }
+
+    /// A finite numeric array whose shape matches `want` (None = any extent there).
+    fn array(&mut self, key: &str, want: &[Option<usize>]) -> Result<Option<(Vec<usize>, Vec<f32>)>> {
+        let Some(v) = self.ar.get(key)? else { return Ok(None) };
+        let Value::Array(a) = v.into_item() else { return Err(self.bad(key, "must be an array")) };
+        let ok = a.shape.len() == want.len() && a.shape.iter().zip(want).all(|(s, w)| w.is_none_or(|w| w == *s));
+        if !ok {
+            let dims: Vec<String> = want.iter().map(|w| w.map_or("N".into(), |w| w.to_string())).collect();
+            return Err(self.bad(key, format!("has shape {:?}, expected ({})", a.shape, dims.join(", "))));
+        }
+        let data = a.to_f32().ok_or_else(|| self.bad(key, "is not numeric"))?;
+        if let Some(i) = data.iter().position(|x| !x.is_finite()) {
+            return Err(self.bad(key, format!("has a non-finite value at flat index {i}")));
+        }
+        Ok(Some((a.shape.clone(), data)))
+    }
+
+    fn required(&mut self, key: &str, want: &[Option<usize>]) -> Result<(Vec<usize>, Vec<f32>)> {
+        self.array(key, want)?.ok_or_else(|| ModelError::invalid(self.path, format!("missing key '{key}'")))
+    }
+
+    fn read(mut self) -> Result<Take> {
+        let version = self.number("hoikit_take")?;
+        if version.fract() != 0.0 || !(1.0..=TAKE_VERSION as f64).contains(&version) {
+            return Err(self.bad("hoikit_take", format!("is version {version}; this hoikit reads versions 1..{TAKE_VERSION}")));
+        }
+        let framerate = self.number("framerate")?;
+        if framerate <= 0.0 {
+            return Err(self.bad("framerate", format!("must be positive, got {framerate}")));
+        }
+        let (shape, poses) = self.required("poses", &[None, None, Some(3)])?;
+        let (f, j) = (shape[0], shape[1]);
+        let trans = self.required("trans", &[Some(f), Some(3)])?.1;
+        let betas = self.array("betas", &[None])?.map(|a| a.1).unwrap_or_default();
+        let (expression_width, expression) = match self.array("expression", &[Some(f), None])? {
+            Some((s, d)) => (s[1], d),
+            None => (0, vec![]),
+        };
+        let model = self.model()?;
+        let template = self.template()?;
+        let up_axis = self.up_axis()?;
+        let object = self.object(f)?;
+        let take = Take {
+            path: self.path.to_path_buf(),
+            format: TakeFormat::Hoikit,
+            model,
+            template,
+            framerate,
+            num_frames: f,
+            num_joints: j,
+            poses,
+            grab_pose: None,
+            betas,
+            expression,
+            expression_width,
+            trans,
+            object,
+            up_axis,
+            object_heights: vec![],
+            warnings: vec![],
+        };
+        finish(take)
+    }
+
+    fn resolve(&self, rel: &str) -> PathBuf {
+        let p = Path::new(rel);
+        if p.is_absolute() { p.to_path_buf() } else { self.path.parent().unwrap_or(Path::new("")).join(p) }
+    }
+
+    fn model(&mut self) -> Result<ModelRef> {
+        let s = self.string("model")?.ok_or_else(|| ModelError::invalid(self.path, "missing key 'model' (\"open\" or a model file)"))?;
+        Ok(if s == "open" { ModelRef::Open } else { ModelRef::File(self.resolve(&s)) })
+    }
+
+    fn template(&mut self) -> Result<Option<(PathBuf, Vec<f32>)>> {
+        let Some(rel) = self.string("model_template")? else { return Ok(None) };
+        let p = self.resolve(&rel);
+        let verts = ply::read_vertices(&p).map_err(|e| ModelError::invalid(self.path, format!("model_template: {e}")))?;
+        Ok(Some((p, verts)))
+    }
+
+    fn up_axis(&mut self) -> Result<usize> {
+        match self.string("up_axis")?.as_deref() {
+            None | Some("y") | Some("Y") => Ok(1),
+            Some("z") | Some("Z") => Ok(2),
+            Some(other) => Err(self.bad("up_axis", format!("must be \"y\" or \"z\", got \"{other}\""))),
+        }
+    }
+
+    fn object(&mut self, f: usize) -> Result<ObjectTrack> {
+        let rotations = self.required("object_rotations", &[Some(f), Some(3), Some(3)])?.1;
+        let translations = self.required("object_translations", &[Some(f), Some(3)])?.1;
+        let name = self.string("object_name")?.unwrap_or_else(|| "object".into());
+        Ok(ObjectTrack {
+            name,
+            mesh: self.object_mesh()?,
+            rotations: rotations.chunks_exact(9).map(|c| c.try_into().unwrap_or_default()).collect(),
+            translations: translations.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        })
+    }
+
+    /// Embedded `object_vertices`/`object_faces`, or the file named by `object_mesh`.
+    fn object_mesh(&mut self) -> Result<TriMesh> {
+        if let Some((_, v)) = self.array("object_vertices", &[None, Some(3)])? {
+            let (_, f) = self.required("object_faces", &[None, Some(3)])?;
+            let positions: Vec<[f32; 3]> = v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+            let triangles: Vec<[u32; 3]> = f.chunks_exact(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]).collect();
+            let bad_index = f.iter().any(|&x| x < 0.0 || x.fract() != 0.0 || x as usize >= positions.len());
+            if bad_index {
+                return Err(self.bad("object_faces", format!("holds an index that is not a vertex number 0..{}", positions.len())));
+            }
+            return Ok(TriMesh { positions, triangles });
+        }
+        let Some(rel) = self.string("object_mesh")? else {
+            return Err(ModelError::invalid(self.path, "no object: needs 'object_vertices' + 'object_faces' or 'object_mesh'"));
+        };
+        let node = self.string("object_node")?;
+        let p = self.resolve(&rel);
+        let wrap = |e: ModelError| ModelError::invalid(self.path, format!("object_mesh: {e}"));
+        if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("ply")) {
+            let m = ply::read_mesh(&p).map_err(wrap)?;
+            return Ok(TriMesh { positions: m.vertices.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(), triangles: m.faces });
+        }
+        mesh::load(&p, node.as_deref()).map(|m| m.mesh).map_err(wrap)
+    }
+}
+
+/// Checks every per-frame array against the frame count and the rotations for orthonormality,
+/// and notes what the annotation will treat specially (an empty object).
+fn finish(mut take: Take) -> Result<Take> {
+    let f = take.num_frames;
+    let counts = [
+        ("poses", take.poses.len(), f * take.num_joints * 3),
+        ("trans", take.trans.len(), f * 3),
+        ("object rotations", take.object.rotations.len(), f),
+        ("object translations", take.object.translations.len(), f),
+    ];
+    for (what, got, want) in counts {
+        if got != want {
+            return Err(take.bad(format!("{what}: {got} values, expected {want} for {f} frames")));
+        }
+    }
+    if let Some(i) = take.object.rotations.iter().position(|r| !is_rotation(r)) {
+        return Err(take.bad(format!("object rotation of frame {i} is not a rotation matrix (orthonormal, det +1)")));
+    }
+    if take.object_heights.is_empty() {
+        let c = centroid(&take.object.mesh.positions);
+        let up = take.up_axis;
+        take.object_heights = take.object.rotations.iter().zip(&take.object.translations).map(|(r, t)| transform(r, t, c)[up]).collect();
+    }
+    if take.object.mesh.triangles.is_empty() {
+        take.warnings.push(format!("{}: the object mesh has no triangles; there can be no contact", take.path.display()));
+    }
+    if f == 0 {
+        take.warnings.push(format!("{}: the take has no frames", take.path.display()));
+    }
+    Ok(take)
+}
+
+/// Mean of the vertices (the origin for none).
+pub fn centroid(positions: &[[f32; 3]]) -> [f32; 3] {
+    let mut s = [0f64; 3];
+    positions.iter().for_each(|p| (0..3).for_each(|k| s[k] += p[k] as f64));
+    s.map(|x| (x / positions.len().max(1) as f64) as f32)
+}
+
+/// `r p + t` for a row-major rotation (column convention).
+pub fn transform(r: &Mat3, t: &[f32; 3], p: [f32; 3]) -> [f32; 3] {
+    std::array::from_fn(|i| r[3 * i] * p[0] + r[3 * i + 1] * p[1] + r[3 * i + 2] * p[2] + t[i])
+}
+
+/// `rᵀ (p − t)`: a world point in the object's own frame.
+pub fn inverse_transform(r: &Mat3, t: &[f32; 3], p: [f32; 3]) -> [f32; 3] {
+    let d = [p[0] - t[0], p[1] - t[1], p[2] - t[2]];
+    std::array::from_fn(|i| r[i] * d[0] + r[3 + i] * d[1] + r[6 + i] * d[2])
+}
+
+pub fn is_rotation(r: &Mat3) -> bool {
+    let m = r.map(f64::from);
+    let mut err: f64 = 0.0;
+    for i in 0..3 {
+        for j in 0..3 {
+            let dot: f64 = (0..3).map(|k| m[3 * k + i] * m[3 * k + j]).sum();
+            err = err.max((dot - if i == j { 1.0 } else { 0.0 }).abs());
+        }
+    }
+    let det = m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) + m[2] * (m[3] * m[7] - m[4] * m[6]);
+    err <= ROTATION_TOLERANCE && (det - 1.0).abs() <= ROTATION_TOLERANCE
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rotation_check_rejects_scale_and_reflection() {
+        assert!(is_rotation(&hoikit_core::rotation::aa_to_mat([0.3, -1.2, 0.5])));
+        assert!(!is_rotation(&[2.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]));
+        assert!(!is_rotation(&[-1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]));
+        assert!(!is_rotation(&[f32::NAN, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]));
+    }
+}
