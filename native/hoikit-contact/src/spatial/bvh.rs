@@ -58,28 +58,69 @@ impl Node {
 /// Builds the hierarchy; returns the nodes and the order of the input triangles under them.
 pub fn build(tris: &[[DVec3; 3]]) -> (Vec<Node>, Vec<u32>) {
     let mut order: Vec<u32> = (0..tris.len() as u32).collect();
-    let mut nodes = Vec::with_capacity(2 * tris.len() / LEAF_SIZE + 1);
-    if !tris.is_empty() {
-        let centroids: Vec<DVec3> = tris.iter().map(|t| (t[0] + t[1] + t[2]) / 3.0).collect();
-        split(tris, &centroids, &mut order, 0, &mut nodes);
+    if tris.is_empty() {
+        return (Vec::new(), order);
+    }
+    let centroids: Vec<DVec3> = tris.iter().map(|t| (t[0] + t[1] + t[2]) / 3.0).collect();
+    let mut nodes = split(&centroids, &mut order, 0);
+    // Bounds bottom-up: children follow their parent, so a reverse sweep sees them first.
+    for i in (0..nodes.len()).rev() {
+        let n = nodes[i];
+        nodes[i].bounds = if n.is_leaf() {
+            order[n.start as usize..n.end as usize].iter().fold(Aabb::EMPTY, |b, &k| tris[k as usize].iter().fold(b, |b, &p| b.grow(p)))
+        } else {
+            let (l, r) = (nodes[i + 1].bounds, nodes[n.right as usize].bounds);
+            Aabb { min: l.min.min(r.min), max: l.max.max(r.max) }
+        };
     }
     (nodes, order)
 }
 
-fn split(tris: &[[DVec3; 3]], centroids: &[DVec3], order: &mut [u32], start: usize, nodes: &mut Vec<Node>) {
-    let bounds = order.iter().fold(Aabb::EMPTY, |b, &i| tris[i as usize].iter().fold(b, |b, &p| b.grow(p)));
+/// Subtrees this large are built on two threads.
+const PARALLEL_SPLIT: usize = 4096;
+
+/// The subtree over `order` (which it reorders), its node indices relative to its own root.
+fn split(centroids: &[DVec3], order: &mut [u32], start: usize) -> Vec<Node> {
+    if order.len() < PARALLEL_SPLIT {
+        let mut nodes = Vec::with_capacity(2 * order.len() / LEAF_SIZE + 1);
+        split_serial(centroids, order, start, &mut nodes);
+        return nodes;
+    }
+    let (me, mid) = (leaf(order, start), median_split(centroids, order));
+    let (left, right) = order.split_at_mut(mid);
+    let (left, right) = rayon::join(|| split(centroids, left, start), || split(centroids, right, start + mid));
+    let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
+    let right_root = (1 + left.len()) as u32;
+    nodes.push(Node { right: right_root, ..me });
+    for (offset, part) in [(1, left), (right_root, right)] {
+        nodes.extend(part.into_iter().map(|n| if n.is_leaf() { n } else { Node { right: n.right + offset, ..n } }));
+    }
+    nodes
+}
+
+fn split_serial(centroids: &[DVec3], order: &mut [u32], start: usize, nodes: &mut Vec<Node>) {
     let me = nodes.len();
-    let end = (start + order.len()) as u32;
-    nodes.push(Node { bounds, start: start as u32, end, right: 0 });
+    nodes.push(leaf(order, start));
     if order.len() <= LEAF_SIZE {
         return;
     }
+    let mid = median_split(centroids, order);
+    let (left, right) = order.split_at_mut(mid);
+    split_serial(centroids, left, start, nodes);
+    nodes[me].right = nodes.len() as u32;
+    split_serial(centroids, right, start + mid, nodes);
+}
+
+/// A node over `order` with its bounds still to be set (and, for an internal node, its right child).
+fn leaf(order: &[u32], start: usize) -> Node {
+    Node { bounds: Aabb::EMPTY, start: start as u32, end: (start + order.len()) as u32, right: 0 }
+}
+
+/// Partitions `order` at its median centroid along the centroids' longest axis; returns the cut.
+fn median_split(centroids: &[DVec3], order: &mut [u32]) -> usize {
     let spread = order.iter().fold(Aabb::EMPTY, |b, &i| b.grow(centroids[i as usize])).extent();
     let axis = if spread.x >= spread.y && spread.x >= spread.z { 0 } else if spread.y >= spread.z { 1 } else { 2 };
     let mid = order.len() / 2;
     order.select_nth_unstable_by(mid, |&a, &b| centroids[a as usize][axis].total_cmp(&centroids[b as usize][axis]));
-    let (left, right) = order.split_at_mut(mid);
-    split(tris, centroids, left, start, nodes);
-    nodes[me].right = nodes.len() as u32;
-    split(tris, centroids, right, start + mid, nodes);
+    mid
 }

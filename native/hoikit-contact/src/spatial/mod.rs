@@ -16,6 +16,7 @@
 //! winding; an empty mesh gives `None`, +inf distance and winding 0; a non-finite query point
 //! gives `None`, +inf and 0. Nothing returns NaN.
 mod bvh;
+mod ray;
 mod triangle;
 mod tritri;
 mod winding;
@@ -93,7 +94,7 @@ impl MeshIndex {
     }
     /// Closed: every edge (after welding bitwise-equal positions) is matched by its reverse.
     pub fn is_closed(&self) -> bool {
-        self.caps().boundary_edges() == 0
+        self.caps().is_closed()
     }
 
     pub fn closest_point(&self, p: [f32; 3]) -> Option<Closest> {
@@ -104,7 +105,7 @@ impl MeshIndex {
     /// rejected at the root box, which is what makes culling cheap.
     pub fn closest_within(&self, p: [f32; 3], max_distance: f32) -> Option<Closest> {
         let p = dvec(p);
-        if self.is_empty() || !p.is_finite() || !(max_distance >= 0.0) {
+        if self.is_empty() || !p.is_finite() || max_distance.is_nan() || max_distance < 0.0 {
             return None;
         }
         let limit = max_distance as f64;
@@ -172,6 +173,34 @@ impl MeshIndex {
     fn signed_within(&self, p: [f32; 3], max_distance: f32) -> f32 {
         let d = self.closest_within(p, max_distance).map_or(f32::INFINITY, |c| c.distance);
         if self.winding_number(p) > 0.5 { -d } else { d }
+    }
+
+    /// The parts (ascending, disjoint) of the vertical line through (x, y) inside the mesh: exact
+    /// between watertight crossings for a closed mesh; for an open one, each piece between two
+    /// crossings is inside when the winding number at its middle exceeds ½.
+    pub(crate) fn inside_intervals(&self, x: f64, y: f64) -> Vec<(f64, f64)> {
+        let mut hits = Vec::new();
+        ray::crossings(&self.nodes, &self.tris, x, y, f64::NEG_INFINITY, &mut hits);
+        hits.sort_unstable_by(|a, b| a.z.total_cmp(&b.z));
+        let caps = self.caps();
+        // Winding number below all crossings: on a closed mesh the sum of all their signs (0).
+        let mut w: i32 = hits.iter().map(|c| c.sign).sum();
+        let mut out: Vec<(f64, f64)> = Vec::new();
+        for pair in hits.windows(2) {
+            w -= pair[0].sign;
+            let (z0, z1) = (pair[0].z, pair[1].z);
+            let inside = if caps.is_closed() {
+                w >= 1
+            } else {
+                caps.winding_number(&self.nodes, &self.tris, DVec3::new(x, y, (z0 + z1) / 2.0)) > 0.5
+            };
+            match out.last_mut() {
+                _ if !inside || z1 <= z0 => {}
+                Some(last) if last.1 == z0 => last.1 = z1,
+                _ => out.push((z0, z1)),
+            }
+        }
+        out
     }
 
     fn caps(&self) -> &Caps {
@@ -259,4 +288,4 @@ impl MeshIndex {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

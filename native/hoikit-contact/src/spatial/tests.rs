@@ -153,3 +153,68 @@ fn intersecting_pairs_match_all_pairs() {
     let far = MeshIndex::new(&pb.iter().map(|p| [p[0] + 10.0, p[1], p[2]]).collect::<Vec<_>>(), &tb);
     assert!(a.intersecting_triangle_pairs(&far).is_empty());
 }
+
+/// Closed, outward box [lo, hi]³ with each face cut into n×n squares of two triangles.
+pub(crate) fn grid_box(n: usize, lo: f32, hi: f32) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+    let (mut pos, mut tris) = (Vec::new(), Vec::new());
+    let at = |i: usize| lo + (hi - lo) * i as f32 / n as f32;
+    // Each face: a fixed axis at lo or hi, and (u, v) axes chosen so that u × v points outward.
+    for (axis, side) in [(0, lo), (0, hi), (1, lo), (1, hi), (2, lo), (2, hi)] {
+        let (mut u, mut v) = ((axis + 1) % 3, (axis + 2) % 3);
+        if side == lo {
+            std::mem::swap(&mut u, &mut v);
+        }
+        let base = pos.len() as u32;
+        for j in 0..=n {
+            for i in 0..=n {
+                let mut p = [side; 3];
+                p[u] = at(i);
+                p[v] = at(j);
+                pos.push(p);
+            }
+        }
+        let id = |i: usize, j: usize| base + (j * (n + 1) + i) as u32;
+        for j in 0..n {
+            for i in 0..n {
+                tris.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+                tris.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+            }
+        }
+    }
+    (pos, tris)
+}
+
+#[test]
+fn closed_winding_is_watertight_through_edges_and_corners() {
+    let (pos, tris) = grid_box(4, -1.0, 1.0);
+    let index = MeshIndex::new(&pos, &tris);
+    assert!(index.is_closed(), "faces are welded through bitwise-equal corners");
+    // x and y on the vertex grid (step 0.5) and half-way: lines through corners, edges, diagonals.
+    let mut checked = 0;
+    for i in 0..=12 {
+        for j in 0..=12 {
+            for z in [-1.3f32, -0.77, 0.0, 0.51, 1.2] {
+                let (x, y) = (-1.5 + 0.25 * i as f32, -1.5 + 0.25 * j as f32);
+                let inside = x.abs() < 1.0 && y.abs() < 1.0 && z.abs() < 1.0;
+                let on_side = x.abs() == 1.0 || y.abs() == 1.0;
+                if on_side {
+                    continue;
+                }
+                assert_eq!(index.winding_number([x, y, z]), inside as i32 as f32, "({x}, {y}, {z})");
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 500);
+}
+
+#[test]
+fn closed_winding_equals_the_solid_angle_sum() {
+    let (pos, tris) = icosphere(2, 1.0, [0.1, 0.0, 0.0]);
+    let index = MeshIndex::new(&pos, &tris);
+    for q in grid(7, 1.3) {
+        let solid: f64 = tris.iter().map(|t| triangle::solid_angle(dvec(q), &t.map(|k| dvec(pos[k as usize])))).sum::<f64>()
+            / (4.0 * std::f64::consts::PI);
+        assert!((index.winding_number(q) as f64 - solid).abs() < 1e-9, "{q:?}");
+    }
+}

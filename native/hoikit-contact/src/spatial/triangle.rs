@@ -37,7 +37,7 @@ pub fn closest_point(p: DVec3, t: &[DVec3; 3]) -> (DVec3, [f64; 3]) {
         return (b + (c - b) * w, [0.0, 1.0 - w, w]);
     }
     let sum = va + vb + vc;
-    if !(sum > 0.0) {
+    if sum.is_nan() || sum <= 0.0 {
         return closest_on_edges(p, t);
     }
     let (v, w) = (vb / sum, vc / sum);

@@ -4,13 +4,17 @@
 //! the same winding number as any surface with the same boundary whose corners are theirs, because
 //! together they form a closed surface the point lies outside of. We use a fan over the node's
 //! boundary edges (empty for a closed part, which then costs nothing) whenever it is smaller
-//! than the node's triangle list.
+//! than the node's triangle list. Closed meshes skip all this: their winding number is the
+//! exact signed crossing count of one vertical line (`ray`).
 use super::bvh::Node;
+use super::ray;
 use super::triangle::solid_angle;
 use glam::DVec3;
 use std::collections::HashMap;
 
 pub struct Caps {
+    /// No boundary edges after welding; the per-node caps are then not built.
+    closed: bool,
     /// Welded vertices (bitwise-equal positions are one vertex).
     points: Vec<DVec3>,
     /// Node i's boundary edges are `edges[start[i]..start[i + 1]]`.
@@ -21,6 +25,10 @@ pub struct Caps {
 impl Caps {
     pub fn new(nodes: &[Node], tris: &[[DVec3; 3]]) -> Caps {
         let (points, corners) = weld(tris);
+        let all = corners.iter().flat_map(|c| [[c[0], c[1]], [c[1], c[2]], [c[2], c[0]]]);
+        if net_edges(all).is_empty() {
+            return Caps { closed: true, points: Vec::new(), start: Vec::new(), edges: Vec::new() };
+        }
         let mut per_node: Vec<Vec<[u32; 2]>> = vec![Vec::new(); nodes.len()];
         // Children come after their parent, so a reverse sweep sees them first.
         for i in (0..nodes.len()).rev() {
@@ -39,18 +47,21 @@ impl Caps {
             edges.extend(e);
         }
         start.push(edges.len() as u32);
-        Caps { points, start, edges }
+        Caps { closed: false, points, start, edges }
     }
 
-    /// Boundary edges of the whole mesh (empty when it is closed and consistently oriented).
-    pub fn boundary_edges(&self) -> usize {
-        self.start.get(1).map_or(0, |&e| e as usize)
+    /// Every edge is matched by its reverse (closed and consistently oriented).
+    pub fn is_closed(&self) -> bool {
+        self.closed
     }
 
     /// Winding number at `p` (0 for an empty mesh or a non-finite point).
     pub fn winding_number(&self, nodes: &[Node], tris: &[[DVec3; 3]], p: DVec3) -> f64 {
         if nodes.is_empty() || !p.is_finite() {
             return 0.0;
+        }
+        if self.closed {
+            return ray::closed_winding(nodes, tris, p) as f64;
         }
         let mut sum = 0.0;
         let mut stack = vec![0usize];
