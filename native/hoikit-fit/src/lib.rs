@@ -1,3 +1,37 @@
 //! Fitting bodies and rigid objects to markers and joint targets (thesis §2.4, Table 2.1).
 pub mod layout;
 pub mod rigid;
+
+pub mod body;
+mod geom;
+pub mod limits;
+pub mod markers;
+pub mod progress;
+mod rig;
+mod setup;
+mod solve;
+pub mod subject;
+mod surface;
+pub mod track;
+#[cfg(test)]
+mod testmodel;
+
+pub use body::{fit_body, BodyFit, BodyFitOptions, JointSet};
+pub use markers::{MarkerSpec, Placement};
+pub use progress::Progress;
+pub use subject::{SubjectOptions, SubjectReport};
+pub use solve::Weights;
+pub use track::{flags, Motion, Observations, TrackOptions};
+
+/// A fit that could not run: bad input (names what and why) or a cancel request.
+#[derive(Debug, thiserror::Error)]
+pub enum FitError {
+    #[error("{0}")]
+    Invalid(String),
+    #[error("cancelled")]
+    Cancelled,
+}
+
+pub(crate) fn invalid<T>(msg: impl Into<String>) -> Result<T, FitError> {
+    Err(FitError::Invalid(msg.into()))
+}

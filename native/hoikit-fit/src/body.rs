@@ -1,0 +1,272 @@
+//! Fitting a body model to mocap markers (MoSh++-style, thesis §2.4.4): Stage I per subject
+//! (shape, marker placement, a few frames' poses), then Stage II per frame.
+use std::time::Instant;
+
+use hoikit_core::BodyModel;
+
+use crate::limits::Limits;
+use crate::markers::{MarkerSpec, Placement};
+use crate::rig::{Rig, NONE};
+use crate::setup::{marker_rig, Body, RigSpec};
+use crate::subject::{fit_subject, SubjectOptions, SubjectReport};
+use crate::track::{track, Motion, Observations, TrackOptions};
+use crate::{invalid, FitError, Progress};
+
+/// Which joints are solved.
+#[derive(Clone, Debug, Default)]
+pub enum JointSet {
+    /// The root and every joint whose subtree carries enough marker weight (body-only when the
+    /// layout has no hand markers).
+    #[default]
+    Observed,
+    /// Exactly these joints (the root is always solved).
+    Only(Vec<usize>),
+}
+
+#[derive(Clone, Debug)]
+pub struct BodyFitOptions {
+    /// Starting (or, with `subject.fit_shape` off, known) betas.
+    pub betas: Vec<f64>,
+    /// How many betas Stage I solves (capped by the model's).
+    pub num_betas: usize,
+    pub joints: JointSet,
+    /// Solve expression coefficients: None = when markers sit on skin the expressions move.
+    pub expression: Option<bool>,
+    pub correctives: bool,
+    /// Run Stage I (shape and/or placement); off = use `betas` and the layout's placements.
+    pub stage1: bool,
+    pub subject: SubjectOptions,
+    pub track: TrackOptions,
+}
+
+impl Default for BodyFitOptions {
+    fn default() -> Self {
+        BodyFitOptions {
+            betas: vec![],
+            num_betas: 16,
+            joints: JointSet::Observed,
+            expression: None,
+            correctives: true,
+            stage1: true,
+            subject: SubjectOptions::default(),
+            track: TrackOptions::default(),
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct BodyFit {
+    pub betas: Vec<f64>,
+    pub placements: Vec<Placement>,
+    pub motion: Motion,
+    pub active_joints: Vec<usize>,
+    pub stage1: Option<SubjectReport>,
+    pub stage1_seconds: f64,
+    pub stage2_seconds: f64,
+}
+
+/// A joint is observed when the markers' skinning weight on its subtree adds up to this.
+const OBSERVED_WEIGHT: f64 = 0.3;
+/// Expressions are solved when some marker moves this much per unit coefficient (m).
+const EXPRESSION_MOVES: f64 = 1e-4;
+
+/// The root plus the joints whose subtree carries marker weight.
+fn observed_joints(rig: &Rig) -> Vec<usize> {
+    let mut w = vec![0.0; rig.num_joints()];
+    for t in &rig.targets {
+        for (p, c) in &t.points {
+            for &(k, x) in &p.infl {
+                let mut j = k;
+                while j != NONE {
+                    w[j] += x * c.abs();
+                    j = rig.parents[j];
+                }
+            }
+        }
+    }
+    (0..w.len()).filter(|&j| rig.parents[j] == NONE || w[j] >= OBSERVED_WEIGHT).collect()
+}
+
+fn wants_expression(body: &Body, placements: &[Placement]) -> bool {
+    let m = body.model;
+    let v3 = m.v_template.len();
+    placements.iter().flat_map(|p| p.vertices).any(|v| {
+        (0..m.num_expression).any(|e| (0..3).any(|c| m.exprdirs[e * v3 + v as usize * 3 + c].abs() as f64 > EXPRESSION_MOVES))
+    })
+}
+
+pub fn check_observations(obs: &Observations, model: &BodyModel) -> Result<(), FitError> {
+    if obs.frames == 0 {
+        return invalid("no frames to fit");
+    }
+    let big = obs.data.iter().filter(|x| x.is_finite()).any(|x| x.abs() > 1e4);
+    if big {
+        return invalid(format!("marker coordinates beyond 10 km: not metres in model coordinates ({})", model.name()));
+    }
+    Ok(())
+}
+
+/// The rig spec (shape count, expression, correctives, solved joints) for these markers.
+pub(crate) fn rig_spec(body: &Body, opts: &BodyFitOptions, placements: &[Placement], betas: &[f64]) -> Result<RigSpec, FitError> {
+    let m = body.model;
+    let num_expr = match opts.expression {
+        Some(false) => 0,
+        Some(true) => m.num_expression,
+        None if wants_expression(body, placements) => m.num_expression,
+        None => 0,
+    };
+    let num_shape = if opts.stage1 && opts.subject.fit_shape { opts.num_betas.min(m.num_betas) } else { 0 };
+    let mut spec = RigSpec { num_shape, num_expr, correctives: opts.correctives, active: (0..m.num_joints()).collect() };
+    spec.active = match &opts.joints {
+        JointSet::Observed => observed_joints(&marker_rig(body, &spec, betas, placements, false)),
+        JointSet::Only(js) => {
+            if let Some(&j) = js.iter().find(|&&j| j >= m.num_joints()) {
+                return invalid(format!("joint {j} is past the model's {} joints", m.num_joints()));
+            }
+            let mut a = js.clone();
+            a.push(0);
+            a.sort_unstable();
+            a.dedup();
+            a
+        }
+    };
+    Ok(spec)
+}
+
+/// Stage I then Stage II. `obs` holds one target per spec, in model coordinates (metres).
+pub fn fit_body(model: &BodyModel, obs: Observations, specs: &[MarkerSpec], opts: &BodyFitOptions, progress: &Progress) -> Result<BodyFit, FitError> {
+    check_observations(&obs, model)?;
+    if obs.targets != specs.len() {
+        return invalid(format!("{} marker columns for {} layout markers", obs.targets, specs.len()));
+    }
+    if opts.betas.len() > model.num_betas || opts.betas.iter().any(|b| !b.is_finite()) {
+        return invalid(format!("{} betas given, {} has {} (all must be finite)", opts.betas.len(), model.name(), model.num_betas));
+    }
+    let body = Body::new(model);
+    let mut placements = specs.iter().map(|s| Placement::from_spec(s, model)).collect::<Result<Vec<_>, _>>()?;
+    let mut betas = opts.betas.clone();
+    let spec = rig_spec(&body, opts, &placements, &betas)?;
+    let limits = Limits::new(&model.joint_names, &body.parents, &body.joints(&betas));
+    let t0 = Instant::now();
+    let (mut seeds, mut report) = (vec![], None);
+    if opts.stage1 && (opts.subject.fit_shape || opts.subject.fit_placement) {
+        let sopts = SubjectOptions { fit_shape: opts.subject.fit_shape && spec.num_shape > 0, ..opts.subject.clone() };
+        let subject = fit_subject(&body, obs, &placements, &betas, &spec, &limits, &sopts, progress)?;
+        (betas, placements, seeds, report) = (subject.betas, subject.placements, subject.poses, Some(subject.report));
+    }
+    let stage1_seconds = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let track_spec = RigSpec { num_shape: 0, ..spec.clone() };
+    let rig = marker_rig(&body, &track_spec, &betas, &placements, false);
+    let motion = track(&rig, &limits, obs, &seeds, &opts.track, progress)?;
+    Ok(BodyFit {
+        betas,
+        placements,
+        motion,
+        active_joints: spec.active,
+        stage1: report,
+        stage1_seconds,
+        stage2_seconds: t1.elapsed().as_secs_f64(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::surface::Surface;
+    use crate::testmodel::{tube, Rng};
+    use hoikit_core::lbs::{forward, Coeffs, ForwardInput, JointBlend};
+    use hoikit_core::rotation::aa_to_mat;
+
+    struct Capture {
+        verts: Vec<f32>,
+        markers: Vec<f32>,
+    }
+
+    /// Posed meshes of a smooth random motion and markers on them (posed vertex normals).
+    fn capture(model: &BodyModel, betas: &[f32], vertices: &[u32], offset: f32, frames: usize, seed: u64) -> Capture {
+        let (nj, v3) = (model.num_joints(), model.v_template.len());
+        let mut rng = Rng::new(seed);
+        let phase: Vec<f64> = (0..nj * 6).map(|_| rng.next() * 3.0).collect();
+        let mut poses = Vec::new();
+        for f in 0..frames {
+            let t = f as f64 / 30.0;
+            for k in 0..nj * 3 {
+                poses.push((0.45 * (t * (1.0 + phase[2 * k].abs()) + phase[2 * k + 1]).sin()) as f32);
+            }
+        }
+        let rot: Vec<_> = poses.chunks_exact(3).map(|c| aa_to_mat([c[0], c[1], c[2]])).collect();
+        let transl: Vec<f32> = (0..frames).flat_map(|f| [0.01 * f as f32, 0.0, -0.005 * f as f32]).collect();
+        let input = ForwardInput { rotmats: &rot, betas: Coeffs::Shared(betas), expression: Coeffs::None, transl: Coeffs::PerFrame { data: &transl, width: 3 }, correctives: true };
+        let (mut verts, mut joints) = (vec![0f32; frames * v3], vec![0f32; frames * nj * 3]);
+        forward(model, &JointBlend::new(model), &input, &mut verts, &mut joints).unwrap();
+        let surface = Surface::new(model.num_vertices(), &model.faces);
+        let mut markers = Vec::new();
+        for fv in verts.chunks_exact(v3) {
+            for &v in vertices {
+                let p = crate::surface::vertex(fv, v) + surface.vertex_normal(fv, v) * offset as f64;
+                markers.extend(p.as_vec3().to_array());
+            }
+        }
+        Capture { verts, markers }
+    }
+
+    fn v2v(model: &BodyModel, fit: &BodyFit, truth: &Capture) -> f64 {
+        let frames = fit.motion.frames;
+        let rot: Vec<_> = fit.motion.poses.chunks_exact(3).map(|c| aa_to_mat([c[0], c[1], c[2]])).collect();
+        let betas: Vec<f32> = fit.betas.iter().map(|&b| b as f32).collect();
+        let input = ForwardInput { rotmats: &rot, betas: Coeffs::Shared(&betas), expression: Coeffs::None, transl: Coeffs::PerFrame { data: &fit.motion.transl, width: 3 }, correctives: true };
+        let (mut verts, mut joints) = (vec![0f32; truth.verts.len()], vec![0f32; frames * model.num_joints() * 3]);
+        forward(model, &JointBlend::new(model), &input, &mut verts, &mut joints).unwrap();
+        let d: f64 = verts.chunks_exact(3).zip(truth.verts.chunks_exact(3)).map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2) as f64).sum::<f64>().sqrt()).sum();
+        d / (verts.len() / 3) as f64
+    }
+
+    #[test]
+    fn stage2_recovers_a_known_motion() {
+        let model = tube(5);
+        let markers: Vec<u32> = (0..model.num_vertices() as u32).step_by(3).collect();
+        let truth = capture(&model, &[], &markers, 0.0, 40, 1);
+        let specs: Vec<MarkerSpec> = markers.iter().map(|&v| MarkerSpec { label: format!("m{v}"), vertex: v, offset_m: 0.0, face: None }).collect();
+        let obs = Observations::new(&truth.markers, specs.len()).unwrap();
+        let opts = BodyFitOptions { stage1: false, ..Default::default() };
+        let fit = fit_body(&model, obs, &specs, &opts, &Progress::new()).unwrap();
+        let worst = fit.motion.residuals.iter().fold(0f32, |m, &x| m.max(x));
+        let err = v2v(&model, &fit, &truth);
+        // priors and smoothness bias a noise-free fit by a fraction of a millimetre
+        assert!(worst < 5e-4, "worst residual {worst}");
+        assert!(err < 2e-4, "v2v {err}");
+    }
+
+    #[test]
+    fn stage1_recovers_shape_and_placement() {
+        let model = tube(5);
+        let surface = Surface::new(model.num_vertices(), &model.faces);
+        let markers: Vec<u32> = (0..model.num_vertices() as u32).filter(|v| v % 4 == 1).collect();
+        let betas = [0.8f32, -0.5, 0.4];
+        let truth = capture(&model, &betas, &markers, 0.0095, 60, 2);
+        let mut rng = Rng::new(9);
+        let specs: Vec<MarkerSpec> = markers
+            .iter()
+            .map(|&v| {
+                let ring = surface.ring(v);
+                let g = ring[((rng.next() + 1.0) * 0.5 * ring.len() as f64) as usize % ring.len()];
+                MarkerSpec { label: format!("m{v}"), vertex: g, offset_m: 0.0095, face: None }
+            })
+            .collect();
+        let obs = Observations::new(&truth.markers, specs.len()).unwrap();
+        let fit = fit_body(&model, obs, &specs, &BodyFitOptions::default(), &Progress::new()).unwrap();
+        let body = Body::new(&model);
+        let (fitted, real) = (body.shaped(&fit.betas), body.shaped(&betas.map(|b| b as f64)));
+        let mut place = 0.0;
+        for (pl, &v) in fit.placements.iter().zip(&markers) {
+            let truth_pl = Placement { face: None, vertices: [v; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.0095 };
+            place += (body.rest_position(&fitted, pl) - body.rest_position(&real, &truth_pl)).length();
+        }
+        place /= markers.len() as f64;
+        let err = v2v(&model, &fit, &truth);
+        eprintln!("betas {:?} placement {place} v2v {err} report {:?}", fit.betas, fit.stage1);
+        assert!(place < 2e-3, "placement error {place}");
+        assert!(err < 2e-3, "v2v {err}");
+    }
+}

@@ -1,0 +1,65 @@
+//! Markers on the body: the layout's [`MarkerSpec`] (defined with the layout format, `layout.rs`)
+//! and the solved [`Placement`] of each marker on the surface.
+use hoikit_core::BodyModel;
+
+pub use crate::layout::MarkerSpec;
+use crate::{invalid, FitError};
+
+/// Farther than this off the skin is a unit mistake (mm written as m).
+const MAX_OFFSET_M: f64 = 0.1;
+
+/// Where a marker sits: a point of face `face` by barycentric weights over its corners
+/// `vertices` (or a vertex alone: `face` None, weights [1, 0, 0]), pushed `offset_m` along the
+/// interpolated vertex normal: rest position Σ bᵢ (vᵢ + offset·nᵢ).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Placement {
+    pub face: Option<u32>,
+    pub vertices: [u32; 3],
+    pub bary: [f64; 3],
+    pub offset_m: f64,
+}
+
+impl Placement {
+    pub fn from_spec(spec: &MarkerSpec, model: &BodyModel) -> Result<Self, FitError> {
+        let (nv, nf) = (model.num_vertices(), model.faces.len());
+        let bad = |m: String| invalid(format!("marker '{}': {m}", spec.label));
+        let off = spec.offset_m as f64;
+        if !off.is_finite() || off.abs() > MAX_OFFSET_M {
+            return bad(format!("offset {off} m is not a skin offset (|offset| ≤ {MAX_OFFSET_M} m)"));
+        }
+        if let Some((f, b)) = spec.face {
+            if f as usize >= nf {
+                return bad(format!("face {f} is past the model's {nf} faces"));
+            }
+            let b = b.map(|x| x as f64);
+            let sum: f64 = b.iter().sum();
+            if b.iter().any(|x| !x.is_finite() || *x < -1e-3) || (sum - 1.0).abs() > 1e-3 {
+                return bad(format!("barycentric weights {b:?} must be ≥ 0 and sum to 1"));
+            }
+            return Ok(Placement { face: Some(f), vertices: model.faces[f as usize], bary: b.map(|x| x / sum), offset_m: off });
+        }
+        if spec.vertex as usize >= nv {
+            return bad(format!("vertex {} is past the model's {nv} vertices", spec.vertex));
+        }
+        let v = spec.vertex;
+        Ok(Placement { face: None, vertices: [v, v, v], bary: [1.0, 0.0, 0.0], offset_m: off })
+    }
+
+    /// The corner with the largest weight.
+    pub fn vertex(&self) -> u32 {
+        let k = (0..3).max_by(|&a, &b| self.bary[a].total_cmp(&self.bary[b])).unwrap_or(0);
+        self.vertices[k]
+    }
+
+    /// The same point as a face placement (a vertex gets one of its faces, weight 1 there).
+    pub fn on_face(&self, surface: &crate::surface::Surface) -> Self {
+        if self.face.is_some() {
+            return self.clone();
+        }
+        let v = self.vertices[0];
+        let Some(&f) = surface.faces_of(v).first() else { return self.clone() };
+        let tri = surface.faces[f as usize];
+        let bary = tri.map(|u| if u == v { 1.0 } else { 0.0 });
+        Placement { face: Some(f), vertices: tri, bary, offset_m: self.offset_m }
+    }
+}

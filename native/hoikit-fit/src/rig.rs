@@ -1,0 +1,394 @@
+//! The skinned points the solvers fit, their forward kinematics and analytic Jacobians.
+//!
+//! A *point* rides on the skin: its rest position is affine in the blend coefficients (a model
+//! vertex pushed along its normal, or a rest joint), it gets the vertex's pose correctives and is
+//! skinned with fixed weights. A *target* (a marker or a joint) is a fixed combination Σ cᵢ·pointᵢ
+//! (the corners of a face with barycentric weights), plus the translation.
+//!
+//! Rotations are updated on the right, Rⱼ ← Rⱼ·exp([δⱼ]×), so the derivative of a skinned point
+//! with respect to δⱼ is −[aⱼ]×·Rgⱼ with aⱼ = Σ_{k below j} w_k (T_k(q) − gⱼ) (Rgⱼ, gⱼ: world
+//! rotation and position of joint j), plus the pose-corrective term Bᵢ·Pᵢ,ⱼ·∂vec(Rⱼ)/∂δⱼ. Only
+//! the targets' vertices are evaluated.
+use glam::{DMat3, DVec3};
+use hoikit_core::BodyModel;
+
+use crate::geom::skew;
+
+pub const NONE: usize = usize::MAX;
+/// Pose-corrective blocks whose entries are all below this (m per unit of R − I) move a point by
+/// less than 0.1 µm: their Jacobian is skipped (the residual still includes them).
+const BLOCK_EPS: f32 = 1e-8;
+
+/// Per-frame unknowns: local joint rotations, translation, expression coefficients.
+#[derive(Clone, Debug)]
+pub struct State {
+    pub rot: Vec<DMat3>,
+    pub transl: DVec3,
+    pub expr: Vec<f64>,
+}
+
+impl State {
+    pub fn rest(num_joints: usize, num_expr: usize) -> Self {
+        State { rot: vec![DMat3::IDENTITY; num_joints], transl: DVec3::ZERO, expr: vec![0.0; num_expr] }
+    }
+}
+
+pub struct Point {
+    pub rest: DVec3,
+    pub infl: Vec<(usize, f64)>,
+    /// ∂rest/∂β (Stage I) and ∂rest/∂ε (expression), one vector per coefficient.
+    pub shape: Vec<DVec3>,
+    pub expr: Vec<DVec3>,
+    /// Pose-corrective rows of the vertex, feature-major (P × 3), empty if none.
+    pub posedirs: Vec<[f32; 3]>,
+    pub blocks: Vec<usize>,
+}
+
+pub struct Target {
+    pub points: Vec<(Point, f64)>,
+}
+
+/// Everything that stays fixed while frames are solved.
+pub struct Rig {
+    pub parents: Vec<usize>,
+    /// Rest joints at the current betas (expression 0).
+    pub joints: Vec<DVec3>,
+    pub joint_shape: Vec<DVec3>, // [s·J + k]
+    pub joint_expr: Vec<DVec3>,  // [e·J + k]
+    pub num_shape: usize,
+    pub num_expr: usize,
+    pub num_pf: usize,
+    /// Column block (index among active joints) of each joint, NONE if held fixed.
+    pub active: Vec<usize>,
+    pub active_joints: Vec<usize>,
+    pub targets: Vec<Target>,
+}
+
+impl Rig {
+    pub fn num_joints(&self) -> usize {
+        self.parents.len()
+    }
+    pub fn transl_col(&self) -> usize {
+        3 * self.active_joints.len()
+    }
+    pub fn expr_col(&self) -> usize {
+        self.transl_col() + 3
+    }
+    pub fn num_local(&self) -> usize {
+        self.expr_col() + self.num_expr
+    }
+    pub fn joint_col(&self, j: usize) -> usize {
+        3 * self.active[j]
+    }
+
+    /// Sets which joints are solved (the rest keep their state's rotation).
+    pub fn set_active(&mut self, joints: &[usize]) {
+        self.active = vec![NONE; self.num_joints()];
+        self.active_joints = Vec::new();
+        for j in 0..self.num_joints() {
+            if joints.contains(&j) {
+                self.active[j] = self.active_joints.len();
+                self.active_joints.push(j);
+            }
+        }
+    }
+}
+
+/// How much of the model a point needs.
+#[derive(Clone, Copy)]
+pub struct PointNeeds {
+    pub shape: usize,
+    pub expr: usize,
+    pub correctives: bool,
+}
+
+/// A model vertex pushed `offset` along `normal` (rest pose, current shape `verts`).
+pub fn vertex_point(model: &BodyModel, verts: &[f32], v: u32, normal: DVec3, offset: f64, needs: PointNeeds) -> Point {
+    let v3 = model.v_template.len();
+    let vi = v as usize * 3;
+    let dir = |dirs: &[f32], c: usize| DVec3::new(dirs[c * v3 + vi] as f64, dirs[c * v3 + vi + 1] as f64, dirs[c * v3 + vi + 2] as f64);
+    let p = model.num_pose_correctives();
+    let posedirs: Vec<[f32; 3]> = if needs.correctives && p > 0 {
+        (0..p).map(|k| [0, 1, 2].map(|c| model.posedirs[k * v3 + vi + c])).collect()
+    } else {
+        Vec::new()
+    };
+    let blocks = (1..model.num_joints())
+        .filter(|&j| posedirs.get((j - 1) * 9..j * 9).is_some_and(|b| b.iter().flatten().any(|x| x.abs() > BLOCK_EPS)))
+        .collect();
+    Point {
+        rest: crate::surface::vertex(verts, v) + normal * offset,
+        infl: model.weights.of(v as usize).map(|(j, w)| (j, w as f64)).collect(),
+        shape: (0..needs.shape).map(|s| dir(&model.shapedirs, s)).collect(),
+        expr: (0..needs.expr).map(|e| dir(&model.exprdirs, e)).collect(),
+        posedirs,
+        blocks,
+    }
+}
+
+/// A joint as a point: its rest location skinned rigidly by its parent (the root by itself).
+pub fn joint_point(rig: &Rig, k: usize) -> Point {
+    let j = rig.num_joints();
+    let parent = if rig.parents[k] == NONE { k } else { rig.parents[k] };
+    Point {
+        rest: rig.joints[k],
+        infl: vec![(parent, 1.0)],
+        shape: (0..rig.num_shape).map(|s| rig.joint_shape[s * j + k]).collect(),
+        expr: (0..rig.num_expr).map(|e| rig.joint_expr[e * j + k]).collect(),
+        posedirs: Vec::new(),
+        blocks: Vec::new(),
+    }
+}
+
+/// Joint locations as linear functions of the blend coefficients: (template, per-coefficient
+/// directions [c·J + k]).
+pub fn joint_blend(model: &BodyModel, dirs: &[f32], count: usize) -> Vec<DVec3> {
+    let v3 = model.v_template.len();
+    let mut out = Vec::with_capacity(count * model.num_joints());
+    for c in 0..count {
+        let j = model.j_regressor.apply(&dirs[c * v3..(c + 1) * v3]);
+        out.extend(j.chunks_exact(3).map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)));
+    }
+    out
+}
+
+/// Per-frame kinematics: world rotations/positions, pose features and what the Jacobians need.
+#[derive(Default)]
+pub struct Kin {
+    pub rg: Vec<DMat3>,
+    pub g: Vec<DVec3>,
+    pub jr: Vec<DVec3>,
+    pub pf: Vec<f64>,
+    /// ∂vec(Rⱼ)/∂δⱼ,ₐ (row-major 9) per joint and axis.
+    pub dpf: Vec<[[f64; 9]; 3]>,
+    /// ∂gₖ/∂c − Rgₖ·∂Jₖ/∂c for expression and shape coefficients, [c·J + k].
+    pub m_expr: Vec<DVec3>,
+    pub m_shape: Vec<DVec3>,
+}
+
+impl Kin {
+    pub fn compute(&mut self, rig: &Rig, s: &State, jacobian: bool, shape: bool) {
+        let nj = rig.num_joints();
+        self.jr.clear();
+        self.jr.extend_from_slice(&rig.joints);
+        for (e, &x) in s.expr.iter().enumerate().take(rig.num_expr) {
+            if x != 0.0 {
+                self.jr.iter_mut().zip(&rig.joint_expr[e * nj..(e + 1) * nj]).for_each(|(j, d)| *j += *d * x);
+            }
+        }
+        self.rg.resize(nj, DMat3::IDENTITY);
+        self.g.resize(nj, DVec3::ZERO);
+        for k in 0..nj {
+            let p = rig.parents[k];
+            if p == NONE {
+                self.rg[k] = s.rot[k];
+                self.g[k] = self.jr[k];
+            } else {
+                self.rg[k] = self.rg[p] * s.rot[k];
+                self.g[k] = self.g[p] + self.rg[p] * (self.jr[k] - self.jr[p]);
+            }
+        }
+        self.pf.clear();
+        if rig.num_pf > 0 {
+            for r in &s.rot[1..] {
+                let a = r.to_cols_array();
+                // row-major R − I: entry (row, col) is column col's component row.
+                for row in 0..3 {
+                    for col in 0..3 {
+                        self.pf.push(a[col * 3 + row] - if row == col { 1.0 } else { 0.0 });
+                    }
+                }
+            }
+        }
+        if !jacobian {
+            return;
+        }
+        if rig.num_pf > 0 {
+            self.dpf.resize(nj, [[0.0; 9]; 3]);
+            for &j in &rig.active_joints {
+                for a in 0..3 {
+                    let d = (s.rot[j] * skew(DVec3::AXES[a])).to_cols_array();
+                    for row in 0..3 {
+                        for col in 0..3 {
+                            self.dpf[j][a][row * 3 + col] = d[col * 3 + row];
+                        }
+                    }
+                }
+            }
+        }
+        self.m_expr = self.blend_terms(rig, &rig.joint_expr, rig.num_expr);
+        if shape {
+            self.m_shape = self.blend_terms(rig, &rig.joint_shape, rig.num_shape);
+        }
+    }
+
+    fn blend_terms(&self, rig: &Rig, dirs: &[DVec3], count: usize) -> Vec<DVec3> {
+        let nj = rig.num_joints();
+        let mut dg = vec![DVec3::ZERO; nj];
+        let mut out = Vec::with_capacity(count * nj);
+        for c in 0..count {
+            let dj = &dirs[c * nj..(c + 1) * nj];
+            for k in 0..nj {
+                let p = rig.parents[k];
+                dg[k] = if p == NONE { dj[k] } else { dg[p] + self.rg[p] * (dj[k] - dj[p]) };
+                out.push(dg[k] - self.rg[k] * dj[k]);
+            }
+        }
+        out
+    }
+}
+
+/// Scratch for the ancestor walk of one point.
+#[derive(Default)]
+pub struct Chain {
+    acc: Vec<DVec3>,
+    wsum: Vec<f64>,
+    touched: Vec<usize>,
+}
+
+/// One target's position and derivatives (rows x, y, z).
+pub struct TargetLin {
+    pub p: DVec3,
+    /// 3 × num_local, row-major.
+    pub local: Vec<f64>,
+    /// 3 × num_shape, row-major (Stage I).
+    pub shape: Vec<f64>,
+    /// Posed (untranslated) corner positions, for barycentric derivatives.
+    pub corners: [DVec3; 3],
+}
+
+impl TargetLin {
+    pub fn new(n_local: usize, n_shape: usize) -> Self {
+        TargetLin { p: DVec3::ZERO, local: vec![0.0; 3 * n_local], shape: vec![0.0; 3 * n_shape], corners: [DVec3::ZERO; 3] }
+    }
+}
+
+fn add_block(rows: &mut [f64], n: usize, col: usize, m: &DMat3) {
+    for r in 0..3 {
+        let row = m.row(r);
+        rows[r * n + col] += row.x;
+        rows[r * n + col + 1] += row.y;
+        rows[r * n + col + 2] += row.z;
+    }
+}
+
+fn add_col(rows: &mut [f64], n: usize, col: usize, v: DVec3) {
+    rows[col] += v.x;
+    rows[n + col] += v.y;
+    rows[2 * n + col] += v.z;
+}
+
+/// Position of target `t` (translation included); with `out_jac`, its derivatives too.
+pub fn eval_target(rig: &Rig, kin: &Kin, s: &State, t: &Target, out: &mut TargetLin, chain: &mut Chain, jac: bool, shape: bool) {
+    out.p = s.transl;
+    if jac {
+        out.local.iter_mut().for_each(|x| *x = 0.0);
+        out.shape.iter_mut().for_each(|x| *x = 0.0);
+        let n = rig.num_local();
+        let tc = rig.transl_col();
+        for r in 0..3 {
+            out.local[r * n + tc + r] = 1.0;
+        }
+    }
+    for (i, (pt, c)) in t.points.iter().enumerate() {
+        let pos = eval_point(rig, kin, s, pt, *c, out, chain, jac, shape);
+        if i < 3 {
+            out.corners[i] = pos;
+        }
+        out.p += pos * *c;
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn eval_point(rig: &Rig, kin: &Kin, s: &State, pt: &Point, c: f64, out: &mut TargetLin, chain: &mut Chain, jac: bool, shape: bool) -> DVec3 {
+    let mut q = pt.rest;
+    for (d, &x) in pt.expr.iter().zip(&s.expr) {
+        q += *d * x;
+    }
+    if !kin.pf.is_empty() {
+        let mut off = [0f64; 3];
+        for (d, &f) in pt.posedirs.iter().zip(&kin.pf) {
+            off[0] += d[0] as f64 * f;
+            off[1] += d[1] as f64 * f;
+            off[2] += d[2] as f64 * f;
+        }
+        q += DVec3::from_array(off);
+    }
+    let nj = rig.num_joints();
+    if jac && chain.acc.len() != nj {
+        chain.acc = vec![DVec3::ZERO; nj];
+        chain.wsum = vec![0.0; nj];
+    }
+    let (mut pos, mut b) = (DVec3::ZERO, DMat3::ZERO);
+    for &(k, w) in &pt.infl {
+        let y = kin.rg[k] * (q - kin.jr[k]) + kin.g[k];
+        pos += y * w;
+        b += kin.rg[k] * w;
+        if jac {
+            let mut j = k;
+            loop {
+                if rig.active[j] != NONE {
+                    if chain.wsum[j] == 0.0 {
+                        chain.touched.push(j);
+                    }
+                    chain.acc[j] += y * w;
+                    chain.wsum[j] += w;
+                }
+                j = rig.parents[j];
+                if j == NONE {
+                    break;
+                }
+            }
+        }
+    }
+    if !jac {
+        return pos;
+    }
+    let n = rig.num_local();
+    for &j in &chain.touched {
+        let a = chain.acc[j] - kin.g[j] * chain.wsum[j];
+        add_block(&mut out.local, n, rig.joint_col(j), &(-skew(a) * kin.rg[j] * c));
+        chain.acc[j] = DVec3::ZERO;
+        chain.wsum[j] = 0.0;
+    }
+    chain.touched.clear();
+    if !kin.pf.is_empty() {
+        let bc = b * c;
+        for &j in &pt.blocks {
+            if rig.active[j] == NONE {
+                continue;
+            }
+            let rows = &pt.posedirs[(j - 1) * 9..j * 9];
+            let d = &kin.dpf[j];
+            let mut m = [[0f64; 3]; 3]; // m[axis][comp]
+            for (e, pr) in rows.iter().enumerate() {
+                for a in 0..3 {
+                    let f = d[a][e];
+                    m[a][0] += pr[0] as f64 * f;
+                    m[a][1] += pr[1] as f64 * f;
+                    m[a][2] += pr[2] as f64 * f;
+                }
+            }
+            let cm = DMat3::from_cols(DVec3::from_array(m[0]), DVec3::from_array(m[1]), DVec3::from_array(m[2]));
+            add_block(&mut out.local, n, rig.joint_col(j), &(bc * cm));
+        }
+    }
+    let blend = |m: &[DVec3], dir: DVec3, cidx: usize| -> DVec3 {
+        let mut d = b * dir;
+        for &(k, w) in &pt.infl {
+            d += m[cidx * nj + k] * w;
+        }
+        d * c
+    };
+    for e in 0..rig.num_expr {
+        let dir = pt.expr.get(e).copied().unwrap_or(DVec3::ZERO);
+        add_col(&mut out.local, n, rig.expr_col() + e, blend(&kin.m_expr, dir, e));
+    }
+    if shape {
+        for sh in 0..rig.num_shape {
+            let dir = pt.shape.get(sh).copied().unwrap_or(DVec3::ZERO);
+            add_col(&mut out.shape, rig.num_shape, sh, blend(&kin.m_shape, dir, sh));
+        }
+    }
+    pos
+}
