@@ -162,7 +162,8 @@ def test_inspect_is_json_ready(c3d_dir):
     first = inspect(c3d_dir / "c3dorg_sample02_dec_int.c3d", frame=0)["frame"]
     assert first["points"]["RFT1"] is None and first["valid"] == 20
     cmu = inspect(c3d_dir / "cmu_02_05.c3d", frame=0)["frame"]["points"]
-    np.testing.assert_allclose(cmu["TakeoMonday:RBWT"], [-158.742, 532.915, 999.431], atol=1e-3)
+    np.testing.assert_allclose(cmu["RBWT"], [-158.742, 532.915, 999.431], atol=1e-3)
+    assert "TakeoMonday:RBWT" not in cmu
     assert "frame" not in inspect(c3d_dir / "cmu_02_05.c3d")
     with pytest.raises(ModelError, match="frame 89 is out of range"):
         inspect(c3d_dir / "c3dorg_sample02_dec_int.c3d", frame=89)

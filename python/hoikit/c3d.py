@@ -82,7 +82,7 @@ class C3D:
         return self._c.parameter_names()
 
     def frame_summary(self, index: int) -> dict:
-        """One frame for ``inspect``: visible count, bounding box and each point (keys: raw labels)."""
+        """One frame for ``inspect``: visible count, bounding box and each point by label."""
         if not -self.num_frames <= index < self.num_frames:
             raise ModelError(f"{self.path}: frame {index} is out of range (the file has {self.num_frames} frames)")
         index %= self.num_frames
@@ -95,8 +95,15 @@ class C3D:
             "index": index,
             "valid": int(visible.sum()),
             "bbox": bbox,
-            "points": {l: (p.tolist() if v else None) for l, p, v in zip(self.raw_labels, xyz, visible)},
+            "points": {k: (p.tolist() if v else None) for k, p, v in zip(self._point_keys(), xyz, visible)},
         }
+
+    def _point_keys(self) -> list[str]:
+        """Labels without subject prefix; a label two subjects share keeps its prefix."""
+        counts = {}
+        for label in self.labels:
+            counts[label] = counts.get(label, 0) + 1
+        return [raw if counts[l] > 1 else l for l, raw in zip(self.labels, self.raw_labels)]
 
 
 def inspect(path, frame: int | None = None) -> dict:
