@@ -323,9 +323,9 @@ def hand_rules(b: Body):
     rules = []
     for s, side, x in SIDES:
         along, thumbward, dorsal = hand_frame(b, side, x)
-        rules.append((f"{s}IHAND", "hand", b.lerp(f"{side}_wrist", f"{side}_index1", 0.75), dorsal,
+        rules.append((f"{s}IHAND", "hand", b.lerp(f"{side}_wrist", f"{side}_index1", 0.95), dorsal,
                       [f"{side}_wrist"], 0.0))
-        rules.append((f"{s}OHAND", "hand", b.lerp(f"{side}_wrist", f"{side}_pinky1", 0.75), dorsal,
+        rules.append((f"{s}OHAND", "hand", b.lerp(f"{side}_wrist", f"{side}_pinky1", 0.95), dorsal,
                       [f"{side}_wrist"], 0.0))
         for finger in FINGERS:
             name = finger.upper()[:3]
