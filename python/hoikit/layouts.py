@@ -65,6 +65,18 @@ class LayoutMatch:
         return "; ".join(parts)
 
 
+@dataclass(frozen=True)
+class ResolvedLayout:
+    """A layout checked against a model: per marker its vertex (for a face point, the corner with
+    the largest weight), offset, and face (−1: a vertex marker) + barycentric weights, or None
+    for both when every marker is a vertex."""
+    labels: list
+    vertices: np.ndarray  # (M,) int32
+    offsets: np.ndarray  # (M,) float32 metres
+    faces: np.ndarray | None  # (M,) int32
+    barycentric: np.ndarray | None  # (M, 3) float32
+
+
 class Layout:
     """A validated marker layout (wraps ``hoikit._native.NativeLayout``)."""
 
@@ -110,6 +122,14 @@ class Layout:
         which = list(range(len(self.markers))) if marker_indices is None else [int(i) for i in marker_indices]
         vertex, offset, face, bary = self._n.specs(which, np.ascontiguousarray(model.faces, dtype=np.int32))
         return {"vertex": vertex, "offset_m": offset, "face": face, "barycentric": bary}
+
+    def resolve(self, model, marker_indices=None) -> "ResolvedLayout":
+        """The layout on ``model`` in the form the body fitters take (``hoikit.fit.fit_body``)."""
+        which = list(range(len(self.markers))) if marker_indices is None else [int(i) for i in marker_indices]
+        specs = self.specs(model, which)
+        has_faces = bool((specs["face"] >= 0).any())
+        return ResolvedLayout([self.labels[i] for i in which], specs["vertex"], specs["offset_m"],
+                              specs["face"] if has_faces else None, specs["barycentric"] if has_faces else None)
 
     def surface_points(self, vertices, faces, marker_indices=None) -> np.ndarray:
         """(M, 3) marker positions on a mesh in the layout's pose (vertex or face point + offset · normal)."""
