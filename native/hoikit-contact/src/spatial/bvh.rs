@@ -1,8 +1,11 @@
-//! A binary bounding-volume hierarchy over triangles, built by median splits along the longest
-//! axis of the centroids (fast enough to rebuild per frame for a deforming body). Nodes are stored
-//! depth-first: the left child of node `i` is `i + 1`, and every node covers a contiguous range of
-//! the reordered triangles.
+//! A binary bounding-volume hierarchy over triangles, built as a linear BVH (Lauterbach et al.
+//! 2009; splits as in Karras 2012): triangles sorted by the Morton code of their centroid, each
+//! range split where the highest differing code bit flips, so every split is an axis-aligned
+//! plane. One sort and no per-node selection make it cheap enough to rebuild for a deforming body
+//! every frame. Nodes are stored depth-first: the left child of node `i` is `i + 1`, and every
+//! node covers a contiguous range of the reordered triangles.
 use glam::DVec3;
+use rayon::prelude::*;
 
 pub const LEAF_SIZE: usize = 4;
 
@@ -57,12 +60,12 @@ impl Node {
 
 /// Builds the hierarchy; returns the nodes and the order of the input triangles under them.
 pub fn build(tris: &[[DVec3; 3]]) -> (Vec<Node>, Vec<u32>) {
-    let mut order: Vec<u32> = (0..tris.len() as u32).collect();
     if tris.is_empty() {
-        return (Vec::new(), order);
+        return (Vec::new(), Vec::new());
     }
-    let centroids: Vec<DVec3> = tris.iter().map(|t| (t[0] + t[1] + t[2]) / 3.0).collect();
-    let mut nodes = split(&centroids, &mut order, 0);
+    let keys = sorted_keys(tris);
+    let mut nodes = split(&keys, 0);
+    let order: Vec<u32> = keys.iter().map(|&k| k as u32).collect();
     // Bounds bottom-up: children follow their parent, so a reverse sweep sees them first.
     for i in (0..nodes.len()).rev() {
         let n = nodes[i];
@@ -76,19 +79,52 @@ pub fn build(tris: &[[DVec3; 3]]) -> (Vec<Node>, Vec<u32>) {
     (nodes, order)
 }
 
+/// Bits per axis of the Morton code (30 bits in all, above the 32-bit triangle index).
+const BITS: u32 = 10;
+
+/// `code << 32 | triangle`, sorted: the code interleaves the quantised centroid coordinates.
+fn sorted_keys(tris: &[[DVec3; 3]]) -> Vec<u64> {
+    let centroids: Vec<DVec3> = tris.iter().map(|t| (t[0] + t[1] + t[2]) / 3.0).collect();
+    let bounds = Aabb::of(&centroids);
+    let scale = ((1u32 << BITS) - 1) as f64 / bounds.extent().max_element().max(f64::MIN_POSITIVE);
+    let mut keys: Vec<u64> = centroids
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| {
+            let q = ((c - bounds.min) * scale).to_array().map(|x| x.clamp(0.0, ((1u32 << BITS) - 1) as f64) as u32);
+            (morton(q) << 32) | i as u64
+        })
+        .collect();
+    keys.par_sort_unstable();
+    keys
+}
+
+fn morton(q: [u32; 3]) -> u64 {
+    spread(q[0]) << 2 | spread(q[1]) << 1 | spread(q[2])
+}
+
+/// The low 10 bits of `x`, two zero bits after each (bit k moves to bit 3k).
+fn spread(x: u32) -> u64 {
+    let mut x = (x & 0x3ff) as u64;
+    x = (x | x << 16) & 0x0300_00ff;
+    x = (x | x << 8) & 0x0300_f00f;
+    x = (x | x << 4) & 0x030c_30c3;
+    (x | x << 2) & 0x0924_9249
+}
+
 /// Subtrees this large are built on two threads.
 const PARALLEL_SPLIT: usize = 4096;
 
-/// The subtree over `order` (which it reorders), its node indices relative to its own root.
-fn split(centroids: &[DVec3], order: &mut [u32], start: usize) -> Vec<Node> {
-    if order.len() < PARALLEL_SPLIT {
-        let mut nodes = Vec::with_capacity(2 * order.len() / LEAF_SIZE + 1);
-        split_serial(centroids, order, start, &mut nodes);
+/// The subtree over `keys` (starting at triangle slot `start`), its node indices relative to
+/// its own root.
+fn split(keys: &[u64], start: usize) -> Vec<Node> {
+    if keys.len() < PARALLEL_SPLIT {
+        let mut nodes = Vec::with_capacity(2 * keys.len() / LEAF_SIZE + 1);
+        split_serial(keys, start, &mut nodes);
         return nodes;
     }
-    let (me, mid) = (leaf(order, start), median_split(centroids, order));
-    let (left, right) = order.split_at_mut(mid);
-    let (left, right) = rayon::join(|| split(centroids, left, start), || split(centroids, right, start + mid));
+    let (me, mid) = (leaf(keys, start), cut(keys));
+    let (left, right) = rayon::join(|| split(&keys[..mid], start), || split(&keys[mid..], start + mid));
     let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
     let right_root = (1 + left.len()) as u32;
     nodes.push(Node { right: right_root, ..me });
@@ -98,29 +134,43 @@ fn split(centroids: &[DVec3], order: &mut [u32], start: usize) -> Vec<Node> {
     nodes
 }
 
-fn split_serial(centroids: &[DVec3], order: &mut [u32], start: usize, nodes: &mut Vec<Node>) {
+fn split_serial(keys: &[u64], start: usize, nodes: &mut Vec<Node>) {
     let me = nodes.len();
-    nodes.push(leaf(order, start));
-    if order.len() <= LEAF_SIZE {
+    nodes.push(leaf(keys, start));
+    if keys.len() <= LEAF_SIZE {
         return;
     }
-    let mid = median_split(centroids, order);
-    let (left, right) = order.split_at_mut(mid);
-    split_serial(centroids, left, start, nodes);
+    let mid = cut(keys);
+    split_serial(&keys[..mid], start, nodes);
     nodes[me].right = nodes.len() as u32;
-    split_serial(centroids, right, start + mid, nodes);
+    split_serial(&keys[mid..], start + mid, nodes);
 }
 
-/// A node over `order` with its bounds still to be set (and, for an internal node, its right child).
-fn leaf(order: &[u32], start: usize) -> Node {
-    Node { bounds: Aabb::EMPTY, start: start as u32, end: (start + order.len()) as u32, right: 0 }
+/// A node over `keys` with its bounds still to be set (and, for an internal node, its right child).
+fn leaf(keys: &[u64], start: usize) -> Node {
+    Node { bounds: Aabb::EMPTY, start: start as u32, end: (start + keys.len()) as u32, right: 0 }
 }
 
-/// Partitions `order` at its median centroid along the centroids' longest axis; returns the cut.
-fn median_split(centroids: &[DVec3], order: &mut [u32]) -> usize {
-    let spread = order.iter().fold(Aabb::EMPTY, |b, &i| b.grow(centroids[i as usize])).extent();
-    let axis = if spread.x >= spread.y && spread.x >= spread.z { 0 } else if spread.y >= spread.z { 1 } else { 2 };
-    let mid = order.len() / 2;
-    order.select_nth_unstable_by(mid, |&a, &b| centroids[a as usize][axis].total_cmp(&centroids[b as usize][axis]));
-    mid
+/// Where the highest code bit that differs across the range turns from 0 to 1 (a plane between
+/// two octree cells), or the middle when all codes are equal.
+fn cut(keys: &[u64]) -> usize {
+    let (first, last) = (keys[0] >> 32, keys[keys.len() - 1] >> 32);
+    if first == last {
+        return keys.len() / 2;
+    }
+    let bit = 63 - (first ^ last).leading_zeros();
+    keys.partition_point(|&k| (k >> 32) & (1 << bit) == 0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn morton_interleaves_x_y_z() {
+        for k in 0..10 {
+            assert_eq!(spread(1 << k), 1 << (3 * k));
+        }
+        assert_eq!(morton([1, 2, 4]), (1 << 2) | (1 << 4) | (1 << 6));
+    }
 }

@@ -59,18 +59,32 @@ impl MeshIndex {
     /// Indexes `triangles` (counter-clockwise seen from outside) over `positions`. Empty and
     /// degenerate meshes are allowed; invalid triangles are dropped (see the module docs).
     pub fn new(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Self {
-        let mut kept = Vec::with_capacity(triangles.len());
-        let mut ids = Vec::with_capacity(triangles.len());
+        Self::build(positions, triangles, |_| true)
+    }
+
+    /// Indexes only the triangles whose bounding box meets the box `[lo, hi]` (triangle numbers
+    /// stay those of `triangles`): the cheap way to query the part of a body near an object.
+    /// Queries then see only that part; winding numbers and signed distances of a part are those
+    /// of an open mesh.
+    pub fn within_box(positions: &[[f32; 3]], triangles: &[[u32; 3]], lo: [f32; 3], hi: [f32; 3]) -> Self {
+        let region = Aabb { min: dvec(lo), max: dvec(hi) };
+        Self::build(positions, triangles, |t| Aabb::of(t).overlaps(&region))
+    }
+
+    fn build(positions: &[[f32; 3]], triangles: &[[u32; 3]], keep: impl Fn(&[DVec3; 3]) -> bool) -> Self {
+        let (mut kept, mut ids, mut dropped) = (Vec::new(), Vec::new(), 0);
         for (i, t) in triangles.iter().enumerate() {
             let corners = t.map(|k| positions.get(k as usize).copied().map(dvec));
-            if let [Some(a), Some(b), Some(c)] = corners {
-                if a.is_finite() && b.is_finite() && c.is_finite() {
-                    kept.push([a, b, c]);
-                    ids.push(i as u32);
+            match corners {
+                [Some(a), Some(b), Some(c)] if a.is_finite() && b.is_finite() && c.is_finite() => {
+                    if keep(&[a, b, c]) {
+                        kept.push([a, b, c]);
+                        ids.push(i as u32);
+                    }
                 }
+                _ => dropped += 1,
             }
         }
-        let dropped = triangles.len() - kept.len();
         let (nodes, order) = bvh::build(&kept);
         let tris = order.iter().map(|&k| kept[k as usize]).collect();
         let ids = order.iter().map(|&k| ids[k as usize]).collect();
@@ -110,8 +124,13 @@ impl MeshIndex {
         }
         let limit = max_distance as f64;
         let mut best_d2 = limit * limit;
+        let root_d2 = self.nodes[0].bounds.distance_squared(p);
+        if root_d2 > best_d2 {
+            return None;
+        }
         let mut best: Option<(usize, DVec3, [f64; 3])> = None;
-        let mut stack = vec![(0usize, self.nodes[0].bounds.distance_squared(p))];
+        let mut stack = Vec::with_capacity(64);
+        stack.push((0usize, root_d2));
         while let Some((i, d2)) = stack.pop() {
             if d2 > best_d2 {
                 continue;
@@ -274,12 +293,12 @@ impl MeshIndex {
 
     fn leaf_pairs(&self, other: &MeshIndex, a: usize, b: usize, out: &mut Vec<(u32, u32)>) {
         let (na, nb) = (&self.nodes[a], &other.nodes[b]);
+        let boxes_b: Vec<Aabb> = other.tris[nb.start as usize..nb.end as usize].iter().map(|t| Aabb::of(t)).collect();
         for i in na.start as usize..na.end as usize {
             let ta = &self.tris[i];
             let ba = Aabb::of(ta);
-            for j in nb.start as usize..nb.end as usize {
-                let tb = &other.tris[j];
-                if ba.overlaps(&Aabb::of(tb)) && tritri::overlap(ta, tb) {
+            for (j, bb) in (nb.start as usize..nb.end as usize).zip(&boxes_b) {
+                if ba.overlaps(bb) && tritri::overlap(ta, &other.tris[j]) {
                     out.push((self.ids[i], other.ids[j]));
                 }
             }

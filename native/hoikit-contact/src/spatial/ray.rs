@@ -21,7 +21,8 @@ pub fn crossings(nodes: &[Node], tris: &[[DVec3; 3]], x: f64, y: f64, above: f64
         return;
     }
     let q = DVec2::new(x, y);
-    let mut stack = vec![0usize];
+    let mut stack = Vec::with_capacity(64);
+    stack.push(0usize);
     while let Some(i) = stack.pop() {
         let b = &nodes[i].bounds;
         if x < b.min.x || x > b.max.x || y < b.min.y || y > b.max.y || b.max.z < above {
@@ -39,6 +40,10 @@ pub fn crossings(nodes: &[Node], tris: &[[DVec3; 3]], x: f64, y: f64, above: f64
 
 /// Winding number of a closed mesh at `p`: signed crossings of the upward line above `p`.
 pub fn closed_winding(nodes: &[Node], tris: &[[DVec3; 3]], p: DVec3) -> i32 {
+    let b = &nodes[0].bounds;
+    if p.x < b.min.x || p.x > b.max.x || p.y < b.min.y || p.y > b.max.y || p.z > b.max.z {
+        return 0;
+    }
     let mut hits = Vec::new();
     crossings(nodes, tris, p.x, p.y, p.z, &mut hits);
     hits.iter().filter(|c| c.z > p.z).map(|c| c.sign).sum()

@@ -218,3 +218,18 @@ fn closed_winding_equals_the_solid_angle_sum() {
         assert!((index.winding_number(q) as f64 - solid).abs() < 1e-9, "{q:?}");
     }
 }
+
+#[test]
+fn within_box_keeps_the_input_triangle_numbers() {
+    let (pos, tris) = icosphere(3, 1.0, [0.0; 3]);
+    let part = MeshIndex::within_box(&pos, &tris, [0.5, -2.0, -2.0], [2.0, 2.0, 2.0]);
+    assert!(part.len() > 0 && part.len() < tris.len() / 2);
+    let full = MeshIndex::new(&pos, &tris);
+    let q = [1.2, 0.1, 0.05];
+    assert_eq!(part.closest_point(q), full.closest_point(q));
+    let near: Vec<u32> = (0..tris.len() as u32)
+        .filter(|&t| tris[t as usize].iter().any(|&k| pos[k as usize][0] >= 0.5))
+        .collect();
+    let probe = MeshIndex::new(&pos, &near.iter().map(|&t| tris[t as usize]).collect::<Vec<_>>());
+    assert_eq!(part.len(), probe.len());
+}

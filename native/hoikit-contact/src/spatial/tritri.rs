@@ -26,13 +26,32 @@ pub fn is_degenerate(t: &Tri) -> bool {
     (0..3).all(|axis| orient_2d(drop_axis(t[0], axis), drop_axis(t[1], axis), drop_axis(t[2], axis)) == 0)
 }
 
+/// Sides of the points `ps` of the plane of `t`: a plain f64 evaluation where its error bound
+/// settles the sign, the exact predicate only where it does not (Shewchuk's filter idea, with the
+/// plane's normal shared by the three points).
+fn sides(t: &Tri, ps: &Tri) -> [i8; 3] {
+    let (e1, e2) = (t[1] - t[0], t[2] - t[0]);
+    let n = e1.cross(e2);
+    let scale = e1.abs().element_sum() * e2.abs().element_sum();
+    ps.map(|p| {
+        let x = p - t[0];
+        let d = n.dot(x);
+        // 64 ulps of the products' magnitude bounds the rounding of the differences and products.
+        if d.abs() > 64.0 * f64::EPSILON * scale * x.abs().element_sum() {
+            sign(d)
+        } else {
+            sign(orient(t[0], t[1], t[2], p))
+        }
+    })
+}
+
 /// Whether two closed triangles share a point. Degenerate triangles overlap nothing.
 pub fn overlap(t1: &Tri, t2: &Tri) -> bool {
-    let s1 = t1.map(|p| sign(orient(t2[0], t2[1], t2[2], p)));
+    let s1 = sides(t2, t1);
     if same_side(s1) {
         return false;
     }
-    let s2 = t2.map(|p| sign(orient(t1[0], t1[1], t1[2], p)));
+    let s2 = sides(t1, t2);
     if same_side(s2) || is_degenerate(t1) || is_degenerate(t2) {
         return false;
     }
