@@ -6,3 +6,5 @@ cd "$(dirname "$0")/.."
 scripts/setup.sh
 cargo test -p hoikit-core -p hoikit-fit -p hoikit-contact
 .venv/bin/python -m pytest -q "$@"
+# Older Blender releases (4.2 LTS, 4.5 LTS) for the add-on's version-specific paths.
+scripts/test_blender_versions.sh

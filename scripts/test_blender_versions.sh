@@ -13,5 +13,5 @@ for v in "${versions[@]}"; do
   echo "== Blender $("$venv/bin/python" -c 'import bpy; print(bpy.app.version_string)')"
   # The native module built into python/hoikit by dev_build.sh is abi3: it loads in any 3.11.
   PYTHONPATH=python "$venv/bin/python" -m pytest -q -p no:cacheprovider \
-    tests/test_blender_body.py tests/test_blender_import.py
+    tests/test_blender_*.py
 done
