@@ -17,6 +17,7 @@ mod fit;
 mod fit_rigid;
 mod motion;
 mod mesh;
+mod spatial;
 use std::sync::{Arc, OnceLock};
 
 pyo3::create_exception!(_native, NativeModelError, PyValueError, "A model or data file is missing, malformed or of the wrong kind.");
@@ -417,6 +418,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     contact::register(m)?;
     motion::register(m)?;
     mesh::register(m)?;
+    spatial::register(m)?;
     for f in [
         wrap_pyfunction!(aa_to_matrix, m)?,
         wrap_pyfunction!(matrix_to_aa, m)?,

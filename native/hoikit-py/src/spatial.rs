@@ -9,6 +9,8 @@ use pyo3::types::PyDict;
 use std::sync::{Arc, Mutex};
 
 type Array<'py, T> = Bound<'py, PyArrayDyn<T>>;
+/// (points, triangles, barycentrics, distances) of `closest_points`.
+type ClosestArrays<'py> = (Array<'py, f32>, Array<'py, i32>, Array<'py, f32>, Array<'py, f32>);
 
 /// A C-contiguous (N, 3) array viewed as rows, without copying.
 pub(crate) fn rows3<'a, T: numpy::Element>(a: &'a PyReadonlyArrayDyn<'_, T>, what: &str) -> PyResult<&'a [[T; 3]]> {
@@ -66,7 +68,7 @@ impl PyMeshIndex {
         py: Python<'py>,
         points: PyReadonlyArrayDyn<'py, f32>,
         max_distance: f32,
-    ) -> PyResult<(Array<'py, f32>, Array<'py, i32>, Array<'py, f32>, Array<'py, f32>)> {
+    ) -> PyResult<ClosestArrays<'py>> {
         let q = rows3(&points, "points")?;
         let hits = py.detach(|| self.inner.closest_points(q, max_distance));
         let n = hits.len();
@@ -152,7 +154,7 @@ fn penetration<'py>(
     translations: Option<PyReadonlyArrayDyn<'py, f32>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (rows, v) = frames3(&vertices, "vertices")?;
-    let n = if v == 0 { 0 } else { rows.len() / v };
+    let n = rows.len().checked_div(v).unwrap_or(0);
     let poses = poses(&rotations, &translations, n)?;
     let frames = py.detach(|| {
         (0..n)
