@@ -75,6 +75,164 @@ def _inspect(args) -> int:
     return 0
 
 
+def _write_outputs(args, arrays: dict, report: dict) -> None:
+    import numpy as np
+
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    np.savez(args.out, **arrays)
+    if args.report:
+        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.report).write_text(json.dumps(report, indent=1, allow_nan=False))
+
+
+def _capture_m(path, start, stop):
+    """(C3D, (F, P, 3) metres in the file's axes) for frames [start, stop)."""
+    from .animation import c3d_points_m
+    from .c3d import read_c3d
+
+    c3d = read_c3d(path)
+    return c3d, c3d_points_m(c3d, start, stop)
+
+
+def _fit(args) -> int:
+    """hoikit fit: a body to a capture's markers (docs/layouts.md)."""
+    import time
+
+    from . import fit, layouts, load_model
+
+    c3d, positions = _capture_m(args.markers, args.start, args.stop)
+    model = load_model(args.body)
+    layout = layouts.load(args.layout)
+    layout.check(model)
+    picked = layouts.body_markers(c3d.labels, c3d.subjects, positions, layout, subject=args.subject,
+                                  up=args.up, source=args.markers)
+    started = time.perf_counter()
+    result = fit.fit_body(model, picked.markers, picked.labels, layout.resolve(model, picked.marker_indices))
+    seconds = time.perf_counter() - started
+    report = layouts.body_fit_report(result, picked, layout, model, rate=c3d.rate, seconds=seconds,
+                                     source=args.markers)
+    _write_outputs(args, layouts.amass_arrays(result, model, rate=c3d.rate, up=args.up, gender=args.gender), report)
+    overall = report["residual_mm"]["overall"]
+    print(f"fitted {report['frames']} frames ({len(picked.labels)} markers) in {seconds:.1f} s: residual median "
+          f"{overall['median']:.1f} mm, p95 {overall['p95']:.1f} mm; {report['frames_flagged']['count']} frames flagged")
+    if picked.match.unknown:
+        print(f"ignored labels the layout does not know: {', '.join(picked.match.unknown)}", file=sys.stderr)
+    return 0
+
+
+def _fit_object(args) -> int:
+    """hoikit fit-object: a rigid object's pose per frame from its markers."""
+    import time
+
+    import numpy as np
+
+    from . import layouts, rigid
+
+    if bool(args.mesh) != bool(args.correspondence):
+        raise ValueError("--mesh and --correspondence go together (the correspondence names mesh vertices)")
+    c3d, positions = _capture_m(args.markers, args.start, args.stop)
+    names = args.names.split(",") if args.names else None
+    ids, axes = rigid.select_markers(c3d.labels, c3d.subjects, subject=args.subject, names=names,
+                                     art_body=args.art_body, source=args.markers)
+    reference = None
+    if args.mesh:
+        from .mesh import load_mesh
+
+        vertices, faces = load_mesh(args.mesh)
+        correspondence = layouts.load(args.correspondence)
+        match = correspondence.match([c3d.labels[i] for i in ids])
+        if len(match.capture_indices) < 3:
+            raise ValueError(f"{args.correspondence}: only {len(match.capture_indices)} of the object's markers "
+                             f"have a place on the mesh; {match.report()}")
+        ids = [ids[k] for k in match.capture_indices]
+        reference = correspondence.surface_points(vertices, faces, match.marker_indices)
+        axes = None
+    labels = [c3d.labels[i] for i in ids]
+    started = time.perf_counter()
+    result = rigid.fit_rigid(positions[:, ids], reference,
+                             outlier_distance=args.outlier_mm / 1000 if args.outlier_mm else None, axes=axes)
+    seconds = time.perf_counter() - started
+    report = rigid.fit_report(result, labels, rate=c3d.rate, seconds=seconds, source=args.markers,
+                              subject=args.subject or args.art_body or "", mesh=args.mesh)
+    arrays = {"rotations": result.rotations, "translations": result.translations, "rms": result.rms,
+              "residuals": result.residuals, "flags": result.flags, "used": result.used,
+              "reference": result.reference, "labels": np.array(labels), "mocap_framerate": np.float64(c3d.rate)}
+    _write_outputs(args, arrays, report)
+    rms = report["residual_mm"]["frame_rms"]
+    print(f"fitted {len(labels)} markers over {report['frames']} frames in {seconds:.2f} s: per-frame RMS median "
+          f"{rms['median']:.2f} mm, max {rms['max']:.2f} mm; {report['frames_flagged']['count']} frames flagged")
+    return 0
+
+
+def _add_fit_verbs(verbs) -> None:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("markers", metavar="MARKERS.c3d")
+    common.add_argument("--out", required=True, metavar="RESULT.npz")
+    common.add_argument("--report", metavar="REPORT.json", help="frames, frames/s, residuals in mm, flagged frames")
+    common.add_argument("--start", type=int, default=0, help="first frame (0-based)")
+    common.add_argument("--stop", type=int, default=None, help="frame to stop before")
+    body = verbs.add_parser("fit", parents=[common], help="fit a body to mocap markers (AMASS-style npz out)")
+    body.add_argument("--body", default="open", help="'open' or an SMPL-X .npz")
+    body.add_argument("--layout", required=True, help="a shipped layout name (cmu41, plugin_gait39, ...) or a .json")
+    body.add_argument("--subject", default=None, help="the C3D subject to fit (default: the one the layout fits best)")
+    body.add_argument("--up", choices=("z", "y"), default="z", help="the capture's up axis (default z)")
+    body.add_argument("--gender", default="neutral", help="stored in the result (default neutral)")
+    body.set_defaults(run=_fit)
+    obj = verbs.add_parser("fit-object", parents=[common], help="fit a rigid object to its markers")
+    pick = obj.add_mutually_exclusive_group(required=True)
+    pick.add_argument("--subject", help="the object's C3D subject (label prefix)")
+    pick.add_argument("--names", help="comma-separated marker labels")
+    pick.add_argument("--art-body", help="an ART 6-DOF body NAME (markers NAME, NAMEY, NAMEZ)")
+    obj.add_argument("--mesh", help="the object's mesh (OBJ, glTF, PLY), metres")
+    obj.add_argument("--correspondence", help="layout file placing each marker on the mesh (docs/layouts.md)")
+    obj.add_argument("--outlier-mm", type=float, default=20.0,
+                     help="leave out markers this far from their fitted place (default 20; 0 keeps all)")
+    obj.set_defaults(run=_fit_object)
+
+
+def _contacts(args) -> int:
+    """hoikit contacts: GRAB contact annotation and interaction metrics of a take."""
+    import time
+
+    from . import contact
+
+    options = {"epsilon": args.epsilon_mm / 1000, "voxel": args.voxel_mm / 1000, "correctives": not args.no_correctives}
+    started = time.perf_counter()
+    result = contact.annotate(args.take, model=args.model, **options)
+    seconds = time.perf_counter() - started
+    reference, source = None, None
+    if args.reference:
+        other = contact.annotate(args.reference, model=args.reference_model or args.model, **options)
+        reference, source = result.compare(other), args.reference
+    report = result.report(reference, source)
+    report["seconds"] = round(seconds, 3)
+    Path(args.report).write_text(json.dumps(report, indent=1))
+    if args.csv:
+        result.write_csv(args.csv)
+    for warning in result.warnings:
+        print(f"hoikit: warning: {warning}", file=sys.stderr)
+    m = report["metrics"]
+    print(f"annotated {result.num_frames} frames in {seconds:.1f} s: {report['contact_frame_count']} contact frames, "
+          f"grasp start {report['grasp_start']}, release {report['release']}; penetration max "
+          f"{m['penetration_depth_max_m'] * 1000:.1f} mm, volume max {m['penetration_volume_max_cm3']:.2f} cm³")
+    return 0
+
+
+def _add_contacts_verb(verbs) -> None:
+    c = verbs.add_parser("contacts", help="GRAB contact annotation and interaction metrics of a take (JSON/CSV)")
+    c.add_argument("take", metavar="TAKE", help="a hoikit take .npz or a GRAB sequence .npz (docs/take-format.md)")
+    c.add_argument("--report", required=True, metavar="REPORT.json")
+    c.add_argument("--csv", metavar="CSV", help="per-frame counts and metrics, one row per frame")
+    c.add_argument("--model", default=None, help="'open' or an SMPL-X .npz (default: the take's; GRAB needs one)")
+    c.add_argument("--reference", metavar="TAKE", help="a take to compare with (contact ratio and consistency; "
+                   "default: a GRAB sequence's own labels)")
+    c.add_argument("--reference-model", default=None, help="the reference take's model (default: --model)")
+    c.add_argument("--epsilon-mm", type=float, default=4.5, help="proximity contact distance (default 4.5)")
+    c.add_argument("--voxel-mm", type=float, default=2.0, help="penetration volume column spacing (default 2)")
+    c.add_argument("--no-correctives", action="store_true", help="pose the body without pose correctives")
+    c.set_defaults(run=_contacts)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hoikit", description="hoikit: mocap of people handling objects, on a Rust core.")
     p.add_argument("--version", action="version", version=f"hoikit {__version__}")
@@ -84,11 +242,13 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("model", help="an SMPL-X/MANO .npz, or 'open' for the open body")
     info.add_argument("--json", action="store_true", help="print one JSON object")
     info.set_defaults(run=_body_info)
+    _add_contacts_verb(verbs)
     insp = verbs.add_parser("inspect", help="describe a mocap, model or mesh file as JSON")
     insp.add_argument("file")
     insp.add_argument("--json", action="store_true", help="print one JSON object (the only output form)")
     insp.add_argument("--frame", type=int, default=None, help="0-based frame to include (motion files)")
     insp.set_defaults(run=_inspect)
+    _add_fit_verbs(verbs)
     return p
 
 

@@ -271,3 +271,62 @@ def body_markers(labels, subjects, positions_m, layout: Layout, *, subject: str 
     points[~np.isfinite(points).all(axis=-1)] = np.nan
     return BodyMarkers(np.ascontiguousarray(points), [layout.labels[i] for i in marker_indices], marker_indices,
                        best, match)
+
+
+def amass_arrays(fit, model, *, rate: float, up: str = "z", gender: str = "neutral") -> dict:
+    """An AMASS-style npz dict (``poses`` (F, 165), ``trans``, ``betas``, ``mocap_framerate``,
+    ``gender``, ``surface_model_type``) of a body fit made in model coordinates, in the capture's
+    world (``up``), so the AMASS importer reads it back onto the same markers."""
+    poses = np.asarray(fit.poses, dtype=np.float32)
+    if poses.ndim != 3 or poses.shape[1] != 55:
+        raise ValueError(f"an AMASS file holds the 55 SMPL-X joints; this fit has shape {poses.shape}")
+    betas = np.asarray(fit.betas, dtype=np.float32).ravel()
+    pelvis = model.joints_rest(betas[:model.num_betas] if len(betas) and model.num_betas else None)[0]
+    poses, trans = pose_to_world(poses, fit.transl, pelvis, up)
+    arrays = {"poses": poses.reshape(len(poses), -1), "trans": trans, "betas": betas,
+              "mocap_framerate": np.float64(rate), "gender": str(gender), "surface_model_type": "smplx",
+              "hoikit_body": model.kind}
+    placement = getattr(fit, "placement", None)
+    if placement is not None:  # the subject's fitted marker places (Stage I), for checks and renders
+        arrays.update({"hoikit_marker_labels": np.array(placement.labels),
+                       "hoikit_marker_vertex": np.asarray(placement.vertex, dtype=np.int32),
+                       "hoikit_marker_face": np.asarray(placement.face, dtype=np.int32),
+                       "hoikit_marker_barycentric": np.asarray(placement.bary, dtype=np.float32),
+                       "hoikit_marker_offset": np.asarray(placement.offset, dtype=np.float32)})
+    return arrays
+
+
+def from_placement(labels, vertex, face, barycentric, offset, model, name: str = "fitted") -> Layout:
+    """A layout from fitted marker places (``BodyFit.placement`` or the ``hoikit_marker_*`` keys
+    of a ``hoikit fit`` result): face points where ``face`` ≥ 0, else vertices."""
+    markers = []
+    for label, v, f, b, o in zip(labels, vertex, face, barycentric, offset):
+        place = {"face": int(f), "barycentric": [float(x) for x in np.asarray(b) / np.sum(b)]} if f >= 0 \
+            else {"vertex": int(v)}
+        markers.append({"label": str(label), **place, "offset_m": float(o)})
+    return new(name, model, markers, description="Marker places fitted to one subject (hoikit fit, Stage I).")
+
+
+def body_fit_report(fit, markers: BodyMarkers, layout: Layout, model, *, rate: float, seconds: float,
+                    source: str) -> dict:
+    """The ``hoikit fit`` report: frames, speed, marker residuals in mm (overall and per marker,
+    ``median``/``p95``/``max``), labels matched / unknown / missing, frames flagged."""
+    from .fit import FLAG_NAMES
+    from .rigid import flag_counts, residual_stats_mm
+
+    frames = len(fit.residuals)
+    return {
+        "kind": "body", "file": str(source), "body": {"kind": model.kind, "path": model.path},
+        "layout": {"name": layout.name, "source": layout.source}, "subject": markers.subject,
+        "frames": frames, "rate": float(rate), "seconds": seconds,
+        "frames_per_second": frames / seconds if seconds > 0 else None,
+        "timings": {k: float(v) for k, v in getattr(fit, "timings", {}).items()},
+        "labels": {"fitted": list(markers.labels), "unknown": markers.match.unknown,
+                   "duplicate": markers.match.duplicate, "missing": markers.match.missing},
+        "residual_mm": {
+            "overall": residual_stats_mm(fit.residuals),
+            "per_marker": {label: residual_stats_mm(fit.residuals[:, k]) for k, label in enumerate(markers.labels)},
+        },
+        "frames_flagged": flag_counts(fit.flags, FLAG_NAMES),
+        "betas": np.asarray(fit.betas, dtype=float).ravel().tolist(),
+    }

@@ -115,3 +115,32 @@ def residual_stats_mm(residuals_m) -> dict:
         return {"median": None, "p95": None, "max": None, "count": 0}
     return {"median": float(np.median(r)), "p95": float(np.percentile(r, 95)), "max": float(r.max()),
             "count": int(r.size)}
+
+
+FLAG_NAMES = {BRIDGED: "bridged", HELD: "held", OUTLIERS: "outliers", DEGENERATE: "degenerate"}
+
+
+def flag_counts(flags, names) -> dict:
+    """``{"count": frames with any flag, "frames": their indices, <name>: frames with that flag}``."""
+    flags = np.asarray(flags)
+    out = {"count": int(np.count_nonzero(flags)), "frames": np.flatnonzero(flags).tolist()}
+    out.update({name: int(np.count_nonzero(flags & bit)) for bit, name in names.items()})
+    return out
+
+
+def fit_report(fit: RigidFit, labels, *, rate: float, seconds: float, source: str, **extra) -> dict:
+    """The ``fit-object`` report: frames, speed, residual statistics in mm, flagged frames."""
+    frames = len(fit.rms)
+    visible = np.isfinite(fit.residuals).sum(axis=1)
+    report = {
+        "kind": "rigid", "file": str(source), **extra, "labels": list(labels), "frames": frames,
+        "rate": float(rate), "seconds": seconds, "frames_per_second": frames / seconds if seconds > 0 else None,
+        "frames_fitted": int(fit.fitted.sum()), "frames_with_3_markers": int((visible >= 3).sum()),
+        "residual_mm": {
+            "overall": residual_stats_mm(fit.residuals),
+            "frame_rms": residual_stats_mm(fit.rms[fit.fitted]),
+            "per_marker": {label: residual_stats_mm(fit.residuals[:, k]) for k, label in enumerate(labels)},
+        },
+        "frames_flagged": flag_counts(fit.flags, FLAG_NAMES),
+    }
+    return report
