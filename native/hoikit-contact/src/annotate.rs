@@ -22,8 +22,9 @@
 //! make the result independent of mesh resolution). Body parts are the joint of largest skinning
 //! weight per vertex. Bad input has defined results: an empty object or body gives no contact,
 //! degenerate triangles never intersect, open or non-manifold meshes are cut where they connect.
+use crate::metrics::{self, ContactConsistency, FootSliding, Penetration};
 use crate::spatial::{Closest, MeshIndex};
-use crate::take::{inverse_transform, Take};
+use crate::take::{inverse_transform, StoredContacts, Take};
 use hoikit_core::lbs::{self, Coeffs, ForwardInput, JointBlend};
 use hoikit_core::mesh::TriMesh;
 use hoikit_core::model::BodyModel;
@@ -158,6 +159,8 @@ pub struct FrameContact {
     /// Intersection rings found, and kept after the nesting and per-part rules.
     pub rings_found: u32,
     pub rings_kept: u32,
+    /// Bounding box (min, max) of the intersecting triangles of both meshes, if any.
+    pub intersection_box: Option<([f32; 3], [f32; 3])>,
 }
 
 /// A set of triangles of a mesh with its vertices renumbered locally; a vertex is on the
@@ -343,7 +346,15 @@ impl Frame<'_> {
         let free_faces = |f: &[u32; 3]| f.iter().all(|&i| free_vertex(self.region.local[i as usize] as usize));
         let free = (!rings.is_empty()).then(|| Surface::new(self.verts, self.region_triangles(free_faces)));
         let (object, object_labels) = self.object_contact(&body_all, free.as_ref().unwrap_or(&body_all), &enclosed);
-        FrameContact { body, object, object_labels, rings_found: rings.len() as u32, rings_kept: kept.len() as u32 }
+        let intersection_box = self.intersection_box(&body_all.faces, &pairs);
+        FrameContact { body, object, object_labels, rings_found: rings.len() as u32, rings_kept: kept.len() as u32, intersection_box }
+    }
+
+    fn intersection_box(&self, region_faces: &[[u32; 3]], pairs: &[(u32, u32)]) -> Option<([f32; 3], [f32; 3])> {
+        let body = pairs.iter().flat_map(|&(b, _)| region_faces[b as usize].map(|i| self.verts[i as usize]));
+        let pos = &self.object.mesh.positions;
+        let object = pairs.iter().flat_map(|&(_, o)| self.object.mesh.triangles[o as usize].map(|i| pos[i as usize]));
+        bounds_of(body.chain(object))
     }
 
     /// Intersection rings from the intersecting (region triangle, object triangle) pairs.
@@ -536,6 +547,10 @@ fn keep_rings(rings: &[Ring]) -> Vec<usize> {
 pub const LIFT_DISTANCE: f32 = 0.005;
 /// ... and at least this many body vertices in contact.
 pub const MIN_CONTACT_VERTICES: usize = 50;
+/// Column spacing of the penetration volume (metres): 1.4 % error on a 6.5 cm³ lens (metrics.rs).
+pub const VOLUME_VOXEL: f32 = 0.002;
+/// Foot sliding threshold of the thesis (§4.5.2), metres per frame.
+pub const FOOT_SLIDING: f32 = 0.01;
 
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -545,11 +560,21 @@ pub struct Options {
     /// Frames posed at once: bounds memory (one chunk of SMPL-X vertices is chunk × 126 kB).
     pub chunk_frames: usize,
     pub correctives: bool,
+    pub voxel: f32,
+    pub foot_sliding: f32,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Options { epsilon: CONTACT_DISTANCE, lift_distance: LIFT_DISTANCE, min_contact_vertices: MIN_CONTACT_VERTICES, chunk_frames: 256, correctives: true }
+        Options {
+            epsilon: CONTACT_DISTANCE,
+            lift_distance: LIFT_DISTANCE,
+            min_contact_vertices: MIN_CONTACT_VERTICES,
+            chunk_frames: 256,
+            correctives: true,
+            voxel: VOLUME_VOXEL,
+            foot_sliding: FOOT_SLIDING,
+        }
     }
 }
 
@@ -586,7 +611,23 @@ pub struct TakeContacts {
     pub contact_frames: Vec<bool>,
     /// Runs of contact frames: (first, last), inclusive.
     pub grasps: Vec<(usize, usize)>,
+    /// Per frame: body vertices inside the object and their depths (`metrics::penetration`).
+    pub penetration: Vec<Penetration>,
+    /// Per frame: volume inside both body and object, cm³ (`metrics::penetration_volume`).
+    pub penetration_volume: Vec<f32>,
+    /// Frames whose lowest body vertex moves more than `Options::foot_sliding` to the next:
+    /// (sliding, judged).
+    pub foot_sliding: (usize, usize),
+    /// Against the labels stored with the take (GRAB's own), when it has them.
+    pub reference: Option<Comparison>,
     pub warnings: Vec<String>,
+}
+
+/// Contact ratio and contact consistency of one annotation against a reference one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Comparison {
+    pub contact_ratio: Option<f64>,
+    pub consistency: ContactConsistency,
 }
 
 impl TakeContacts {
@@ -601,6 +642,16 @@ impl TakeContacts {
             object_heatmap: vec![0; object_vertices],
             ..Default::default()
         }
+    }
+
+    /// Stored per-frame labels as an annotation, for comparisons.
+    pub fn from_stored(s: &StoredContacts, frames: usize) -> Self {
+        let mut t = TakeContacts::new(frames, s.body_width, s.object_width);
+        (t.body_offsets, t.body_indices) = (s.body_offsets.clone(), s.body_indices.clone());
+        (t.object_offsets, t.object_indices, t.object_labels) = (s.object_offsets.clone(), s.object_indices.clone(), s.object_labels.clone());
+        t.body_indices.iter().for_each(|&v| t.body_heatmap[v as usize] += 1);
+        t.object_indices.iter().for_each(|&v| t.object_heatmap[v as usize] += 1);
+        t
     }
 
     fn push(&mut self, c: FrameContact) {
@@ -630,6 +681,36 @@ impl TakeContacts {
         self.contact_frames = (0..self.num_frames).map(|f| self.lifted[f] && self.body_count(f) >= opts.min_contact_vertices).collect();
         self.grasps = runs(&self.contact_frames);
     }
+}
+
+/// Contact ratio (of the reference's contact frames, the share where `ours` has contact too)
+/// and contact consistency (per reference grasp frame, the chamfer distance between the two
+/// object contact sets in the object's frame), both as defined in `metrics`.
+pub fn compare(reference: &TakeContacts, ours: &TakeContacts, object_vertices: &[[f32; 3]]) -> std::result::Result<Comparison, String> {
+    if reference.num_frames != ours.num_frames || reference.object_vertices != ours.object_vertices || ours.object_vertices != object_vertices.len() {
+        return Err(format!(
+            "the reference has {} frames × {} object vertices, the annotation {} × {}",
+            reference.num_frames, reference.object_vertices, ours.num_frames, ours.object_vertices
+        ));
+    }
+    let contact_ratio = metrics::contact_ratio(&reference.contact_frames, &ours.contact_frames).map_err(|e| e.0)?;
+    let (mut grasp_frames, mut without, mut sum) = (0usize, 0usize, 0f64);
+    for f in (0..ours.num_frames).filter(|&f| reference.object_count(f) > 0) {
+        let mask = |c: &TakeContacts| {
+            let mut m = vec![false; c.object_vertices];
+            c.object_indices[c.object_offsets[f] as usize..c.object_offsets[f + 1] as usize].iter().for_each(|&v| m[v as usize] = true);
+            m
+        };
+        let one = metrics::contact_consistency(object_vertices, &mask(reference), &mask(ours)).map_err(|e| e.0)?;
+        grasp_frames += 1;
+        match one.cc {
+            Some(d) => sum += d,
+            None => without += 1,
+        }
+    }
+    let measured = grasp_frames - without;
+    let cc = (measured > 0).then(|| sum / measured as f64);
+    Ok(Comparison { contact_ratio, consistency: ContactConsistency { cc, grasp_frames, frames_without_contact: without } })
 }
 
 /// Maximal runs of `true`, as inclusive (first, last).
@@ -666,7 +747,7 @@ pub fn object_warnings(object: &ObjectGeometry, name: &str) -> Vec<String> {
 }
 
 /// Annotates every frame of a take in chunks of `opts.chunk_frames` (posing, then the frames of
-/// the chunk in parallel). Returns `None` when `progress.cancel` was set.
+/// the chunk in parallel), with the per-frame metrics. Returns `None` when `progress.cancel` was set.
 pub fn annotate_take(base: &BodyModel, take: &Take, opts: &Options, progress: &Progress) -> Result<Option<TakeContacts>> {
     let mut warnings = take.warnings.clone();
     let model = take.body_model(base, &mut warnings)?;
@@ -675,6 +756,8 @@ pub fn annotate_take(base: &BodyModel, take: &Take, opts: &Options, progress: &P
     let object = ObjectGeometry::new(take.object.mesh.clone());
     warnings.extend(object_warnings(&object, &take.path.display().to_string()));
     let (f, v) = (take.num_frames, model.num_vertices());
+    let bad = |m: String| hoikit_core::ModelError::invalid(&take.path, m);
+    let mut foot = FootSliding::new(opts.foot_sliding, take.up_axis).map_err(|e| bad(e.0))?;
     progress.total.store(f, Ordering::Relaxed);
     progress.done.store(0, Ordering::Relaxed);
     let jb = JointBlend::new(&model);
@@ -685,27 +768,92 @@ pub fn annotate_take(base: &BodyModel, take: &Take, opts: &Options, progress: &P
         }
         let end = (start + opts.chunk_frames.max(1)).min(f);
         let verts = pose_chunk(&model, &jb, take, &poses, start..end, opts.correctives)?;
-        let frames: Vec<FrameContact> = verts
-            .par_chunks_exact(v * 3)
+        let frames: Vec<std::result::Result<(FrameContact, Penetration, f32), String>> = verts
+            .par_chunks_exact(v.max(1))
             .enumerate()
             .map(|(i, world)| {
                 let fi = start + i;
                 let (r, t) = (&take.object.rotations[fi], &take.object.translations[fi]);
-                let local: Vec<[f32; 3]> = world.chunks_exact(3).map(|p| inverse_transform(r, t, [p[0], p[1], p[2]])).collect();
+                let local: Vec<[f32; 3]> = world.iter().map(|&p| inverse_transform(r, t, p)).collect();
                 let c = annotate_frame(&body, &local, &object, opts.epsilon);
+                let (pen, volume) = frame_metrics(&body, &local, &object, &c, opts.voxel)?;
                 progress.done.fetch_add(1, Ordering::Relaxed);
-                c
+                Ok((c, pen, volume))
             })
             .collect();
-        frames.into_iter().for_each(|c| out.push(c));
+        for (frame, world) in frames.into_iter().zip(verts.chunks_exact(v.max(1))) {
+            let (c, pen, volume) = frame.map_err(bad)?;
+            out.push(c);
+            out.penetration.push(pen);
+            out.penetration_volume.push(volume);
+            foot.push(world).map_err(|e| bad(e.0))?;
+        }
     }
+    out.foot_sliding = foot.counts();
     out.finish(&take.object_heights, opts);
+    if let Some(stored) = &take.stored {
+        out.reference = stored_comparison(stored, &out, take, &object, opts, &mut warnings);
+    }
     out.warnings = warnings;
     Ok(Some(out))
 }
 
-/// Posed world vertices (frames × V × 3) of `frames`.
-fn pose_chunk(model: &BodyModel, jb: &JointBlend, take: &Take, poses: &[f32], frames: std::ops::Range<usize>, correctives: bool) -> Result<Vec<f32>> {
+/// The comparison with the take's stored labels, or a warning why there is none.
+fn stored_comparison(stored: &StoredContacts, ours: &TakeContacts, take: &Take, object: &ObjectGeometry, opts: &Options, warnings: &mut Vec<String>) -> Option<Comparison> {
+    if stored.body_width != ours.body_vertices {
+        let msg = format!("{}: the stored contact labels are for {} body vertices, the body has {}; no comparison", take.path.display(), stored.body_width, ours.body_vertices);
+        warnings.push(msg);
+        return None;
+    }
+    let mut reference = TakeContacts::from_stored(stored, ours.num_frames);
+    reference.finish(&take.object_heights, opts);
+    compare(&reference, ours, &object.mesh.positions).map_err(|e| warnings.push(format!("{}: {e}", take.path.display()))).ok()
+}
+
+/// Penetration depths of the body vertices inside the object, and the volume inside both.
+/// The intersection lies within the box of the intersecting triangles and the body vertices
+/// inside the object, so the volume's columns are taken over that box only (without either,
+/// the volume is 0: an object wholly inside the body without touching its surface is missed).
+fn frame_metrics(body: &BodyTopology, local: &[[f32; 3]], object: &ObjectGeometry, c: &FrameContact, voxel: f32) -> std::result::Result<(Penetration, f32), String> {
+    let Some((lo, hi)) = object.index.bounds() else { return Ok((Penetration::default(), 0.0)) };
+    let in_box: Vec<[f32; 3]> = local.iter().filter(|p| (0..3).all(|k| lo[k] <= p[k] && p[k] <= hi[k])).copied().collect();
+    let winding = object.index.winding_numbers(&in_box);
+    let inside: Vec<[f32; 3]> = in_box.iter().zip(&winding).filter(|(_, &w)| w > 0.5).map(|(p, _)| *p).collect();
+    let pen = metrics::penetration(&object.index, &inside);
+    let boxes = bounds_of(inside.iter().copied()).into_iter().chain(c.intersection_box);
+    let Some(region) = boxes.reduce(|a, b| (std::array::from_fn(|k| a.0[k].min(b.0[k])), std::array::from_fn(|k| a.1[k].max(b.1[k])))) else {
+        return Ok((pen, 0.0));
+    };
+    let body_index = MeshIndex::new(local, &body.faces);
+    Ok((pen, volume_in_box(&body_index, &object.index, voxel, region)? as f32))
+}
+
+/// `metrics::penetration_volume` with its columns over `region` only (a box that holds the
+/// whole intersection) instead of the two meshes' whole overlap: a finger in a cup needs ~50
+/// columns instead of ~2,000. Same midpoint rule and exact intervals along each column. cm³.
+fn volume_in_box(a: &MeshIndex, b: &MeshIndex, voxel: f32, region: ([f32; 3], [f32; 3])) -> std::result::Result<f64, String> {
+    let h = voxel as f64;
+    let (lo, hi) = (region.0.map(f64::from), region.1.map(f64::from));
+    let (nx, ny) = (((hi[0] - lo[0]) / h).ceil().max(1.0) as usize, ((hi[1] - lo[1]) / h).ceil().max(1.0) as usize);
+    if nx.saturating_mul(ny) > metrics::MAX_COLUMNS {
+        return Err(format!("{nx} × {ny} columns at {voxel} m is more than {}; use a larger voxel size", metrics::MAX_COLUMNS));
+    }
+    let column = |x: f64, y: f64| {
+        let (ia, ib) = (a.inside_intervals(x, y), b.inside_intervals(x, y));
+        let (mut i, mut j, mut total) = (0, 0, 0.0);
+        while i < ia.len() && j < ib.len() {
+            total += (ia[i].1.min(ib[j].1) - ia[i].0.max(ib[j].0)).max(0.0);
+            if ia[i].1 < ib[j].1 { i += 1 } else { j += 1 }
+        }
+        total
+    };
+    let (cx, cy) = ((lo[0] + hi[0] - nx as f64 * h) / 2.0, (lo[1] + hi[1] - ny as f64 * h) / 2.0);
+    let length: f64 = (0..ny).flat_map(|j| (0..nx).map(move |i| (i, j))).map(|(i, j)| column(cx + (i as f64 + 0.5) * h, cy + (j as f64 + 0.5) * h)).sum();
+    Ok(length * h * h * 1e6)
+}
+
+/// Posed world vertices (frames × V) of `frames`.
+fn pose_chunk(model: &BodyModel, jb: &JointBlend, take: &Take, poses: &[f32], frames: std::ops::Range<usize>, correctives: bool) -> Result<Vec<[f32; 3]>> {
     let (v, j, n) = (model.num_vertices(), model.num_joints(), frames.len());
     let rotmats: Vec<Mat3> = poses[frames.start * j * 3..frames.end * j * 3].chunks_exact(3).map(|a| aa_to_mat([a[0], a[1], a[2]])).collect();
     let betas = if take.betas.is_empty() { Coeffs::None } else { Coeffs::Shared(&take.betas) };
@@ -715,9 +863,8 @@ fn pose_chunk(model: &BodyModel, jb: &JointBlend, take: &Take, poses: &[f32], fr
     let input = ForwardInput { rotmats: &rotmats, betas, expression, transl, correctives };
     let (mut verts, mut joints) = (vec![0f32; n * v * 3], vec![0f32; n * j * 3]);
     lbs::forward(model, jb, &input, &mut verts, &mut joints)?;
-    Ok(verts)
+    Ok(verts.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -74,11 +74,45 @@ pub struct Take {
     /// F × 3, added after skinning.
     pub trans: Vec<f32>,
     pub object: ObjectTrack,
-    /// World vertical axis: 1 (Y, model coordinates) or 2 (Z, GRAB).
+    /// Vertical axis of the take's frame: 1 (Y, model coordinates) or 2 (Z, GRAB); 0 for X.
     pub up_axis: usize,
     /// World height of the object's centroid per frame (for the lift rule).
     pub object_heights: Vec<f32>,
+    /// Contact labels stored with the take (GRAB's own annotation), the reference for metrics.
+    pub stored: Option<StoredContacts>,
     pub warnings: Vec<String>,
+}
+
+/// Per-frame contact labels as lists (CSR over frames): frame f's body vertices in contact are
+/// `body_indices[body_offsets[f]..body_offsets[f + 1]]`; object vertices likewise, with labels.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StoredContacts {
+    pub body_width: usize,
+    pub object_width: usize,
+    pub body_offsets: Vec<u64>,
+    pub body_indices: Vec<u32>,
+    pub object_offsets: Vec<u64>,
+    pub object_indices: Vec<u32>,
+    pub object_labels: Vec<u8>,
+}
+
+impl StoredContacts {
+    /// From GRAB's dense (T × width) labels: body > 0 is contact, object k > 0 is label k.
+    fn from_grab(body: &grab::Labels, object: &grab::Labels) -> Self {
+        let mut s = StoredContacts { body_width: body.width, object_width: object.width, body_offsets: vec![0], object_offsets: vec![0], ..Default::default() };
+        for row in body.data.chunks_exact(body.width.max(1)) {
+            s.body_indices.extend(row.iter().enumerate().filter(|(_, &l)| l > 0).map(|(v, _)| v as u32));
+            s.body_offsets.push(s.body_indices.len() as u64);
+        }
+        for row in object.data.chunks_exact(object.width.max(1)) {
+            for (v, &l) in row.iter().enumerate().filter(|(_, &l)| l > 0) {
+                s.object_indices.push(v as u32);
+                s.object_labels.push(l.clamp(0, 255) as u8);
+            }
+            s.object_offsets.push(s.object_indices.len() as u64);
+        }
+        s
+    }
 }
 
 /// Reads a hoikit take or a GRAB sequence (told apart by the `hoikit_take` key).
@@ -143,6 +177,118 @@ impl Take {
     }
 }
 
+// ------------------------------------------------------------------------------ world matrices
+
+/// A take from world transforms, as a scene holds them (the Blender add-on): per frame the
+/// armature's and the object's world matrices (row-major 4×4, column vectors).
+pub struct WorldInput {
+    /// Names the take in messages.
+    pub name: String,
+    pub model: ModelRef,
+    pub framerate: f64,
+    /// F × J × 3 axis-angle.
+    pub poses: Vec<f32>,
+    pub num_joints: usize,
+    pub betas: Vec<f32>,
+    /// F × 3, in model coordinates.
+    pub trans: Vec<f32>,
+    /// Model coordinates → the armature's own axes (Blender: (x, y, z) → (x, −z, y)).
+    pub model_axes: Mat3,
+    pub armature_world: Vec<[f32; 16]>,
+    /// The object's mesh in its own (unscaled) coordinates, and its world matrices.
+    pub object: TriMesh,
+    pub object_name: String,
+    pub object_world: Vec<[f32; 16]>,
+    /// The world's up direction, for the lift rule.
+    pub up: [f32; 3],
+}
+
+/// How far an object's scale may drift over the frames (relative) before it is an error.
+const SCALE_TOLERANCE: f32 = 1e-4;
+
+/// Expresses the object's motion in the body's model coordinates: `M = (A·C)⁻¹ · O` per frame
+/// (A armature world, C model axes, O object world). The armature must be rigid; the object may
+/// be scaled (constant per axis; the scale is applied to its mesh), never sheared.
+pub fn from_world(input: WorldInput) -> Result<Take> {
+    let f = input.armature_world.len();
+    let bad = |m: String| ModelError::invalid(&input.name, m);
+    if input.object_world.len() != f {
+        return Err(bad(format!("{} object matrices for {f} armature matrices", input.object_world.len())));
+    }
+    let (mut rotations, mut translations, mut heights) = (Vec::with_capacity(f), Vec::with_capacity(f), Vec::with_capacity(f));
+    let mut scale0: Option<[f32; 3]> = None;
+    let c = centroid(&input.object.positions);
+    for (i, (a, o)) in input.armature_world.iter().zip(&input.object_world).enumerate() {
+        let (ra, ta) = split_affine(a);
+        let rb = hoikit_core::rotation::mat_mul(&ra, &input.model_axes);
+        if !is_rotation(&rb) {
+            return Err(bad(format!("frame {i}: the armature's world matrix is scaled or sheared (apply its scale)")));
+        }
+        let (lo, to) = split_affine(o);
+        let l = hoikit_core::rotation::mat_mul(&transpose(&rb), &lo);
+        let t = inverse_transform(&rb, &ta, to);
+        let (r, s) = split_scale(&l).ok_or_else(|| bad(format!("frame {i}: the object's world matrix is sheared or flat")))?;
+        let s0 = *scale0.get_or_insert(s);
+        if (0..3).any(|k| (s[k] - s0[k]).abs() > SCALE_TOLERANCE * s0[k]) {
+            return Err(bad(format!("frame {i}: the object's scale changes over the frames ({s:?} vs {s0:?})")));
+        }
+        rotations.push(r);
+        translations.push(t);
+        let w = transform(&lo, &to, c);
+        heights.push((0..3).map(|k| w[k] * input.up[k]).sum());
+    }
+    let s0 = scale0.unwrap_or([1.0; 3]);
+    let up_axis = model_up_axis(&input, 0);
+    let positions = input.object.positions.iter().map(|p| std::array::from_fn(|k| p[k] * s0[k])).collect();
+    let take = Take {
+        path: PathBuf::from(&input.name),
+        format: TakeFormat::Hoikit,
+        model: input.model,
+        template: None,
+        framerate: input.framerate,
+        num_frames: f,
+        num_joints: input.num_joints,
+        poses: input.poses,
+        grab_pose: None,
+        betas: input.betas,
+        expression: vec![],
+        expression_width: 0,
+        trans: input.trans,
+        object: ObjectTrack { name: input.object_name, mesh: TriMesh { positions, triangles: input.object.triangles }, rotations, translations },
+        up_axis,
+        object_heights: heights,
+        stored: None,
+        warnings: vec![],
+    };
+    finish(take)
+}
+
+/// The model axis (1 or 2, as in take files; 0 allowed) closest to the world's up at `frame`.
+fn model_up_axis(input: &WorldInput, frame: usize) -> usize {
+    let Some(a) = input.armature_world.get(frame) else { return 1 };
+    let rb = hoikit_core::rotation::mat_mul(&split_affine(a).0, &input.model_axes);
+    let up_model: [f32; 3] = std::array::from_fn(|i| (0..3).map(|k| rb[3 * k + i] * input.up[k]).sum());
+    (0..3).max_by(|&a, &b| up_model[a].total_cmp(&up_model[b])).unwrap_or(1)
+}
+
+fn split_affine(m: &[f32; 16]) -> (Mat3, [f32; 3]) {
+    ([m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]], [m[3], m[7], m[11]])
+}
+
+fn transpose(m: &Mat3) -> Mat3 {
+    [m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8]]
+}
+
+/// `l = r · diag(s)` with r a rotation and s > 0 (Blender's T·R·S), or `None` (shear, flat).
+fn split_scale(l: &Mat3) -> Option<(Mat3, [f32; 3])> {
+    let s: [f32; 3] = std::array::from_fn(|k| (l[k] * l[k] + l[3 + k] * l[3 + k] + l[6 + k] * l[6 + k]).sqrt());
+    if !s.iter().all(|&x| x > 1e-12 && x.is_finite()) {
+        return None;
+    }
+    let r: Mat3 = std::array::from_fn(|i| l[i] / s[i % 3]);
+    is_rotation(&r).then_some((r, s))
+}
+
 // ------------------------------------------------------------------------------ GRAB
 
 const GRAB_POSE_PARTS: [&str; 7] = ["global_orient", "body_pose", "jaw_pose", "leye_pose", "reye_pose", "left_hand_pose", "right_hand_pose"];
@@ -179,6 +325,7 @@ fn from_grab(seq: GrabSequence) -> Result<Take> {
         object,
         up_axis: 2,
         object_heights: vec![],
+        stored: Some(StoredContacts::from_grab(&seq.contact_body, &seq.contact_object)),
         warnings: vec![],
     };
     finish(take)
@@ -264,6 +411,7 @@ impl HoikitReader<'_> {
             object,
             up_axis,
             object_heights: vec![],
+            stored: None,
             warnings: vec![],
         };
         finish(take)
@@ -405,5 +553,34 @@ mod tests {
         assert!(!is_rotation(&[2.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]));
         assert!(!is_rotation(&[-1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]));
         assert!(!is_rotation(&[f32::NAN, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]));
+    }
+
+    fn affine(r: Mat3, t: [f32; 3]) -> [f32; 16] {
+        [r[0], r[1], r[2], t[0], r[3], r[4], r[5], t[1], r[6], r[7], r[8], t[2], 0.0, 0.0, 0.0, 1.0]
+    }
+
+    #[test]
+    fn world_matrices_become_object_motion_in_model_coordinates() {
+        let axes: Mat3 = [1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0]; // (x, y, z) -> (x, -z, y)
+        let arm = hoikit_core::rotation::aa_to_mat([-std::f32::consts::FRAC_PI_2, 0.0, 0.0]);
+        let obj = hoikit_core::rotation::aa_to_mat([0.2, 0.4, -0.1]);
+        let scale = [2.0f32, 0.5, 1.5];
+        let scaled: Mat3 = std::array::from_fn(|i| obj[i] * scale[i % 3]);
+        let mesh = TriMesh { positions: vec![[0.1, 0.2, 0.3], [-0.2, 0.0, 0.1], [0.0, 0.3, -0.1]], triangles: vec![[0, 1, 2]] };
+        let input = WorldInput {
+            name: "scene".into(), model: ModelRef::Open, framerate: 24.0, poses: vec![0.0; 6], num_joints: 1, betas: vec![],
+            trans: vec![0.0; 6], model_axes: axes, armature_world: vec![affine(arm, [1.0, 2.0, 3.0]); 2],
+            object: mesh.clone(), object_name: "cup".into(), object_world: vec![affine(scaled, [0.5, -1.0, 0.25]); 2], up: [0.0, 0.0, 1.0],
+        };
+        let take = from_world(input).unwrap();
+        let body_world = hoikit_core::rotation::mat_mul(&arm, &axes);
+        for (p, local) in mesh.positions.iter().zip(&take.object.mesh.positions) {
+            let world = transform(&scaled, &[0.5, -1.0, 0.25], *p);
+            let in_model = inverse_transform(&body_world, &[1.0, 2.0, 3.0], world);
+            let ours = transform(&take.object.rotations[1], &take.object.translations[1], *local);
+            (0..3).for_each(|k| assert!((ours[k] - in_model[k]).abs() < 1e-5, "{ours:?} vs {in_model:?}"));
+        }
+        let c = transform(&scaled, &[0.5, -1.0, 0.25], centroid(&mesh.positions));
+        assert!((take.object_heights[0] - c[2]).abs() < 1e-6);
     }
 }
