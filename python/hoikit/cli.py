@@ -233,49 +233,6 @@ def _add_contacts_verb(verbs) -> None:
     c.set_defaults(run=_contacts)
 
 
-def _contacts(args) -> int:
-    """hoikit contacts: GRAB contact annotation and interaction metrics of a take."""
-    import time
-
-    from . import contact
-
-    options = {"epsilon": args.epsilon_mm / 1000, "voxel": args.voxel_mm / 1000, "correctives": not args.no_correctives}
-    started = time.perf_counter()
-    result = contact.annotate(args.take, model=args.model, **options)
-    seconds = time.perf_counter() - started
-    reference, source = None, None
-    if args.reference:
-        other = contact.annotate(args.reference, model=args.reference_model or args.model, **options)
-        reference, source = result.compare(other), args.reference
-    report = result.report(reference, source)
-    report["seconds"] = round(seconds, 3)
-    Path(args.report).write_text(json.dumps(report, indent=1))
-    if args.csv:
-        result.write_csv(args.csv)
-    for warning in result.warnings:
-        print(f"hoikit: warning: {warning}", file=sys.stderr)
-    m = report["metrics"]
-    print(f"annotated {result.num_frames} frames in {seconds:.1f} s: {report['contact_frame_count']} contact frames, "
-          f"grasp start {report['grasp_start']}, release {report['release']}; penetration max "
-          f"{m['penetration_depth_max_m'] * 1000:.1f} mm, volume max {m['penetration_volume_max_cm3']:.2f} cm³")
-    return 0
-
-
-def _add_contacts_verb(verbs) -> None:
-    c = verbs.add_parser("contacts", help="GRAB contact annotation and interaction metrics of a take (JSON/CSV)")
-    c.add_argument("take", metavar="TAKE", help="a hoikit take .npz or a GRAB sequence .npz (docs/take-format.md)")
-    c.add_argument("--report", required=True, metavar="REPORT.json")
-    c.add_argument("--csv", metavar="CSV", help="per-frame counts and metrics, one row per frame")
-    c.add_argument("--model", default=None, help="'open' or an SMPL-X .npz (default: the take's; GRAB needs one)")
-    c.add_argument("--reference", metavar="TAKE", help="a take to compare with (contact ratio and consistency; "
-                   "default: a GRAB sequence's own labels)")
-    c.add_argument("--reference-model", default=None, help="the reference take's model (default: --model)")
-    c.add_argument("--epsilon-mm", type=float, default=4.5, help="proximity contact distance (default 4.5)")
-    c.add_argument("--voxel-mm", type=float, default=2.0, help="penetration volume column spacing (default 2)")
-    c.add_argument("--no-correctives", action="store_true", help="pose the body without pose correctives")
-    c.set_defaults(run=_contacts)
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hoikit", description="hoikit: mocap of people handling objects, on a Rust core.")
     p.add_argument("--version", action="version", version=f"hoikit {__version__}")
@@ -285,7 +242,6 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("model", help="an SMPL-X/MANO .npz, or 'open' for the open body")
     info.add_argument("--json", action="store_true", help="print one JSON object")
     info.set_defaults(run=_body_info)
-    _add_contacts_verb(verbs)
     _add_contacts_verb(verbs)
     insp = verbs.add_parser("inspect", help="describe a mocap, model or mesh file as JSON")
     insp.add_argument("file")
