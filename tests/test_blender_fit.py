@@ -1,0 +1,186 @@
+"""Blender: "Fit body to markers", "Fit object to markers" and "Save layout from selection" on
+imported C3D marker armatures (headless: the operators block). Results are checked in the
+evaluated scene against the marker bones' world positions, and the user's data against its state
+before the operator ran."""
+import json
+
+import numpy as np
+import pytest
+
+from bpy_support import addon, add_body, datablock_counts, evaluated_vertices, scene  # noqa: F401
+
+bpy = pytest.importorskip("bpy")
+
+CMU = "c3d/cmu_02_05.c3d"
+BOX = "c3d/ezc3d_vicon_nexus_box_prop.c3d"
+ART_TOOLS = "c3d/c3dorg_art_human_tools_int16.c3d"
+
+
+def import_markers(path):
+    assert bpy.ops.hoikit.import_c3d(filepath=str(path)) == {'FINISHED'}
+    return bpy.context.active_object
+
+
+def key_counts(addon, obj):
+    """(data path, index) → key count of every F-curve animating obj."""
+    return {(fc.data_path, fc.array_index): len(fc.keyframe_points) for fc in addon.fitting.action_fcurves(obj)}
+
+
+def marker_world(armature, labels):
+    matrix = np.asarray(armature.matrix_world, dtype=np.float64)
+    heads = np.array([armature.pose.bones[label].head[:] for label in labels], dtype=np.float64)
+    return heads @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def test_markers_read_back_from_the_armature_keys(addon, scene, shared_data):
+    import hoikit
+    from hoikit.animation import c3d_points_m
+
+    markers = import_markers(shared_data / BOX)
+    frames, labels, subjects, positions = addon.fitting.marker_samples(markers)
+    c3d = hoikit.read_c3d(shared_data / BOX)
+    np.testing.assert_array_equal(frames, np.arange(1, 581))
+    assert labels == c3d.labels and subjects == c3d.subjects
+    np.testing.assert_allclose(positions, c3d_points_m(c3d), atol=1e-6, equal_nan=True)
+
+
+def test_fit_body_to_cmu_markers(addon, scene, shared_data):
+    pytest.importorskip("hoikit.fit")
+    markers = import_markers(shared_data / CMU)
+    markers.location = (0.5, -0.25, 0.0)  # the body must follow the markers' object
+    before = key_counts(addon, markers)
+    assert bpy.ops.hoikit.fit_body(layout_name="cmu41") == {'FINISHED'}
+    body = bpy.context.active_object
+    mesh_obj = next(c for c in body.children if c.type == 'MESH')
+    assert body.parent == markers and body["hoikit_fit_of"] == markers.name
+    assert body.animation_data.action != markers.animation_data.action
+    assert key_counts(addon, markers) == before  # the user's animation is untouched
+    stats = body["hoikit_residual_stats_mm"]
+    assert len(stats) == 41 and np.median([v[0] for v in stats.values()]) < 15.0
+    scene_markers = [b.name for b in markers.data.bones]
+    for frame in (1, 900, 1854):
+        scene.frame_set(frame)
+        seen = [label for label in scene_markers if markers.pose.bones[label].scale[0] > 0.5]
+        points = marker_world(markers, seen)
+        verts = evaluated_vertices(mesh_obj)
+        # Markers ride on the skin: each is a few centimetres at most from the fitted surface.
+        nearest = np.array([np.min(np.linalg.norm(verts - p, axis=1)) for p in points])
+        assert np.median(nearest) < 0.02, (frame, np.median(nearest))
+        # The animated residual property holds this frame's values (mm, −1 when unseen).
+        now = np.asarray(body["hoikit_residual_mm"])
+        assert now.shape == (41,) and np.nanmedian(now[now >= 0]) < 20.0
+
+
+def test_cancelled_or_failed_body_fit_leaves_nothing(scene, shared_data, tmp_path, monkeypatch):
+    fit = pytest.importorskip("hoikit.fit")
+    markers = import_markers(shared_data / CMU)
+    counts = datablock_counts()
+    original = fit.start_fit_body
+
+    def cancelled(*args, **kwargs):
+        job = original(*args, **kwargs)
+        job.cancel()
+        return job
+
+    monkeypatch.setattr(fit, "start_fit_body", cancelled)
+    assert bpy.ops.hoikit.fit_body(layout_name="cmu41") == {'CANCELLED'}
+    assert datablock_counts() == counts and bpy.context.active_object == markers
+    monkeypatch.setattr(fit, "start_fit_body", original)
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"format": "hoikit-marker-layout", "version": 1, "name": "other",
+                                 "model": {"kind": "smplx", "vertices": 10475},
+                                 "markers": [{"label": "LFHD", "vertex": 1}]}))
+    with pytest.raises(RuntimeError, match="other.json: the layout is for a smplx model"):
+        bpy.ops.hoikit.fit_body(layout_name='FILE', layout_file=str(other))
+    assert datablock_counts() == counts
+
+
+def rigid_world(obj, reference):
+    matrix = np.asarray(obj.matrix_world, dtype=np.float64)
+    return reference @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+@pytest.mark.parametrize("path, options, count", [
+    (BOX, {"source": 'SUBJECT', "subject": "boite"}, 8),
+    (ART_TOOLS, {"source": 'ART', "art_body": "TOOL1"}, 3),
+])
+def test_fit_object_to_markers(addon, scene, shared_data, path, options, count):
+    import hoikit
+    from hoikit import rigid
+    from hoikit.animation import c3d_points_m
+
+    markers = import_markers(shared_data / path)
+    markers.rotation_euler = (0.0, 0.0, 0.7)
+    before = key_counts(addon, markers)
+    assert bpy.ops.hoikit.fit_object(**options) == {'FINISHED'}
+    obj = bpy.context.active_object
+    assert obj.type == 'EMPTY' and obj.parent == markers and key_counts(addon, markers) == before
+    labels = list(obj["hoikit_fit_labels"])
+    assert len(labels) == count
+    c3d = hoikit.read_c3d(shared_data / path)
+    ids = [c3d.labels.index(label) for label in labels]
+    reference = rigid.fit_rigid(c3d_points_m(c3d)[:, ids], axes=(0, 1, 2) if count == 3 else None).reference
+    for frame in (1, 250, 500):
+        scene.frame_set(frame)
+        error = np.linalg.norm(rigid_world(obj, reference) - marker_world(markers, labels), axis=1)
+        assert error.max() < 0.003, (frame, error)
+    assert max(v[1] for v in obj["hoikit_residual_stats_mm"].values()) < 2.0
+
+
+def test_fit_object_bad_selection_is_reported(scene, shared_data):
+    import_markers(shared_data / BOX)
+    counts = datablock_counts()
+    with pytest.raises(RuntimeError, match="no subject 'nobody'"):
+        bpy.ops.hoikit.fit_object(source='SUBJECT', subject="nobody")
+    with pytest.raises(RuntimeError, match="no marker bones selected"):
+        bpy.ops.hoikit.fit_object(source='SELECTED')
+    assert datablock_counts() == counts
+
+
+def test_save_layout_from_vertex_groups(scene, tmp_path):
+    import hoikit.layouts
+
+    _, mesh_obj = add_body(source='OPEN')
+    for label, vertex in (("LFHD", 1200), ("C7", 345), ("RTOE", 9000)):
+        mesh_obj.vertex_groups.new(name=label).add([vertex], 1.0, 'REPLACE')
+    bpy.context.view_layer.objects.active = mesh_obj
+    path = tmp_path / "mine.json"
+    assert bpy.ops.hoikit.save_layout(filepath=str(path), mode='GROUPS', offset_mm=9.5) == {'FINISHED'}
+    layout = hoikit.layouts.load(path)
+    assert {m.label: m.vertex for m in layout.markers} == {"LFHD": 1200, "C7": 345, "RTOE": 9000}
+    assert (layout.model_kind, layout.num_vertices) == ("open", 13380)
+    assert layout.default_offset_m == pytest.approx(0.0095)
+    layout.check(hoikit.open_body())
+
+
+def test_save_layout_from_selection_order(scene, shared_data, tmp_path):
+    import bmesh
+    import hoikit.layouts
+
+    markers = import_markers(shared_data / BOX)
+    _, mesh_obj = add_body(source='OPEN')
+    bpy.context.view_layer.objects.active = mesh_obj
+    bpy.ops.object.mode_set(mode='EDIT')
+    edit = bmesh.from_edit_mesh(mesh_obj.data)
+    edit.verts.ensure_lookup_table()
+    for index in (10, 20, 30):
+        edit.verts[index].select = True
+        edit.select_history.add(edit.verts[index])
+    bmesh.update_edit_mesh(mesh_obj.data)
+    path = tmp_path / "order.json"
+    assert bpy.ops.hoikit.save_layout(filepath=str(path), mode='ORDER', markers_name=markers.name) == {'FINISHED'}
+    bpy.ops.object.mode_set(mode='OBJECT')
+    layout = hoikit.layouts.load(path)
+    labels = [b.name for b in markers.data.bones][:3]
+    assert [(m.label, m.vertex) for m in layout.markers] == list(zip(labels, (10, 20, 30)))
+
+
+def test_fit_object_from_selected_bones(scene, shared_data):
+    markers = import_markers(shared_data / BOX)
+    chosen = ["gauche_ext", "droite_int", "avant_droit", "arriere_gauche"]
+    for bone in markers.pose.bones:
+        bone.select = bone.name in chosen
+    assert bpy.ops.hoikit.fit_object(source='SELECTED', outlier_mm=0.0) == {'FINISHED'}
+    obj = bpy.context.active_object
+    assert list(obj["hoikit_fit_labels"]) == chosen
+    assert max(v[2] for v in obj["hoikit_residual_stats_mm"].values()) < 3.0
