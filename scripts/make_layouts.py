@@ -127,22 +127,19 @@ class Placement:
     front_head: tuple = (0.62, 0.08, 0.78)  # direction from the head's centre (left side)
     back_head: tuple = (0.75, 0.0, -0.66)
     wrist_offset: float | None = None  # wrist-bar markers stand off the skin (None: suit default)
-    reversed_bars: str = ""  # sides whose wrist bar is worn with A on the little-finger side
     metatarsal5: bool = False
 
 
 PIG = Placement(upa={"L": 0.63, "R": 0.62}, frm={"L": 0.52, "R": 0.36}, thi={"L": 0.45, "R": 0.4},
                 tib={"L": 0.28, "R": 0.3}, back_spot=(0.45, 0.7), front_head=(0.45, 0.08, 0.89),
                 back_head=(0.45, 0.0, -0.89))
-# CMU's wrist bars are wide (WRA–WRB is 148 mm in 02_05; 62 mm on the Plug-in Gait one) and the
-# left one is worn reversed: in 02_05 the turn WRA → WRB → FIN about the forearm has the same
-# handedness on both arms, and FIN sits nearer WRB on the left, nearer WRA on the right; fitting
-# the whole capture agrees (p95 14 mm reversed vs 18 mm not). The head band runs over the temples
-# and down to the occiput; the back-waist markers sit low.
+# CMU's wrist bars are wide (WRA–WRB is 148 mm in 02_05; 62 mm on the Plug-in Gait one): their
+# ends stand off the skin. The head band runs over the temples and down to the occiput; the
+# back-waist markers sit low.
 CMU = Placement(upa={"L": 0.61, "R": 0.26}, frm={"L": 0.44, "R": 0.37}, thi={"L": 0.66, "R": 0.5},
                 tib={"L": 0.62, "R": 0.28}, shank="SHN", back="RBAC", waist=("FWT", "BWT"),
                 psis_spread=0.22, psis_height=0.07, strn_drop=0.065, back_spot=(0.6, 0.85),
-                front_head=(0.75, 0.05, 0.66), back_head=(0.6, -0.35, -0.7), wrist_offset=0.02, reversed_bars="L",
+                front_head=(0.75, 0.05, 0.66), back_head=(0.6, -0.35, -0.7), wrist_offset=0.02,
                 metatarsal5=True)
 
 
@@ -242,9 +239,8 @@ def arm_rules(b: Body, p: Placement):
         rules.append((f"{s}FRM", "arm", b.lerp(elbow, wrist, p.frm[s]), unit(dorsal + 0.3 * thumbward), [elbow]))
         bar = b.j(wrist) - 0.01 * along
         extra = () if p.wrist_offset is None else (p.wrist_offset,)
-        thumb_end, little_end = ("WRB", "WRA") if s in p.reversed_bars else ("WRA", "WRB")
-        rules.append((f"{s}{thumb_end}", "arm", bar, unit(thumbward + 0.2 * dorsal), [elbow, wrist], *extra))
-        rules.append((f"{s}{little_end}", "arm", bar, unit(-thumbward + 0.2 * dorsal), [elbow, wrist], *extra))
+        rules.append((f"{s}WRA", "arm", bar, unit(thumbward + 0.2 * dorsal), [elbow, wrist], *extra))
+        rules.append((f"{s}WRB", "arm", bar, unit(-thumbward + 0.2 * dorsal), [elbow, wrist], *extra))
         rules.append((f"{s}FIN", "hand", b.lerp(wrist, f"{side}_middle1", 0.8), dorsal, [wrist]))
     return rules
 
@@ -424,7 +420,7 @@ class Panel:
     points: np.ndarray
     labels: list = None  # drawn next to the markers when given
     colours: list = None  # per marker RGBA; default red
-    view: str = "front"
+    view: object = "front"  # a VIEWS name, or an angle (rad) about the vertical
     extra_points: np.ndarray = None  # a second set (e.g. the model's markers), drawn small and blue
 
 
@@ -436,11 +432,14 @@ def render(png, panels, resolution=(1500, 900)):
     scene = bpy.context.scene
     setup_scene(scene, resolution)
     every = np.concatenate([to_blender(p.verts) for p in panels])
-    centre = 0.5 * (every.min(axis=0) + every.max(axis=0))
+    height_centre = 0.5 * (every[:, 2].min() + every[:, 2].max())
     width = max(max(np.ptp(p.verts[:, 0]), np.ptp(p.verts[:, 2])) for p in panels) * 1.15 + 0.1
     height = max(np.ptp(p.verts[:, 1]) for p in panels)
     for k, panel in enumerate(panels):
         shift = np.array([(k - (len(panels) - 1) / 2) * width, 0, 0])
+        own = to_blender(panel.verts)
+        centre = 0.5 * (own.min(axis=0) + own.max(axis=0))  # each body centred in its panel,
+        centre[2] = height_centre  # on a common floor
         add_panel(scene, panel, centre, shift)
     camera = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
     camera.data.type = 'ORTHO'
@@ -479,7 +478,8 @@ def add_panel(scene, panel, centre, shift):
     import bpy
     from mathutils import Euler, Vector
 
-    rot = np.asarray(Euler((0, 0, VIEWS[panel.view])).to_matrix())
+    angle = VIEWS[panel.view] if isinstance(panel.view, str) else float(panel.view)
+    rot = np.asarray(Euler((0, 0, angle)).to_matrix())
     place = lambda p: (to_blender(p) - centre) @ rot.T + shift  # noqa: E731
     mesh = bpy.data.meshes.new("body")
     mesh.from_pydata(place(panel.verts).tolist(), [], np.asarray(panel.faces).tolist())
