@@ -476,7 +476,7 @@ def setup_scene(scene, resolution):
 
 def add_panel(scene, panel, centre, shift):
     import bpy
-    from mathutils import Euler, Vector
+    from mathutils import Euler
 
     angle = VIEWS[panel.view] if isinstance(panel.view, str) else float(panel.view)
     rot = np.asarray(Euler((0, 0, angle)).to_matrix())

@@ -8,6 +8,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 type Array<'py, T> = Bound<'py, PyArrayDyn<T>>;
+/// vertex (M,), offset (M,), face or −1 (M,), barycentric (M, 3).
+type SpecArrays<'py> = (Array<'py, i32>, Array<'py, f32>, Array<'py, i32>, Array<'py, f32>);
 
 /// Runs `f`, turning a panic (a bug) into a ValueError instead of taking the process down.
 fn no_panic<T>(what: &str, f: impl FnOnce() -> Result<T, String> + std::panic::UnwindSafe) -> PyResult<T> {
@@ -156,7 +158,7 @@ impl PyLayout {
         py: Python<'py>,
         which: Vec<usize>,
         faces: PyReadonlyArrayDyn<'py, i32>,
-    ) -> PyResult<(Array<'py, i32>, Array<'py, f32>, Array<'py, i32>, Array<'py, f32>)> {
+    ) -> PyResult<SpecArrays<'py>> {
         let specs = self.checked_specs(&which, &triangles(&faces)?)?;
         let n = specs.len();
         let vertex = specs.iter().map(|s| s.vertex as i32).collect();
