@@ -184,3 +184,40 @@ def test_fit_object_from_selected_bones(scene, shared_data):
     obj = bpy.context.active_object
     assert list(obj["hoikit_fit_labels"]) == chosen
     assert max(v[2] for v in obj["hoikit_residual_stats_mm"].values()) < 3.0
+
+
+class StubLayout:
+    """Records what a panel draws (UILayout cannot be made headless)."""
+
+    def __init__(self, texts):
+        self.texts, self.alert = texts, False
+
+    def __getattr__(self, name):  # column, row, box, operator, prop: all nest or record
+        return lambda *args, **kwargs: self if name in ("column", "row", "box") else None
+
+    def label(self, text="", **kwargs):
+        self.texts.append(text)
+
+
+def test_panel_lists_residuals_worst_first(addon, scene, shared_data):
+    import_markers(shared_data / BOX)
+    assert bpy.ops.hoikit.fit_object(source='SUBJECT', subject="boite") == {'FINISHED'}
+    obj = bpy.context.active_object
+    scene.frame_set(10)
+    texts = []
+    panel = addon.fitting.HOIKIT_PT_fitting
+    panel.draw(type("Panel", (), {"layout": StubLayout(texts)})(), bpy.context)
+    stats = obj["hoikit_residual_stats_mm"]
+    worst = max(stats.keys(), key=lambda k: stats[k][1])
+    rows = texts[texts.index("max") + 1:]
+    assert rows[0] == worst and len(rows) == 5 * len(stats)
+    current = obj["hoikit_residual_mm"][list(obj["hoikit_fit_labels"]).index(worst)]
+    assert rows[1] == f"{current:.1f}"
+    import hoikit
+    from hoikit import rigid
+    from hoikit.animation import c3d_points_m
+
+    c3d = hoikit.read_c3d(shared_data / BOX)
+    ids = [c3d.labels.index(label) for label in obj["hoikit_fit_labels"]]
+    expected = rigid.fit_rigid(c3d_points_m(c3d)[:, ids], outlier_distance=0.02).residuals[9] * 1000
+    np.testing.assert_allclose(np.asarray(obj["hoikit_residual_mm"]), expected, atol=1e-3)
