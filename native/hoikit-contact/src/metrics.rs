@@ -72,11 +72,13 @@ pub const MAX_COLUMNS: usize = 16_000_000;
 /// Computed on vertical columns of a square grid of spacing `voxel` (metres) over the overlap
 /// of the two bounding boxes: along each column the inside intervals of both meshes are exact
 /// (between watertight surface crossings), their common length times `voxel²` is the column's
-/// volume. For closed meshes the only error is the midpoint rule across columns (≈ voxel^1.5 ×
-/// the intersection's outline; 0.3 % at 1 mm and 1.4 % at 2 mm for a 6.5 cm³ lens of two 5 cm
-/// spheres, see docs/metrics.md); a column through an edge or corner is counted once. For an
-/// open mesh, inside-ness (winding number > ½) is evaluated at the middle of each piece of the
-/// column between crossings. Returns cm³.
+/// volume. For closed meshes the only error is the midpoint rule across columns, which grows
+/// with the spacing relative to the overlap's size: against the closed-form lens of two 5 cm
+/// spheres (1.9 cm³ overlap) the result is within 0.75 % at 0.5–2 mm, nearly all of it the
+/// spheres' faceting; a 0.6 cm³ lens is off by 0.4 % at 1 mm and 5 % at 5 mm (docs/metrics.md).
+/// A column through an edge or corner is counted once. For an open mesh, inside-ness (winding
+/// number > ½) is evaluated at the middle of each piece of the column between crossings. Returns
+/// cm³.
 pub fn penetration_volume(a: &MeshIndex, b: &MeshIndex, voxel: f32) -> Result<f64, MetricsError> {
     if voxel.is_nan() || voxel <= 0.0 || voxel.is_infinite() {
         return fail(format!("voxel size must be a positive number of metres, got {voxel}"));
@@ -133,9 +135,11 @@ pub fn contact_ratio(ground_truth: &[bool], generated: &[bool]) -> Result<Option
 /// Thesis §4.5.2 (GOAL), foot sliding: "For each frame, we find the closest body vertex to the
 /// ground and compute its velocity. For contact vertices velocity should ideally be zero; if it
 /// is higher than 1 cm per frame, we consider the foot to be 'sliding'." The ground is the plane
-/// `up = 0` of the vertical axis (Y in model coordinates, as in §4.3.3); the velocity of frame t's
-/// lowest vertex is its displacement from frame t to t+1 (3D), so a sequence of N frames gives
-/// N − 1 judged frames. Feed frames one at a time (memory stays O(1) for long takes).
+/// `up = 0` of the vertical axis (Y in model coordinates; GNet's ground term, §4.4.3, takes "the
+/// lowest vertex of the body along the y vertical axis"). The velocity of frame t's lowest vertex
+/// is its 3D displacement from frame t to t+1, so N frames give N − 1 judged frames. The thesis
+/// gives no frame rate for the threshold: it applies per frame of the sequence as given. Frames
+/// are fed one at a time, so memory stays O(1) for long takes.
 #[derive(Debug, Clone)]
 pub struct FootSliding {
     threshold: f32,
@@ -213,6 +217,9 @@ pub fn contact_consistency(object_vertices: &[[f32; 3]], ground_truth: &[bool], 
             generated.len()
         ));
     }
+    if let Some(i) = object_vertices.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
+        return fail(format!("object vertex {i} is not finite"));
+    }
     let frames: Vec<(Option<f64>, bool)> = ground_truth
         .par_chunks(v)
         .zip(generated.par_chunks(v))
@@ -250,6 +257,10 @@ fn dist2(p: &[f32; 3], q: &[f32; 3]) -> f64 {
 pub fn mean_position_error(estimated: &[[f32; 3]], ground_truth: &[[f32; 3]]) -> Result<Option<f64>, MetricsError> {
     if estimated.len() != ground_truth.len() {
         return fail(format!("{} estimated points but {} ground-truth points", estimated.len(), ground_truth.len()));
+    }
+    if let Some(i) = estimated.iter().chain(ground_truth).position(|p| !p.iter().all(|x| x.is_finite())) {
+        let (which, at) = if i < estimated.len() { ("estimated", i) } else { ("ground-truth", i - estimated.len()) };
+        return fail(format!("{which} point {at} is not finite"));
     }
     let sum: f64 = estimated.par_iter().zip(ground_truth).map(|(p, q)| dist2(p, q).sqrt()).sum();
     Ok((!estimated.is_empty()).then(|| sum / estimated.len() as f64))
@@ -341,6 +352,7 @@ mod tests {
         assert_eq!(mean_position_error(&a, &b).unwrap(), Some(0.5));
         assert!(mean_position_error(&a, &b[..1]).is_err());
         assert_eq!(mean_position_error(&[], &[]).unwrap(), None);
+        assert!(mean_position_error(&a, &[[0.0, f32::NAN, 0.0], [0.0; 3]]).is_err());
     }
 
     #[test]

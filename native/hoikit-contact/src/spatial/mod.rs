@@ -49,7 +49,7 @@ pub struct MeshIndex {
 }
 
 /// Query points per rayon task: small enough to balance, large enough to amortise scheduling.
-const CHUNK: usize = 64;
+const CHUNK: usize = 256;
 
 fn dvec(p: [f32; 3]) -> DVec3 {
     DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
@@ -106,9 +106,10 @@ impl MeshIndex {
     pub fn bounds(&self) -> Option<([f32; 3], [f32; 3])> {
         self.nodes.first().map(|n| (n.bounds.min.as_vec3().to_array(), n.bounds.max.as_vec3().to_array()))
     }
-    /// Closed: every edge (after welding bitwise-equal positions) is matched by its reverse.
+    /// Closed: not empty, and every edge (after welding bitwise-equal positions) is matched by its
+    /// reverse.
     pub fn is_closed(&self) -> bool {
-        self.caps().is_closed()
+        !self.is_empty() && self.caps().is_closed()
     }
 
     pub fn closest_point(&self, p: [f32; 3]) -> Option<Closest> {

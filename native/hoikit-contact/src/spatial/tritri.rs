@@ -60,14 +60,15 @@ pub fn overlap(t1: &Tri, t2: &Tri) -> bool {
     }
     // Rotate T1 so that its first corner is alone on its side of T2's plane, and orient T2 so that
     // this side is the positive one; then the same for T2 against T1's plane.
-    let (mut a, side1) = alone_first(*t1, s1);
+    // (Neither call can fail after the checks above; `None` only guards against a panic.)
+    let Some((mut a, side1)) = alone_first(*t1, s1) else { return false };
     let mut b = *t2;
     let mut s2 = s2;
     if side1 < 0 {
         b.swap(1, 2);
         s2.swap(1, 2);
     }
-    let (b, side2) = alone_first(b, s2);
+    let Some((b, side2)) = alone_first(b, s2) else { return false };
     if side2 < 0 {
         a.swap(1, 2);
     }
@@ -82,17 +83,13 @@ fn same_side(s: [i8; 3]) -> bool {
 
 /// Rotates `t` (keeping its orientation) so that `t[0]` is the corner alone on its side of the
 /// plane, and returns the side it is on. A corner on the plane whose two others are on one side
-/// counts as alone on the opposite side.
-fn alone_first(t: Tri, s: [i8; 3]) -> (Tri, i8) {
-    for k in 0..3 {
+/// counts as alone on the opposite side. `None` if all corners are on the plane or on one side.
+fn alone_first(t: Tri, s: [i8; 3]) -> Option<(Tri, i8)> {
+    (0..3).find_map(|k| {
         let (me, o1, o2) = (s[k], s[(k + 1) % 3], s[(k + 2) % 3]);
         let alone = if me != 0 { o1 != me && o2 != me } else { o1 != 0 && o1 == o2 };
-        if alone {
-            let rotated = [t[k], t[(k + 1) % 3], t[(k + 2) % 3]];
-            return (rotated, if me != 0 { me } else { -o1 });
-        }
-    }
-    unreachable!("called only when the corners are neither all on the plane nor all on one side")
+        alone.then(|| ([t[k], t[(k + 1) % 3], t[(k + 2) % 3]], if me != 0 { me } else { -o1 }))
+    })
 }
 
 fn drop_axis(p: DVec3, axis: usize) -> [f64; 2] {
