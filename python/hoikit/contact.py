@@ -313,24 +313,50 @@ class Contacts:
             "warnings": list(self.warnings),
         }
 
-    CSV_COLUMNS = ("frame", "time_s", "body_contacts", "object_contacts", "lift_m", "lifted", "contact_frame",
-                   "rings_found", "rings_kept", "penetration_vertices", "penetration_max_m",
-                   "penetration_mean_m", "penetration_median_m", "penetration_volume_cm3")
-
     def write_csv(self, path) -> Path:
-        """One row per frame (``CSV_COLUMNS``)."""
-        rate = self.framerate or 1.0
-        ints = (self.body_counts, self.object_counts)
-        flags = (self.lifted, self.contact_frames, self.rings_found, self.rings_kept, self.penetration_vertices)
-        floats = (self.penetration_max, self.penetration_mean, self.penetration_median, self.penetration_volume)
-        path = Path(path)
-        with open(path, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(self.CSV_COLUMNS)
-            for f in range(self.num_frames):
-                w.writerow([f, f"{f / rate:.6f}", *(int(a[f]) for a in ints), f"{self.lift[f]:.7f}",
-                            *(int(a[f]) for a in flags), *(f"{a[f]:.7g}" for a in floats)])
-        return path
+        """One row per frame (``CSV_COLUMNS``): every per-frame series of the report."""
+        return write_report_csv(self.report(), path)
+
+
+CSV_COLUMNS = ("frame", "time_s", "body_contacts", "object_contacts", "lift_m", "lifted", "contact_frame",
+               "rings_found", "rings_kept", "penetration_vertices", "penetration_max_m", "penetration_mean_m",
+               "penetration_median_m", "penetration_volume_cm3")
+
+
+def write_report_csv(report: dict, path) -> Path:
+    """The per-frame series of a ``Contacts.report()`` as CSV, one row per frame (``CSV_COLUMNS``)."""
+    rate = report.get("framerate") or 1.0
+    per_frame = report["per_frame"]
+    series = [per_frame[c] for c in CSV_COLUMNS[2:]]
+    path = Path(path)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for f in range(report["frames"]):
+            w.writerow([f, f"{f / rate:.6f}", *(int(v[f]) if isinstance(v[f], bool) else v[f] for v in series)])
+    return path
+
+
+# Colours (linear RGBA) of the contact colour attributes.
+NO_CONTACT_COLOR = np.array([0.8, 0.8, 0.8, 1.0], np.float32)
+CONTACT_COLOR = np.array([0.9, 0.02, 0.02, 1.0], np.float32)
+_HEAT_LOW = np.array([1.0, 0.85, 0.1, 1.0], np.float32)
+
+
+def mask_colors(mask) -> np.ndarray:
+    """(V, 4) colours: ``CONTACT_COLOR`` where ``mask``, else ``NO_CONTACT_COLOR``."""
+    mask = np.asarray(mask, bool)
+    return np.where(mask[:, None], CONTACT_COLOR, NO_CONTACT_COLOR).astype(np.float32)
+
+
+def heatmap_colors(counts) -> np.ndarray:
+    """(V, 4) colours of per-vertex contact counts: grey for none, yellow (rare) to red (most
+    frames, relative to the largest count)."""
+    counts = np.asarray(counts, np.float64)
+    top = counts.max(initial=0.0)
+    t = np.sqrt(counts / top) if top > 0 else np.zeros_like(counts)
+    heat = _HEAT_LOW + (CONTACT_COLOR - _HEAT_LOW) * t[:, None]
+    return np.where((counts > 0)[:, None], heat, NO_CONTACT_COLOR).astype(np.float32)
 
 
 def _options(epsilon, lift_distance, min_contact_vertices, correctives, voxel, foot_sliding) -> dict:
