@@ -11,7 +11,8 @@ for f in makehuman_base.obj rig.default.json weights.default.json LICENSE-CC0.md
 done
 export PATH="$PWD/.venv/bin:$PATH"
 # A lock so helpers and scripts running this at once don't race on the installed module.
-exec 9>target/.dev_build.lock 2>/dev/null || { mkdir -p target; exec 9>target/.dev_build.lock; }
+mkdir -p target
+exec 9>target/.dev_build.lock
 flock 9
 maturin develop --profile dev-fast --quiet 2>&1 | grep -v -E '^(📦|🔗|🐍|⚠️|💻|✏️|🛠|📖|Installing)' || true
 python -c "import hoikit, hoikit._native as n; print('hoikit', hoikit.__version__, 'native', n.__version__)"
