@@ -171,13 +171,14 @@ def main():
           f"{args.frames} frames; threads {args.threads}; load average {load}")
 
     results = [hoikit_frame(obj, lo, hi, v, faces) for v in verts]  # warm-up and the answers
-    best = np.inf
+    walls, cpus = [], []
     for _ in range(args.repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for v in verts:
             hoikit_frame(obj, lo, hi, v, faces)
-        best = min(best, (time.perf_counter() - t0) / len(verts))
-    ours_ms = best * 1e3
+        walls.append((time.perf_counter() - t0) / len(verts) * 1e3)
+        cpus.append((time.process_time() - c0) / len(verts) * 1e3)
+    ours_ms = min(walls)
 
     brute = Brute(np, ov, of)
     n = min(args.brute_frames, len(verts))
@@ -191,7 +192,8 @@ def main():
     for k, (r, b) in enumerate(zip(results, reference)):
         status = "same" if r == b else "DIFFERENT"
         print(f"  frame {k}: hoikit (near, inside, pairs) = {r}, numpy = {b}: {status}")
-    print(f"hoikit: {ours_ms:.3f} ms per frame (best of {args.repeats} passes over {len(verts)} frames)")
+    print(f"hoikit: {ours_ms:.3f} ms per frame (best of {args.repeats} passes over {len(verts)} frames; "
+          f"median {np.median(walls):.3f} ms; CPU time of all threads {min(cpus):.3f} ms)")
     print(f"numpy brute force: {brute_ms:.1f} ms per frame ({n} frames)")
     print(f"ratio: {brute_ms / ours_ms:.0f}x; target <= {TARGET_MS} ms per frame: "
           f"{'met' if ours_ms <= TARGET_MS else 'NOT met'}")
