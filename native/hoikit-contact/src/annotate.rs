@@ -824,32 +824,90 @@ fn frame_metrics(body: &BodyTopology, local: &[[f32; 3]], object: &ObjectGeometr
     let Some(region) = boxes.reduce(|a, b| (std::array::from_fn(|k| a.0[k].min(b.0[k])), std::array::from_fn(|k| a.1[k].max(b.1[k])))) else {
         return Ok((pen, 0.0));
     };
-    let body_index = MeshIndex::new(local, &body.faces);
-    Ok((pen, volume_in_box(&body_index, &object.index, voxel, region)? as f32))
+    Ok((pen, intersection_volume(&body.faces, local, &object.index, voxel, region)? as f32))
 }
 
-/// `metrics::penetration_volume` with its columns over `region` only (a box that holds the
-/// whole intersection) instead of the two meshes' whole overlap: a finger in a cup needs ~50
-/// columns instead of ~2,000. Same midpoint rule and exact intervals along each column. cm³.
-fn volume_in_box(a: &MeshIndex, b: &MeshIndex, voxel: f32, region: ([f32; 3], [f32; 3])) -> std::result::Result<f64, String> {
+/// `metrics::penetration_volume` (same midpoint rule over vertical columns `voxel` apart) with
+/// two changes that make it affordable every frame: the columns cover only `region`, a box that
+/// holds the whole intersection (a finger in a cup: ~50 columns instead of ~2,000), and the
+/// body's inside intervals come from the signed crossings of each column with the body
+/// triangles over `region` (exact for a closed body), so the deforming body needs no index of its
+/// own (building one, with its topology pass, costs more than the rest of the frame). cm³.
+fn intersection_volume(faces: &[[u32; 3]], verts: &[[f32; 3]], object: &MeshIndex, voxel: f32, region: ([f32; 3], [f32; 3])) -> std::result::Result<f64, String> {
     let h = voxel as f64;
     let (lo, hi) = (region.0.map(f64::from), region.1.map(f64::from));
     let (nx, ny) = (((hi[0] - lo[0]) / h).ceil().max(1.0) as usize, ((hi[1] - lo[1]) / h).ceil().max(1.0) as usize);
     if nx.saturating_mul(ny) > metrics::MAX_COLUMNS {
         return Err(format!("{nx} × {ny} columns at {voxel} m is more than {}; use a larger voxel size", metrics::MAX_COLUMNS));
     }
-    let column = |x: f64, y: f64| {
-        let (ia, ib) = (a.inside_intervals(x, y), b.inside_intervals(x, y));
-        let (mut i, mut j, mut total) = (0, 0, 0.0);
-        while i < ia.len() && j < ib.len() {
-            total += (ia[i].1.min(ib[j].1) - ia[i].0.max(ib[j].0)).max(0.0);
-            if ia[i].1 < ib[j].1 { i += 1 } else { j += 1 }
-        }
-        total
-    };
     let (cx, cy) = ((lo[0] + hi[0] - nx as f64 * h) / 2.0, (lo[1] + hi[1] - ny as f64 * h) / 2.0);
-    let length: f64 = (0..ny).flat_map(|j| (0..nx).map(move |i| (i, j))).map(|(i, j)| column(cx + (i as f64 + 0.5) * h, cy + (j as f64 + 0.5) * h)).sum();
+    let over = |t: &[[f64; 3]; 3]| {
+        let (x0, x1) = (t[0][0].min(t[1][0]).min(t[2][0]), t[0][0].max(t[1][0]).max(t[2][0]));
+        let (y0, y1) = (t[0][1].min(t[1][1]).min(t[2][1]), t[0][1].max(t[1][1]).max(t[2][1]));
+        x1 >= cx && x0 <= cx + nx as f64 * h && y1 >= cy && y0 <= cy + ny as f64 * h
+    };
+    let prism: Vec<[[f64; 3]; 3]> = faces.iter().map(|f| f.map(|i| verts[i as usize].map(f64::from))).filter(over).collect();
+    let columns = (0..ny).flat_map(|j| (0..nx).map(move |i| (i, j)));
+    let length: f64 = columns
+        .map(|(i, j)| {
+            let (x, y) = (cx + (i as f64 + 0.5) * h, cy + (j as f64 + 0.5) * h);
+            common_length(&body_intervals(&prism, x, y), &object.inside_intervals(x, y))
+        })
+        .sum();
     Ok(length * h * h * 1e6)
+}
+
+/// Total length of the overlap of two sorted lists of disjoint intervals.
+fn common_length(a: &[(f64, f64)], b: &[(f64, f64)]) -> f64 {
+    let (mut i, mut j, mut total) = (0, 0, 0.0);
+    while i < a.len() && j < b.len() {
+        total += (a[i].1.min(b[j].1) - a[i].0.max(b[j].0)).max(0.0);
+        if a[i].1 < b[j].1 { i += 1 } else { j += 1 }
+    }
+    total
+}
+
+/// Where the vertical line through (x, y) is inside a closed mesh (winding ≥ 1 counted up from
+/// below): each triangle over the point is a crossing, entering where it faces down.
+fn body_intervals(tris: &[[[f64; 3]; 3]], x: f64, y: f64) -> Vec<(f64, f64)> {
+    let mut hits: Vec<(f64, i32)> = tris.iter().filter_map(|t| crossing(t, x, y)).collect();
+    hits.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut w, mut out): (i32, Vec<(f64, f64)>) = (0, Vec::new());
+    for pair in hits.windows(2) {
+        w += pair[0].1;
+        if w >= 1 && pair[1].0 > pair[0].0 {
+            match out.last_mut() {
+                Some(last) if last.1 == pair[0].0 => last.1 = pair[1].0,
+                _ => out.push((pair[0].0, pair[1].0)),
+            }
+        }
+    }
+    out
+}
+
+/// The height and sign (+1 entering, facing down; −1 leaving) at which the vertical line
+/// through (x, y) crosses triangle `t`. A point on a shared edge belongs to exactly one of the
+/// two triangles (the top-left rule of rasterisers); triangles seen edge-on are never crossed.
+fn crossing(t: &[[f64; 3]; 3], x: f64, y: f64) -> Option<(f64, i32)> {
+    let edge = |u: &[f64; 3], v: &[f64; 3]| (v[0] - u[0]) * (y - u[1]) - (v[1] - u[1]) * (x - u[0]);
+    let area = (t[1][0] - t[0][0]) * (t[2][1] - t[0][1]) - (t[1][1] - t[0][1]) * (t[2][0] - t[0][0]);
+    if area == 0.0 || !area.is_finite() {
+        return None;
+    }
+    let s = area.signum();
+    let mut w = [0.0; 3];
+    for (k, (u, v)) in [(1, 2), (2, 0), (0, 1)].into_iter().enumerate() {
+        let e = s * edge(&t[u], &t[v]);
+        let (dx, dy) = (s * (t[v][0] - t[u][0]), s * (t[v][1] - t[u][1]));
+        let top_left = dy < 0.0 || (dy == 0.0 && dx > 0.0);
+        if e < 0.0 || (e == 0.0 && !top_left) {
+            return None;
+        }
+        w[k] = e;
+    }
+    let sum = w[0] + w[1] + w[2];
+    let z = (w[0] * t[0][2] + w[1] * t[1][2] + w[2] * t[2][2]) / sum;
+    Some((z, if area > 0.0 { -1 } else { 1 }))
 }
 
 /// Posed world vertices (frames × V) of `frames`.
@@ -979,5 +1037,28 @@ mod tests {
         assert!(near_crossing >= 8, "{near_crossing} outer-wall vertices at the crossing");
         // The finger where it leaves the inner wall lies within ε of it but is not in contact.
         assert!(c.body.iter().all(|&v| verts[v as usize][0] > r - w - 0.001));
+    }
+
+    #[test]
+    fn intersection_volume_matches_the_metric_and_the_lens() {
+        let (r, d) = (0.04f32, 0.05f32);
+        let body = sphere([0.0; 3], r, 64, 128, false);
+        let object = sphere([0.0, 0.0, d], r, 64, 128, false);
+        let (bi, oi) = (MeshIndex::new(&body.positions, &body.triangles), MeshIndex::new(&object.positions, &object.triangles));
+        let whole = metrics::penetration_volume(&bi, &oi, 0.001).unwrap();
+        let region = ([-r, -r, d - r], [r, r, r]);
+        let ours = intersection_volume(&body.triangles, &body.positions, &oi, 0.001, region).unwrap();
+        let (r, d) = (r as f64, d as f64);
+        let lens = std::f64::consts::PI * (2.0 * r - d).powi(2) * (d * d + 4.0 * d * r) / (12.0 * d) * 1e6;
+        assert!((ours / whole - 1.0).abs() < 0.005, "{ours} vs metrics {whole}");
+        assert!((ours / lens - 1.0).abs() < 0.02, "{ours} vs lens {lens}");
+        // A box on its own vertex grid: every column hits edges and corners, each counted once.
+        let cube = TriMesh {
+            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 1.0], [0.0, 1.0, 1.0]],
+            triangles: vec![[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]],
+        };
+        let ci = MeshIndex::new(&cube.positions, &cube.triangles);
+        let v = intersection_volume(&cube.triangles, &cube.positions, &ci, 0.25, ([0.0; 3], [1.0; 3])).unwrap();
+        assert!((v - 1e6).abs() < 1e-6, "{v}");
     }
 }
