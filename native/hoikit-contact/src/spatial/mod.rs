@@ -67,16 +67,27 @@ impl MeshIndex {
     /// Queries then see only that part; winding numbers and signed distances of a part are those
     /// of an open mesh.
     pub fn within_box(positions: &[[f32; 3]], triangles: &[[u32; 3]], lo: [f32; 3], hi: [f32; 3]) -> Self {
-        let region = Aabb { min: dvec(lo), max: dvec(hi) };
-        Self::build(positions, triangles, |t| Aabb::of(t).overlaps(&region))
+        // Cohen–Sutherland outcodes: a triangle's box misses [lo, hi] exactly when its three
+        // corners are beyond the same face. One pass over the vertices, then a few ANDs per
+        // triangle: this is the per-frame cost of querying a body near an object.
+        let outcode = |p: &[f32; 3]| (0..3).fold(0u8, |c, k| c | ((p[k] < lo[k]) as u8) << (2 * k) | ((p[k] > hi[k]) as u8) << (2 * k + 1));
+        let codes: Vec<u8> = positions.iter().map(outcode).collect();
+        // Out-of-range corners get code 0: kept here, so that `build` drops and counts them.
+        let code = |k: u32| codes.get(k as usize).copied().unwrap_or(0);
+        let near = |t: &[u32; 3]| code(t[0]) & code(t[1]) & code(t[2]) == 0;
+        let picked: Vec<usize> = (0..triangles.len()).filter(|&i| near(&triangles[i])).collect();
+        let subset: Vec<[u32; 3]> = picked.iter().map(|&i| triangles[i]).collect();
+        let mut index = Self::build(positions, &subset, |_| true);
+        index.ids.iter_mut().for_each(|id| *id = picked[*id as usize] as u32);
+        index
     }
 
     fn build(positions: &[[f32; 3]], triangles: &[[u32; 3]], keep: impl Fn(&[DVec3; 3]) -> bool) -> Self {
         let (mut kept, mut ids, mut dropped) = (Vec::new(), Vec::new(), 0);
+        let corner = |k: u32| positions.get(k as usize).copied().map(dvec);
         for (i, t) in triangles.iter().enumerate() {
-            let corners = t.map(|k| positions.get(k as usize).copied().map(dvec));
-            match corners {
-                [Some(a), Some(b), Some(c)] if a.is_finite() && b.is_finite() && c.is_finite() => {
+            match (corner(t[0]), corner(t[1]), corner(t[2])) {
+                (Some(a), Some(b), Some(c)) if a.is_finite() && b.is_finite() && c.is_finite() => {
                     if keep(&[a, b, c]) {
                         kept.push([a, b, c]);
                         ids.push(i as u32);
@@ -294,7 +305,10 @@ impl MeshIndex {
 
     fn leaf_pairs(&self, other: &MeshIndex, a: usize, b: usize, out: &mut Vec<(u32, u32)>) {
         let (na, nb) = (&self.nodes[a], &other.nodes[b]);
-        let boxes_b: Vec<Aabb> = other.tris[nb.start as usize..nb.end as usize].iter().map(|t| Aabb::of(t)).collect();
+        let mut boxes_b = [Aabb::EMPTY; bvh::LEAF_SIZE];
+        for (b, t) in boxes_b.iter_mut().zip(&other.tris[nb.start as usize..nb.end as usize]) {
+            *b = Aabb::of(t);
+        }
         for i in na.start as usize..na.end as usize {
             let ta = &self.tris[i];
             let ba = Aabb::of(ta);

@@ -32,17 +32,16 @@ pub fn is_degenerate(t: &Tri) -> bool {
 fn sides(t: &Tri, ps: &Tri) -> [i8; 3] {
     let (e1, e2) = (t[1] - t[0], t[2] - t[0]);
     let n = e1.cross(e2);
-    let scale = e1.abs().element_sum() * e2.abs().element_sum();
-    ps.map(|p| {
-        let x = p - t[0];
+    let scale = 64.0 * f64::EPSILON * e1.abs().element_sum() * e2.abs().element_sum();
+    let mut out = [0i8; 3];
+    // A plain loop: `[T; 3]::map` with a closure compiled to a slow drain loop here.
+    for k in 0..3 {
+        let x = ps[k] - t[0];
         let d = n.dot(x);
         // 64 ulps of the products' magnitude bounds the rounding of the differences and products.
-        if d.abs() > 64.0 * f64::EPSILON * scale * x.abs().element_sum() {
-            sign(d)
-        } else {
-            sign(orient(t[0], t[1], t[2], p))
-        }
-    })
+        out[k] = if d.abs() > scale * x.abs().element_sum() { sign(d) } else { sign(orient(t[0], t[1], t[2], ps[k])) };
+    }
+    out
 }
 
 /// Whether two closed triangles share a point. Degenerate triangles overlap nothing.
