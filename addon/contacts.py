@@ -212,8 +212,13 @@ def frame_changed(scene, _depsgraph=None):
 
 
 @bpy.app.handlers.persistent
-def file_loaded(_file, _depsgraph=None):
+def forget_lists(*_args):
+    """After loading a file, undo or redo the stored lists may be other ones."""
     _cache.clear()
+
+
+HANDLERS = (("frame_change_post", frame_changed), ("load_post", forget_lists), ("undo_post", forget_lists),
+            ("redo_post", forget_lists))
 
 
 def update_frame_colors(scene):
@@ -289,6 +294,9 @@ class HOIKIT_OT_compute_contacts(bpy.types.Operator):
             self.stop(context)
             self.report({'ERROR'}, f"Could not compute contacts: {err}")
             return {'CANCELLED'}
+        except Exception as err:  # a bug: still end the modal state cleanly
+            self.stop(context)
+            return report_failure(self, "Could not compute contacts", err)
 
     def step(self, context):
         capture, n = self.capture, len(self.capture.frames)
@@ -427,12 +435,13 @@ def register():
     for cls in CLASSES:
         bpy.utils.register_class(cls)
     bpy.types.Scene.hoikit_contacts = PointerProperty(type=ContactSettings)
-    bpy.app.handlers.frame_change_post.append(frame_changed)
-    bpy.app.handlers.load_post.append(file_loaded)
+    for name, handler in HANDLERS:
+        getattr(bpy.app.handlers, name).append(handler)
 
 
 def unregister():
-    for handlers, handler in ((bpy.app.handlers.frame_change_post, frame_changed), (bpy.app.handlers.load_post, file_loaded)):
+    for name, handler in HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
         if handler in handlers:
             handlers.remove(handler)
     del bpy.types.Scene.hoikit_contacts

@@ -200,3 +200,25 @@ def test_invoke_blocks_headless_and_undo_takes_it_back(setup):
     bpy.ops.ed.undo()
     body = bpy.data.objects[name]
     assert "hoikit_contacts_report" not in body and "hoikit_contact_heatmap" not in body.data.color_attributes
+
+
+def test_modal_steps_read_frames_in_ticks_then_poll_the_job(addon, setup):
+    """The UI path, driven tick by tick (headless Blender has no event loop to run it)."""
+    import time
+    import types
+
+    armature, body, box = setup
+    contacts, op = addon.contacts, addon.contacts.HOIKIT_OT_compute_contacts
+    bpy.context.scene.frame_set(2)
+    fake = types.SimpleNamespace(capture=contacts.Capture(bpy.context), job=None, progress=[])
+    fake.show_progress = lambda context, what, steps: fake.progress.append((what, steps))
+    fake.stop = lambda context: None
+    fake.finish = lambda capture, result: (contacts.write_results(capture, result), {'FINISHED'})[1]
+    ticks = 0
+    while (state := op.step(fake, bpy.context)) == {'RUNNING_MODAL'}:
+        ticks += 1
+        time.sleep(0.01)
+    assert state == {'FINISHED'} and ticks >= 1
+    assert fake.progress[0] == ("Reading frames", min(contacts.FRAMES_PER_TICK, 6))
+    assert bpy.context.scene.frame_current == 2  # the frame the user was on
+    assert json.loads(body["hoikit_contacts_report"])["per_frame"]["body_contacts"][3] > 0

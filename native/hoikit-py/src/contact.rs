@@ -194,7 +194,7 @@ impl PyTake {
 #[allow(clippy::too_many_arguments)]
 fn options(epsilon: f32, lift_distance: f32, min_contact_vertices: usize, chunk_frames: usize, correctives: bool, voxel: f32, foot_sliding: f32) -> PyResult<Options> {
     let ok = |x: f32| x >= 0.0 && x.is_finite();
-    if !ok(epsilon) || !ok(lift_distance) || !ok(foot_sliding) || !(voxel > 0.0 && voxel.is_finite()) {
+    if !(ok(epsilon) && ok(lift_distance) && ok(foot_sliding) && voxel > 0.0 && voxel.is_finite()) {
         return Err(value_err("epsilon, lift_distance and foot_sliding must be finite and not negative, voxel positive"));
     }
     Ok(Options { epsilon, lift_distance, min_contact_vertices, chunk_frames: chunk_frames.max(1), correctives, voxel, foot_sliding })
