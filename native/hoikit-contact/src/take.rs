@@ -4,7 +4,7 @@
 //! Two file forms are read: hoikit's own take `.npz` (plain arrays, no pickles) and GRAB
 //! sequences, whose object motion is converted from GRAB's row-vector convention to column
 //! rotations here ([`grab::rigid_rotations`]), so nothing downstream knows about rows.
-use hoikit_core::grab::{self, GrabSequence};
+use hoikit_core::grab::{self, Frames, GrabSequence};
 use hoikit_core::mesh::{self, TriMesh};
 use hoikit_core::model::BodyModel;
 use hoikit_core::pickle::{NpzValues, Value};
@@ -41,8 +41,8 @@ pub enum TakeFormat {
 #[derive(Debug, Clone)]
 pub struct GrabPose {
     pub n_comps: usize,
-    /// (name, F × width) in SMPL-X part order.
-    pub parts: Vec<(&'static str, Vec<f32>, usize)>,
+    /// F × width each, in the order of `GRAB_POSE_PARTS`.
+    pub parts: Vec<Frames>,
 }
 
 /// The rigid object: mesh in its own frame, `v_world = R v + t` per frame (column convention).
@@ -162,7 +162,7 @@ impl Take {
         let Some(g) = self.grab_pose.as_ref().filter(|_| model.hand_left.is_some() && model.hand_right.is_some()) else {
             return Ok(Cow::Borrowed(&self.poses));
         };
-        let part = |i: usize| Coeffs::PerFrame { data: &g.parts[i].1, width: g.parts[i].2 };
+        let part = |i: usize| Coeffs::PerFrame { data: &g.parts[i].data, width: g.parts[i].width };
         let parts = SmplxParts {
             global_orient: part(0),
             body_pose: part(1),
@@ -296,7 +296,7 @@ const GRAB_POSE_PARTS: [&str; 7] = ["global_orient", "body_pose", "jaw_pose", "l
 fn from_grab(seq: GrabSequence) -> Result<Take> {
     let p = &seq.body.params;
     let get = |name: &str| p.get(name).cloned().unwrap_or_default();
-    let parts = GRAB_POSE_PARTS.iter().map(|&n| (n, get(n).data, get(n).width)).collect();
+    let parts = GRAB_POSE_PARTS.iter().map(|&n| get(n)).collect();
     let o = &seq.object;
     let orient = &o.params.get("global_orient").cloned().unwrap_or_default().data;
     let transl = &o.params.get("transl").cloned().unwrap_or_default().data;
