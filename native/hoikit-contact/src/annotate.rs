@@ -10,8 +10,8 @@
 //!    walls of a cup cuts the same finger twice, and the inner-wall crossing's S lies within the
 //!    outer one's (App. A.2). Per body part (the ring's majority part) only the ring with the
 //!    largest S is kept. Object vertices *enclosed* by a kept ring (R_o plus what it cuts off the
-//!    object, except the largest piece) are contact; so are body vertices within ε of the
-//!    enclosed object surface.
+//!    object, except the largest piece) are contact; so are body vertices whose nearest object
+//!    point, within ε, lies on the enclosed surface (not, say, on the inner wall beside it).
 //! 2. **Under-shooting.** Body vertices that are in no penetrating sub-mesh and whose part got no
 //!    contact from step 1 are contact within ε of the object; object vertices within ε of those
 //!    body triangles are contact.
