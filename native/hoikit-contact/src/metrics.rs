@@ -77,8 +77,8 @@ pub const MAX_COLUMNS: usize = 16_000_000;
 /// spheres (1.9 cm³ overlap) the result is within 0.75 % at 0.5–2 mm, nearly all of it the
 /// spheres' faceting; a 0.6 cm³ lens is off by 0.4 % at 1 mm and 5 % at 5 mm (docs/metrics.md).
 /// A column through an edge or corner is counted once. For an open mesh, inside-ness (winding
-/// number > ½) is evaluated at the middle of each piece of the column between crossings. Returns
-/// cm³.
+/// number > ½) is evaluated at the middle of each piece of the column between its crossings with
+/// the mesh and the mesh's closing cap (see `spatial::winding`). Returns cm³.
 pub fn penetration_volume(a: &MeshIndex, b: &MeshIndex, voxel: f32) -> Result<f64, MetricsError> {
     if voxel.is_nan() || voxel <= 0.0 || voxel.is_infinite() {
         return fail(format!("voxel size must be a positive number of metres, got {voxel}"));
@@ -107,8 +107,14 @@ pub fn penetration_volume(a: &MeshIndex, b: &MeshIndex, voxel: f32) -> Result<f6
 }
 
 /// Length of the part of the vertical line at (x, y), within [z0, z1], inside both meshes.
+/// The closed mesh goes first: its intervals are cheap and bound where the open one is evaluated.
 fn common_length(a: &MeshIndex, b: &MeshIndex, x: f64, y: f64, z0: f64, z1: f64) -> f64 {
-    let (ia, ib) = (a.inside_intervals(x, y), b.inside_intervals(x, y));
+    let (a, b) = if b.is_closed() && !a.is_closed() { (b, a) } else { (a, b) };
+    let ia = a.inside_intervals(x, y);
+    if ia.is_empty() {
+        return 0.0;
+    }
+    let ib = b.inside_intervals_within(x, y, Some(&ia));
     let (mut i, mut j, mut total) = (0, 0, 0.0);
     while i < ia.len() && j < ib.len() {
         let (s, e) = (ia[i].0.max(ib[j].0).max(z0), ia[i].1.min(ib[j].1).min(z1));
@@ -290,6 +296,21 @@ mod tests {
             let got = penetration_volume(&a, &b, 0.001).unwrap();
             assert!((got / want - 1.0).abs() < 0.02, "r={r} s={s} d={d}: {got} cm³ vs {want}");
             assert_eq!(got, penetration_volume(&a, &b, 0.001).unwrap());
+        }
+    }
+
+    #[test]
+    fn lens_volume_with_an_open_mesh() {
+        // Every 50th triangle of one sphere removed: inside-ness comes from winding numbers.
+        let (p, t) = icosphere(5, 0.05, [0.0; 3]);
+        let holed: Vec<[u32; 3]> = t.iter().enumerate().filter(|(i, _)| i % 50 != 0).map(|(_, t)| *t).collect();
+        let open = MeshIndex::new(&p, &holed);
+        assert!(!open.is_closed());
+        let other = sphere(0.05, [0.0, 0.0, 0.06]);
+        let want = lens(0.05, 0.05, 0.06) * 1e6;
+        for (a, b) in [(&open, &other), (&other, &open)] {
+            let got = penetration_volume(a, b, 0.001).unwrap();
+            assert!((got / want - 1.0).abs() < 0.02, "{got} vs {want}");
         }
     }
 

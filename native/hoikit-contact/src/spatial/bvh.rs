@@ -28,9 +28,6 @@ impl Aabb {
     pub fn distance_squared(&self, p: DVec3) -> f64 {
         (self.min - p).max(p - self.max).max(DVec3::ZERO).length_squared()
     }
-    pub fn contains(&self, p: DVec3) -> bool {
-        p.cmpge(self.min).all() && p.cmple(self.max).all()
-    }
     pub fn overlaps(&self, o: &Aabb) -> bool {
         self.min.cmple(o.max).all() && o.min.cmple(self.max).all()
     }
@@ -52,9 +49,6 @@ pub struct Node {
 impl Node {
     pub fn is_leaf(&self) -> bool {
         self.right == 0
-    }
-    pub fn len(&self) -> usize {
-        (self.end - self.start) as usize
     }
 }
 

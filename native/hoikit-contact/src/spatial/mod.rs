@@ -25,7 +25,7 @@ use bvh::{Aabb, Node};
 use glam::DVec3;
 use rayon::prelude::*;
 use std::sync::OnceLock;
-use winding::Caps;
+use winding::Closure;
 
 /// The closest surface point to a query: `point = Σ bary[k] · corner k` of `triangle` (an index
 /// into the triangles given to `MeshIndex::new`), at Euclidean `distance`.
@@ -45,7 +45,7 @@ pub struct MeshIndex {
     /// Input index of each triangle in `tris`.
     ids: Vec<u32>,
     dropped: usize,
-    caps: OnceLock<Caps>,
+    closure: OnceLock<Closure>,
 }
 
 /// Query points per rayon task: small enough to balance, large enough to amortise scheduling.
@@ -99,7 +99,7 @@ impl MeshIndex {
         let (nodes, order) = bvh::build(&kept);
         let tris = order.iter().map(|&k| kept[k as usize]).collect();
         let ids = order.iter().map(|&k| ids[k as usize]).collect();
-        MeshIndex { nodes, tris, ids, dropped, caps: OnceLock::new() }
+        MeshIndex { nodes, tris, ids, dropped, closure: OnceLock::new() }
     }
 
     /// Number of indexed triangles.
@@ -120,7 +120,7 @@ impl MeshIndex {
     /// Closed: not empty, and every edge (after welding bitwise-equal positions) is matched by its
     /// reverse.
     pub fn is_closed(&self) -> bool {
-        !self.is_empty() && self.caps().is_closed()
+        !self.is_empty() && self.closure().is_closed()
     }
 
     pub fn closest_point(&self, p: [f32; 3]) -> Option<Closest> {
@@ -178,15 +178,15 @@ impl MeshIndex {
         ps.par_iter().with_min_len(CHUNK).map(|&p| self.closest_within(p, max_distance)).collect()
     }
 
-    /// Generalized winding number: ≈1 inside and ≈0 outside a closed outward-facing mesh (exactly
-    /// so up to rounding), fractional near holes of an open one.
+    /// Generalized winding number: exactly 1 inside and 0 outside a closed outward-facing mesh,
+    /// fractional near the holes of an open one (see `winding`).
     pub fn winding_number(&self, p: [f32; 3]) -> f32 {
-        self.caps().winding_number(&self.nodes, &self.tris, dvec(p)) as f32
+        self.closure().winding_number(&self.nodes, &self.tris, dvec(p)) as f32
     }
 
     pub fn winding_numbers(&self, ps: &[[f32; 3]]) -> Vec<f32> {
-        let caps = self.caps();
-        ps.par_iter().with_min_len(CHUNK).map(|&p| caps.winding_number(&self.nodes, &self.tris, dvec(p)) as f32).collect()
+        let closure = self.closure();
+        ps.par_iter().with_min_len(CHUNK).map(|&p| closure.winding_number(&self.nodes, &self.tris, dvec(p)) as f32).collect()
     }
 
     /// Distance to the surface, negative inside (winding number > 0.5); +inf for an empty mesh.
@@ -197,7 +197,7 @@ impl MeshIndex {
     /// `signed_distance` for every point, in parallel; points farther than `max_distance` from
     /// the surface get ±inf (the sign still tells inside from outside).
     pub fn signed_distances(&self, ps: &[[f32; 3]], max_distance: f32) -> Vec<f32> {
-        self.caps();
+        self.closure();
         ps.par_iter().with_min_len(CHUNK).map(|&p| self.signed_within(p, max_distance)).collect()
     }
 
@@ -207,26 +207,35 @@ impl MeshIndex {
     }
 
     /// The parts (ascending, disjoint) of the vertical line through (x, y) inside the mesh: exact
-    /// between watertight crossings for a closed mesh; for an open one, each piece between two
-    /// crossings is inside when the winding number at its middle exceeds ½.
+    /// between watertight crossings for a closed mesh; for an open one, the line is cut where it
+    /// crosses the mesh or its closing cap, and each piece is inside when the winding number at
+    /// its middle exceeds ½ (pieces beyond all crossings count as outside).
     pub(crate) fn inside_intervals(&self, x: f64, y: f64) -> Vec<(f64, f64)> {
+        self.inside_intervals_within(x, y, None)
+    }
+
+    /// `inside_intervals`, where on an open mesh only the pieces that meet one of the `wanted`
+    /// intervals are evaluated (the others count as outside).
+    pub(crate) fn inside_intervals_within(&self, x: f64, y: f64, wanted: Option<&[(f64, f64)]>) -> Vec<(f64, f64)> {
+        let closure = self.closure();
         let mut hits = Vec::new();
-        ray::crossings(&self.nodes, &self.tris, x, y, f64::NEG_INFINITY, &mut hits);
+        closure.crossings(&self.nodes, &self.tris, x, y, f64::NEG_INFINITY, &mut hits);
         hits.sort_unstable_by(|a, b| a.z.total_cmp(&b.z));
-        let caps = self.caps();
-        // Winding number below all crossings: on a closed mesh the sum of all their signs (0).
-        let mut w: i32 = hits.iter().map(|c| c.sign).sum();
+        // The closed-up surface's winding number below all crossings: the sum of their signs (0).
+        let mut count: i32 = hits.iter().map(|c| c.sign).sum();
         let mut out: Vec<(f64, f64)> = Vec::new();
         for pair in hits.windows(2) {
-            w -= pair[0].sign;
+            count -= pair[0].sign;
             let (z0, z1) = (pair[0].z, pair[1].z);
-            let inside = if caps.is_closed() {
-                w >= 1
-            } else {
-                caps.winding_number(&self.nodes, &self.tris, DVec3::new(x, y, (z0 + z1) / 2.0)) > 0.5
-            };
+            let inside = z1 > z0
+                && if closure.is_closed() {
+                    count >= 1
+                } else {
+                    wanted.is_none_or(|iv| iv.iter().any(|&(s, e)| s < z1 && z0 < e))
+                        && count as f64 + closure.cap_winding(DVec3::new(x, y, (z0 + z1) / 2.0)) > 0.5
+                };
             match out.last_mut() {
-                _ if !inside || z1 <= z0 => {}
+                _ if !inside => {}
                 Some(last) if last.1 == z0 => last.1 = z1,
                 _ => out.push((z0, z1)),
             }
@@ -234,8 +243,8 @@ impl MeshIndex {
         out
     }
 
-    fn caps(&self) -> &Caps {
-        self.caps.get_or_init(|| Caps::new(&self.nodes, &self.tris))
+    fn closure(&self) -> &Closure {
+        self.closure.get_or_init(|| Closure::new(&self.tris))
     }
 
     /// Every pair (triangle of `self`, triangle of `other`) whose closed triangles share a point,

@@ -2,8 +2,8 @@
 //! triangle's edge functions are formed from corners translated to the line (Woop, Benthin &
 //! Wald, "Watertight ray/triangle intersection", JCGT 2013), so two triangles sharing an edge see
 //! exactly opposite values, and a line through an edge or a corner is given to exactly one side
-//! by the rasterisation "top-left" rule. On a closed mesh the signed crossings above a point then
-//! sum exactly to its winding number.
+//! by the rasterisation "top-left" rule. On a closed surface the signed crossings above a point
+//! then sum exactly to its winding number.
 use super::bvh::Node;
 use glam::{DVec2, DVec3};
 
@@ -38,15 +38,10 @@ pub fn crossings(nodes: &[Node], tris: &[[DVec3; 3]], x: f64, y: f64, above: f64
     }
 }
 
-/// Winding number of a closed mesh at `p`: signed crossings of the upward line above `p`.
-pub fn closed_winding(nodes: &[Node], tris: &[[DVec3; 3]], p: DVec3) -> i32 {
-    let b = &nodes[0].bounds;
-    if p.x < b.min.x || p.x > b.max.x || p.y < b.min.y || p.y > b.max.y || p.z > b.max.z {
-        return 0;
-    }
-    let mut hits = Vec::new();
-    crossings(nodes, tris, p.x, p.y, p.z, &mut hits);
-    hits.iter().filter(|c| c.z > p.z).map(|c| c.sign).sum()
+/// Crossings of the vertical line through (x, y) with a plain list of triangles.
+pub fn crossings_of(tris: &[[DVec3; 3]], x: f64, y: f64, above: f64, out: &mut Vec<Crossing>) {
+    let q = DVec2::new(x, y);
+    out.extend(tris.iter().filter_map(|t| crossing(t, q)).filter(|c| c.z >= above));
 }
 
 fn crossing(t: &[DVec3; 3], q: DVec2) -> Option<Crossing> {

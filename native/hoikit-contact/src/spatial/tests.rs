@@ -101,7 +101,7 @@ fn winding_is_graceful_on_an_open_hemisphere() {
     let upper: Vec<[u32; 3]> = tris.iter().copied().filter(|t| t.iter().all(|&k| pos[k as usize][2] >= -1e-6)).collect();
     let index = MeshIndex::new(&pos, &upper);
     assert!(!index.is_closed());
-    // Brute-force solid angles over all triangles: the hierarchy must agree exactly.
+    // Brute-force solid angles over all triangles: the closed-up count plus the cap must agree.
     for q in grid(7, 1.4) {
         let brute: f64 = upper
             .iter()
@@ -112,7 +112,14 @@ fn winding_is_graceful_on_an_open_hemisphere() {
         assert!((w as f64 - brute).abs() < 1e-6, "{q:?}: {w} vs {brute}");
         assert!(w.is_finite() && (-1.0..=1.0).contains(&w), "{q:?}: {w}");
     }
-    // At the centre the half sphere covers half the view.
+    // On the plane of the rim, where the closing cap lies (the centre is on an edge of its fan):
+    // the winding number is continuous there and still matches.
+    for q in [[0.0f32, 0.0, 0.0], [0.01, 0.013, 0.0], [0.3, -0.2, 0.0]] {
+        let brute: f64 = upper.iter().map(|t| triangle::solid_angle(dvec(q), &t.map(|k| dvec(pos[k as usize])))).sum::<f64>()
+            / (4.0 * std::f64::consts::PI);
+        assert!((index.winding_number(q) as f64 - brute).abs() < 1e-6, "{q:?}");
+    }
+    // At the centre the half sphere covers about half the view.
     assert!((index.winding_number([0.0; 3]) - 0.5).abs() < 0.02);
 }
 
@@ -233,3 +240,4 @@ fn within_box_keeps_the_input_triangle_numbers() {
     let probe = MeshIndex::new(&pos, &near.iter().map(|&t| tris[t as usize]).collect::<Vec<_>>());
     assert_eq!(part.len(), probe.len());
 }
+

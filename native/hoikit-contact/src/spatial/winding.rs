@@ -1,58 +1,40 @@
-//! Generalized winding number (Jacobson, Kavan & Sorkine-Hornung, "Robust inside-outside
-//! segmentation using generalized winding numbers", SIGGRAPH 2013), evaluated hierarchically and
-//! exactly: for a BVH node whose box does not contain the query point, the node's triangles have
-//! the same winding number as any surface with the same boundary whose corners are theirs, because
-//! together they form a closed surface the point lies outside of. We use a fan over the node's
-//! boundary edges (empty for a closed part, which then costs nothing) whenever it is smaller
-//! than the node's triangle list. Closed meshes skip all this: their winding number is the
-//! exact signed crossing count of one vertical line (`ray`).
+//! Winding numbers, exact for closed and open meshes alike.
+//!
+//! A closed mesh's winding number is the signed count of its crossings with the upward vertical
+//! line (`ray`). An open mesh M is closed up by a cap C: a fan from one boundary vertex over its
+//! boundary edges (after welding bitwise-equal positions), whose boundary is M's boundary.
+//! M − C is then a closed surface, so the generalized winding number of Jacobson, Kavan &
+//! Sorkine-Hornung ("Robust inside-outside segmentation using generalized winding numbers", 2013)
+//! splits exactly into w_M(p) = crossings of M and the reversed cap + Ω_C(p) / 4π: an integer
+//! count plus the solid angle of the cap, which costs one term per boundary edge.
 use super::bvh::Node;
-use super::ray;
+use super::ray::{self, Crossing};
 use super::triangle::solid_angle;
 use glam::DVec3;
 use std::collections::HashMap;
 
-pub struct Caps {
-    /// No boundary edges after welding; the per-node caps are then not built.
-    closed: bool,
-    /// Welded vertices (bitwise-equal positions are one vertex).
-    points: Vec<DVec3>,
-    /// Node i's boundary edges are `edges[start[i]..start[i + 1]]`.
-    start: Vec<u32>,
-    edges: Vec<[u32; 2]>,
+pub struct Closure {
+    /// −C: the cap's triangles reversed, so that they close the mesh with its own orientation.
+    reversed_cap: Vec<[DVec3; 3]>,
 }
 
-impl Caps {
-    pub fn new(nodes: &[Node], tris: &[[DVec3; 3]]) -> Caps {
+impl Closure {
+    pub fn new(tris: &[[DVec3; 3]]) -> Closure {
         let (points, corners) = weld(tris);
-        let all = corners.iter().flat_map(|c| [[c[0], c[1]], [c[1], c[2]], [c[2], c[0]]]);
-        if net_edges(all).is_empty() {
-            return Caps { closed: true, points: Vec::new(), start: Vec::new(), edges: Vec::new() };
-        }
-        let mut per_node: Vec<Vec<[u32; 2]>> = vec![Vec::new(); nodes.len()];
-        // Children come after their parent, so a reverse sweep sees them first.
-        for i in (0..nodes.len()).rev() {
-            let n = &nodes[i];
-            per_node[i] = if n.is_leaf() {
-                let edges = corners[n.start as usize..n.end as usize].iter().flat_map(|c| [[c[0], c[1]], [c[1], c[2]], [c[2], c[0]]]);
-                net_edges(edges)
-            } else {
-                net_edges(per_node[i + 1].iter().chain(&per_node[n.right as usize]).copied())
-            };
-        }
-        let mut start = Vec::with_capacity(nodes.len() + 1);
-        let mut edges = Vec::new();
-        for e in per_node {
-            start.push(edges.len() as u32);
-            edges.extend(e);
-        }
-        start.push(edges.len() as u32);
-        Caps { closed: false, points, start, edges }
+        let boundary = net_edges(corners.iter().flat_map(|c| [[c[0], c[1]], [c[1], c[2]], [c[2], c[0]]]));
+        let Some(&[root, _]) = boundary.first() else { return Closure { reversed_cap: Vec::new() } };
+        let r = points[root as usize];
+        let reversed_cap = boundary
+            .iter()
+            .filter(|e| e[0] != root && e[1] != root)
+            .map(|e| [r, points[e[1] as usize], points[e[0] as usize]])
+            .collect();
+        Closure { reversed_cap }
     }
 
-    /// Every edge is matched by its reverse (closed and consistently oriented).
+    /// No boundary edges: every edge is matched by its reverse (closed, consistently oriented).
     pub fn is_closed(&self) -> bool {
-        self.closed
+        self.reversed_cap.is_empty()
     }
 
     /// Winding number at `p` (0 for an empty mesh or a non-finite point).
@@ -60,38 +42,40 @@ impl Caps {
         if nodes.is_empty() || !p.is_finite() {
             return 0.0;
         }
-        if self.closed {
-            return ray::closed_winding(nodes, tris, p) as f64;
+        let mut hits = Vec::new();
+        ray::crossings_of(&self.reversed_cap, p.x, p.y, p.z, &mut hits);
+        if hits.iter().any(|c| c.z == p.z) {
+            // On the cap (no part of the mesh, but singular for its solid angle): the winding
+            // number is continuous there, so take it a hair above.
+            let lifted = DVec3::new(p.x, p.y, p.z + 1e-9 * p.z.abs().max(1.0));
+            hits.clear();
+            ray::crossings_of(&self.reversed_cap, lifted.x, lifted.y, lifted.z, &mut hits);
+            return self.count_above(nodes, tris, lifted, &hits) + self.cap_winding(lifted);
         }
-        let mut sum = 0.0;
-        let mut stack = vec![0usize];
-        while let Some(i) = stack.pop() {
-            let n = &nodes[i];
-            let inside = n.bounds.contains(p);
-            let cap = &self.edges[self.start[i] as usize..self.start[i + 1] as usize];
-            if !inside && cap.len() < n.len() {
-                sum += self.fan_solid_angle(cap, p);
-            } else if !inside || n.is_leaf() {
-                sum += tris[n.start as usize..n.end as usize].iter().map(|t| solid_angle(p, t)).sum::<f64>();
-            } else {
-                stack.push(n.right as usize);
-                stack.push(i + 1);
-            }
-        }
-        sum / (4.0 * std::f64::consts::PI)
+        self.count_above(nodes, tris, p, &hits) + self.cap_winding(p)
     }
 
-    fn fan_solid_angle(&self, cap: &[[u32; 2]], p: DVec3) -> f64 {
-        let Some(&[root, _]) = cap.first() else { return 0.0 };
-        let r = self.points[root as usize];
-        cap.iter()
-            .filter(|e| e[0] != root && e[1] != root)
-            .map(|e| solid_angle(p, &[r, self.points[e[0] as usize], self.points[e[1] as usize]]))
-            .sum()
+    /// Signed crossings above `p` of the mesh and of the reversed cap (`cap_hits`).
+    fn count_above(&self, nodes: &[Node], tris: &[[DVec3; 3]], p: DVec3, cap_hits: &[Crossing]) -> f64 {
+        let mut hits = Vec::new();
+        ray::crossings(nodes, tris, p.x, p.y, p.z, &mut hits);
+        hits.iter().chain(cap_hits).filter(|c| c.z > p.z).map(|c| c.sign).sum::<i32>() as f64
+    }
+
+    /// Crossings (at or above `above`) of the vertical line through (x, y) with the closed
+    /// surface of the mesh and the reversed cap.
+    pub fn crossings(&self, nodes: &[Node], tris: &[[DVec3; 3]], x: f64, y: f64, above: f64, out: &mut Vec<Crossing>) {
+        ray::crossings(nodes, tris, x, y, above, out);
+        ray::crossings_of(&self.reversed_cap, x, y, above, out);
+    }
+
+    /// Ω_C(p) / 4π of the cap C (0 for a closed mesh).
+    pub fn cap_winding(&self, p: DVec3) -> f64 {
+        -self.reversed_cap.iter().map(|t| solid_angle(p, t)).sum::<f64>() / (4.0 * std::f64::consts::PI)
     }
 }
 
-/// Directed edges minus their reversals, as a multiset (a→b and b→a cancel).
+/// Directed edges minus their reversals, as a multiset (a→b and b→a cancel), sorted.
 fn net_edges(edges: impl Iterator<Item = [u32; 2]>) -> Vec<[u32; 2]> {
     let mut count: HashMap<(u32, u32), i32> = HashMap::new();
     for [a, b] in edges {
@@ -111,17 +95,13 @@ fn net_edges(edges: impl Iterator<Item = [u32; 2]>) -> Vec<[u32; 2]> {
 fn weld(tris: &[[DVec3; 3]]) -> (Vec<DVec3>, Vec<[u32; 3]>) {
     let mut ids: HashMap<[u64; 3], u32> = HashMap::new();
     let mut points = Vec::new();
-    let corners = tris
-        .iter()
-        .map(|t| {
-            t.map(|p| {
-                let key = (p + DVec3::ZERO).to_array().map(f64::to_bits);
-                *ids.entry(key).or_insert_with(|| {
-                    points.push(p);
-                    (points.len() - 1) as u32
-                })
-            })
+    let mut id = |p: DVec3| {
+        let key = (p + DVec3::ZERO).to_array().map(f64::to_bits);
+        *ids.entry(key).or_insert_with(|| {
+            points.push(p);
+            (points.len() - 1) as u32
         })
-        .collect();
+    };
+    let corners = tris.iter().map(|t| [id(t[0]), id(t[1]), id(t[2])]).collect();
     (points, corners)
 }
