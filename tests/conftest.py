@@ -1,4 +1,6 @@
 """Shared pytest fixtures. Blender-specific fixtures live in tests/bpy_support.py."""
+import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -22,3 +24,21 @@ def test_body_path(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("models") / "SMPLX_TEST.npz"
     write_test_body(path, seed=0)
     return path
+
+
+_EXIT_STATUS = {}
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS["status"] = int(exitstatus)
+
+
+def pytest_unconfigure(config):
+    """bpy 4.2's module crashes (SIGSEGV) while the interpreter shuts down after add-ons and
+    operators ran; it is a teardown bug of that release, after every test has finished. Leave at
+    once with pytest's own status there, so the crash cannot mask or fake a result."""
+    bpy = sys.modules.get("bpy")
+    if bpy is not None and bpy.app.version < (4, 3, 0) and "status" in _EXIT_STATUS:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT_STATUS["status"])

@@ -179,7 +179,8 @@ def test_fit_object_from_selected_bones(scene, shared_data):
     markers = import_markers(shared_data / BOX)
     chosen = ["gauche_ext", "droite_int", "avant_droit", "arriere_gauche"]
     for bone in markers.pose.bones:
-        bone.select = bone.name in chosen
+        # PoseBone.select is new in 4.4/5.0; before that selection lives on the Bone.
+        (bone if hasattr(bone, "select") else bone.bone).select = bone.name in chosen
     assert bpy.ops.hoikit.fit_object(source='SELECTED', outlier_mm=0.0) == {'FINISHED'}
     obj = bpy.context.active_object
     assert list(obj["hoikit_fit_labels"]) == chosen
