@@ -17,15 +17,16 @@ pub struct Crossing {
 
 /// Crossings of the vertical line through (x, y) with triangles `tris` under `nodes`, unsorted.
 pub fn crossings(nodes: &[Node], tris: &[[DVec3; 3]], x: f64, y: f64, above: f64, out: &mut Vec<Crossing>) {
-    if nodes.is_empty() {
+    let misses = |b: &super::bvh::Aabb| x < b.min.x || x > b.max.x || y < b.min.y || y > b.max.y || b.max.z < above;
+    // Most lines miss the whole mesh: decide that before allocating a stack.
+    if nodes.first().is_none_or(|root| misses(&root.bounds)) {
         return;
     }
     let q = DVec2::new(x, y);
     let mut stack = Vec::with_capacity(64);
     stack.push(0usize);
     while let Some(i) = stack.pop() {
-        let b = &nodes[i].bounds;
-        if x < b.min.x || x > b.max.x || y < b.min.y || y > b.max.y || b.max.z < above {
+        if misses(&nodes[i].bounds) {
             continue;
         }
         let n = &nodes[i];

@@ -42,6 +42,9 @@ impl Closure {
         if nodes.is_empty() || !p.is_finite() {
             return 0.0;
         }
+        if self.is_closed() {
+            return self.count_above(nodes, tris, p, &[]);
+        }
         let mut hits = Vec::new();
         ray::crossings_of(&self.reversed_cap, p.x, p.y, p.z, &mut hits);
         if hits.iter().any(|c| c.z == p.z) {
