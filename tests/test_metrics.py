@@ -71,6 +71,8 @@ def test_penetration_depth_per_frame_matches_numpy():
     assert got["vertices"][0] > 10 and got["vertices"][2] == 0 and got["max"][2] == 0
     one = metrics.penetration((verts, faces), frames[0])
     assert one["vertices"] == got["vertices"][0] and one["median"] == pytest.approx(float(got["median"][0]))
+    assert metrics.penetration((verts, faces), np.zeros((0, 3), np.float32)) == {"vertices": 0, "max": 0.0, "mean": 0.0, "median": 0.0}
+    assert len(metrics.penetration((verts, faces), np.zeros((4, 0, 3), np.float32))["max"]) == 4
 
 
 def test_penetration_with_a_moving_object():

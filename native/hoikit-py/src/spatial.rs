@@ -116,15 +116,15 @@ fn metrics_err(e: MetricsError) -> PyErr {
     value_err(e.0)
 }
 
-/// (N, V, 3) frames (or one (V, 3) frame) as rows, and V.
-fn frames3<'a>(a: &'a PyReadonlyArrayDyn<'_, f32>, what: &str) -> PyResult<(&'a [[f32; 3]], usize)> {
-    let shape = a.shape();
-    let v = match shape {
-        [_, v, 3] | [v, 3] => *v,
-        _ => return Err(value_err(format!("{what} must have shape (N, V, 3) or (V, 3), got {shape:?}"))),
+/// (N, V, 3) frames (or one (V, 3) frame) as rows, with N and V.
+fn frames3<'a>(a: &'a PyReadonlyArrayDyn<'_, f32>, what: &str) -> PyResult<(&'a [[f32; 3]], usize, usize)> {
+    let (n, v) = match a.shape() {
+        [n, v, 3] => (*n, *v),
+        [v, 3] => (1, *v),
+        shape => return Err(value_err(format!("{what} must have shape (N, V, 3) or (V, 3), got {shape:?}"))),
     };
     let s = a.as_slice().map_err(|_| value_err(format!("{what} must be a C-contiguous float32 array")))?;
-    Ok((s.as_chunks::<3>().0, v))
+    Ok((s.as_chunks::<3>().0, n, v))
 }
 
 fn poses(rotations: &Option<PyReadonlyArrayDyn<'_, f32>>, translations: &Option<PyReadonlyArrayDyn<'_, f32>>, n: usize) -> PyResult<Option<Vec<RigidPose>>> {
@@ -153,8 +153,7 @@ fn penetration<'py>(
     rotations: Option<PyReadonlyArrayDyn<'py, f32>>,
     translations: Option<PyReadonlyArrayDyn<'py, f32>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let (rows, v) = frames3(&vertices, "vertices")?;
-    let n = rows.len().checked_div(v).unwrap_or(0);
+    let (rows, n, v) = frames3(&vertices, "vertices")?;
     let poses = poses(&rotations, &translations, n)?;
     let frames = py.detach(|| {
         (0..n)
@@ -224,10 +223,10 @@ impl PyFootSliding {
         Ok(PyFootSliding { inner: Mutex::new(FootSliding::new(threshold, up_axis).map_err(metrics_err)?) })
     }
     fn push(&self, py: Python<'_>, vertices: PyReadonlyArrayDyn<'_, f32>) -> PyResult<()> {
-        let (rows, v) = frames3(&vertices, "vertices")?;
+        let (rows, n, v) = frames3(&vertices, "vertices")?;
         let mut guard = self.inner.lock().map_err(|_| value_err("foot sliding state is poisoned"))?;
         let acc: &mut FootSliding = &mut guard;
-        py.detach(|| rows.chunks(v.max(1)).try_for_each(|f| acc.push(f))).map_err(metrics_err)
+        py.detach(|| (0..n).try_for_each(|f| acc.push(&rows[f * v..(f + 1) * v]))).map_err(metrics_err)
     }
     /// (sliding frames, judged frames).
     fn counts(&self) -> PyResult<(usize, usize)> {
