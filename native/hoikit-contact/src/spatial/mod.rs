@@ -59,7 +59,7 @@ impl MeshIndex {
     /// Indexes `triangles` (counter-clockwise seen from outside) over `positions`. Empty and
     /// degenerate meshes are allowed; invalid triangles are dropped (see the module docs).
     pub fn new(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Self {
-        Self::build(positions, triangles, |_| true)
+        Self::build(positions, triangles)
     }
 
     /// Indexes only the triangles whose bounding box meets the box `[lo, hi]` (triangle numbers
@@ -77,21 +77,19 @@ impl MeshIndex {
         let near = |t: &[u32; 3]| code(t[0]) & code(t[1]) & code(t[2]) == 0;
         let picked: Vec<usize> = (0..triangles.len()).filter(|&i| near(&triangles[i])).collect();
         let subset: Vec<[u32; 3]> = picked.iter().map(|&i| triangles[i]).collect();
-        let mut index = Self::build(positions, &subset, |_| true);
+        let mut index = Self::build(positions, &subset);
         index.ids.iter_mut().for_each(|id| *id = picked[*id as usize] as u32);
         index
     }
 
-    fn build(positions: &[[f32; 3]], triangles: &[[u32; 3]], keep: impl Fn(&[DVec3; 3]) -> bool) -> Self {
+    fn build(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Self {
         let (mut kept, mut ids, mut dropped) = (Vec::new(), Vec::new(), 0);
         let corner = |k: u32| positions.get(k as usize).copied().map(dvec);
         for (i, t) in triangles.iter().enumerate() {
             match (corner(t[0]), corner(t[1]), corner(t[2])) {
                 (Some(a), Some(b), Some(c)) if a.is_finite() && b.is_finite() && c.is_finite() => {
-                    if keep(&[a, b, c]) {
-                        kept.push([a, b, c]);
-                        ids.push(i as u32);
-                    }
+                    kept.push([a, b, c]);
+                    ids.push(i as u32);
                 }
                 _ => dropped += 1,
             }
@@ -253,7 +251,8 @@ impl MeshIndex {
         if self.is_empty() || other.is_empty() {
             return Vec::new();
         }
-        let frontier = self.split_pairs(other, vec![(0, 0)], 4 * rayon::current_num_threads().max(1) * 8);
+        // Enough independent node pairs that work-stealing can even out their uneven sizes.
+        let frontier = self.split_pairs(other, vec![(0, 0)], 32 * rayon::current_num_threads());
         let mut pairs: Vec<(u32, u32)> =
             frontier.par_iter().flat_map_iter(|&(a, b)| self.pairs_under(other, a, b)).collect();
         pairs.sort_unstable();

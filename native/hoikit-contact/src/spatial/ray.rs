@@ -46,7 +46,7 @@ pub fn crossings_of(tris: &[[DVec3; 3]], x: f64, y: f64, above: f64, out: &mut V
 }
 
 fn crossing(t: &[DVec3; 3], q: DVec2) -> Option<Crossing> {
-    let [a, b, c] = t.map(|v| v.truncate() - q);
+    let (a, b, c) = (t[0].truncate() - q, t[1].truncate() - q, t[2].truncate() - q);
     // w_k: twice the signed area of (line, the edge opposite corner k).
     let w = [perp(b, c), perp(c, a), perp(a, b)];
     let edges = [(b, c), (c, a), (a, b)];
