@@ -7,8 +7,8 @@ use hoikit_core::BodyModel;
 use crate::limits::Limits;
 use crate::markers::{MarkerSpec, Placement};
 use crate::rig::{Rig, NONE};
-use crate::setup::{marker_rig, Body, RigSpec};
-use crate::subject::{fit_subject, SubjectOptions, SubjectReport};
+use crate::setup::{joint_rig, marker_rig, Body, RigSpec};
+use crate::subject::{fit_subject, SubjectOptions, SubjectReport, Targets};
 use crate::track::{track, Motion, Observations, TrackOptions};
 use crate::{invalid, FitError, Progress};
 
@@ -107,18 +107,20 @@ pub fn check_observations(obs: &Observations, model: &BodyModel) -> Result<(), F
 }
 
 /// The rig spec (shape count, expression, correctives, solved joints) for these markers.
-pub(crate) fn rig_spec(body: &Body, opts: &BodyFitOptions, placements: &[Placement], betas: &[f64]) -> Result<RigSpec, FitError> {
+fn rig_spec(body: &Body, opts: &BodyFitOptions, targets: &Targets, betas: &[f64]) -> Result<RigSpec, FitError> {
     let m = body.model;
-    let num_expr = match opts.expression {
-        Some(false) => 0,
-        Some(true) => m.num_expression,
-        None if wants_expression(body, placements) => m.num_expression,
-        None => 0,
+    let num_expr = match (opts.expression, targets) {
+        (Some(true), _) => m.num_expression,
+        (None, Targets::Markers(p)) if wants_expression(body, p) => m.num_expression,
+        _ => 0,
     };
     let num_shape = if opts.stage1 && opts.subject.fit_shape { opts.num_betas.min(m.num_betas) } else { 0 };
     let mut spec = RigSpec { num_shape, num_expr, correctives: opts.correctives, active: (0..m.num_joints()).collect() };
     spec.active = match &opts.joints {
-        JointSet::Observed => observed_joints(&marker_rig(body, &spec, betas, placements, false)),
+        JointSet::Observed => observed_joints(&match targets {
+            Targets::Markers(p) => marker_rig(body, &spec, betas, p, false),
+            Targets::Joints(ids) => joint_rig(body, &spec, betas, ids),
+        }),
         JointSet::Only(js) => {
             if let Some(&j) = js.iter().find(|&&j| j >= m.num_joints()) {
                 return invalid(format!("joint {j} is past the model's {} joints", m.num_joints()));
@@ -135,29 +137,60 @@ pub(crate) fn rig_spec(body: &Body, opts: &BodyFitOptions, placements: &[Placeme
 
 /// Stage I then Stage II. `obs` holds one target per spec, in model coordinates (metres).
 pub fn fit_body(model: &BodyModel, obs: Observations, specs: &[MarkerSpec], opts: &BodyFitOptions, progress: &Progress) -> Result<BodyFit, FitError> {
-    check_observations(&obs, model)?;
     if obs.targets != specs.len() {
         return invalid(format!("{} marker columns for {} layout markers", obs.targets, specs.len()));
     }
+    let placements = specs.iter().map(|s| Placement::from_spec(s, model)).collect::<Result<Vec<_>, _>>()?;
+    fit(model, obs, Targets::Markers(&placements), opts, progress)
+}
+
+/// The same solver fitted to joint positions: target i is model joint `joints[i]` (BVH
+/// skeletons, C3D joint centres). Stage I solves only the shape; residuals are per joint.
+pub fn fit_joints(model: &BodyModel, obs: Observations, joints: &[usize], opts: &BodyFitOptions, progress: &Progress) -> Result<BodyFit, FitError> {
+    if obs.targets != joints.len() {
+        return invalid(format!("{} target columns for {} mapped joints", obs.targets, joints.len()));
+    }
+    if let Some(&j) = joints.iter().find(|&&j| j >= model.num_joints()) {
+        return invalid(format!("joint {j} is past the model's {} joints", model.num_joints()));
+    }
+    let opts = BodyFitOptions { subject: SubjectOptions { fit_placement: false, ..opts.subject.clone() }, ..opts.clone() };
+    fit(model, obs, Targets::Joints(joints), &opts, progress)
+}
+
+fn fit(model: &BodyModel, obs: Observations, targets: Targets, opts: &BodyFitOptions, progress: &Progress) -> Result<BodyFit, FitError> {
+    check_observations(&obs, model)?;
     if opts.betas.len() > model.num_betas || opts.betas.iter().any(|b| !b.is_finite()) {
         return invalid(format!("{} betas given, {} has {} (all must be finite)", opts.betas.len(), model.name(), model.num_betas));
     }
     let body = Body::new(model);
-    let mut placements = specs.iter().map(|s| Placement::from_spec(s, model)).collect::<Result<Vec<_>, _>>()?;
     let mut betas = opts.betas.clone();
-    let spec = rig_spec(&body, opts, &placements, &betas)?;
+    let spec = rig_spec(&body, opts, &targets, &betas)?;
     let limits = Limits::new(&model.joint_names, &body.parents, &body.joints(&betas));
     let t0 = Instant::now();
     let (mut seeds, mut report) = (vec![], None);
-    if opts.stage1 && (opts.subject.fit_shape || opts.subject.fit_placement) {
-        let sopts = SubjectOptions { fit_shape: opts.subject.fit_shape && spec.num_shape > 0, ..opts.subject.clone() };
-        let subject = fit_subject(&body, obs, &placements, &betas, &spec, &limits, &sopts, progress)?;
-        (betas, placements, seeds, report) = (subject.betas, subject.placements, subject.poses, Some(subject.report));
+    let mut placements = match targets {
+        Targets::Markers(p) => p.to_vec(),
+        Targets::Joints(_) => vec![],
+    };
+    let sopts = SubjectOptions { fit_shape: opts.subject.fit_shape && spec.num_shape > 0, ..opts.subject.clone() };
+    if opts.stage1 && (sopts.fit_shape || sopts.fit_placement) {
+        let t = match targets {
+            Targets::Markers(_) => Targets::Markers(&placements),
+            Targets::Joints(ids) => Targets::Joints(ids),
+        };
+        let subject = fit_subject(&body, obs, t, &betas, &spec, &limits, &sopts, progress)?;
+        (betas, seeds, report) = (subject.betas, subject.poses, Some(subject.report));
+        if !subject.placements.is_empty() {
+            placements = subject.placements;
+        }
     }
     let stage1_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let track_spec = RigSpec { num_shape: 0, ..spec.clone() };
-    let rig = marker_rig(&body, &track_spec, &betas, &placements, false);
+    let rig = match targets {
+        Targets::Markers(_) => marker_rig(&body, &track_spec, &betas, &placements, false),
+        Targets::Joints(ids) => joint_rig(&body, &track_spec, &betas, ids),
+    };
     let motion = track(&rig, &limits, obs, &seeds, &opts.track, progress)?;
     Ok(BodyFit {
         betas,
@@ -175,11 +208,13 @@ mod tests {
     use super::*;
     use crate::surface::Surface;
     use crate::testmodel::{tube, Rng};
+    use glam::DVec3;
     use hoikit_core::lbs::{forward, Coeffs, ForwardInput, JointBlend};
     use hoikit_core::rotation::aa_to_mat;
 
     struct Capture {
         verts: Vec<f32>,
+        joints: Vec<f32>,
         markers: Vec<f32>,
     }
 
@@ -208,7 +243,7 @@ mod tests {
                 markers.extend(p.as_vec3().to_array());
             }
         }
-        Capture { verts, markers }
+        Capture { verts, joints, markers }
     }
 
     fn v2v(model: &BodyModel, fit: &BodyFit, truth: &Capture) -> f64 {
@@ -246,27 +281,46 @@ mod tests {
         let betas = [0.8f32, -0.5, 0.4];
         let truth = capture(&model, &betas, &markers, 0.0095, 60, 2);
         let mut rng = Rng::new(9);
+        // Guesses 30 % of the way to a 1-ring neighbour (this tube's faces are 8-10 cm wide).
         let specs: Vec<MarkerSpec> = markers
             .iter()
             .map(|&v| {
-                let ring = surface.ring(v);
-                let g = ring[((rng.next() + 1.0) * 0.5 * ring.len() as f64) as usize % ring.len()];
-                MarkerSpec { label: format!("m{v}"), vertex: g, offset_m: 0.0095, face: None }
+                let faces = surface.faces_of(v);
+                let f = faces[((rng.next() + 1.0) * 0.5 * faces.len() as f64) as usize % faces.len()];
+                let bary = model.faces[f as usize].map(|u| if u == v { 0.7 } else { 0.15 });
+                MarkerSpec { label: format!("m{v}"), vertex: v, offset_m: 0.0095, face: Some((f, bary)) }
             })
             .collect();
         let obs = Observations::new(&truth.markers, specs.len()).unwrap();
         let fit = fit_body(&model, obs, &specs, &BodyFitOptions::default(), &Progress::new()).unwrap();
         let body = Body::new(&model);
-        let (fitted, real) = (body.shaped(&fit.betas), body.shaped(&betas.map(|b| b as f64)));
-        let mut place = 0.0;
-        for (pl, &v) in fit.placements.iter().zip(&markers) {
-            let truth_pl = Placement { face: None, vertices: [v; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.0095 };
-            place += (body.rest_position(&fitted, pl) - body.rest_position(&real, &truth_pl)).length();
-        }
-        place /= markers.len() as f64;
+        let real = betas.map(|b| b as f64);
+        let truth_pl = |v: u32| Placement { face: None, vertices: [v; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.0095 };
+        let err: Vec<DVec3> = fit.placements.iter().zip(&markers).map(|(pl, &v)| body.rest_position(&fit.betas, pl) - body.rest_position(&real, &truth_pl(v))).collect();
+        // a translation of the whole rest body is invisible in the data
+        let mean = err.iter().sum::<DVec3>() / err.len() as f64;
+        let place = err.iter().map(|e| (*e - mean).length()).sum::<f64>() / err.len() as f64;
         let err = v2v(&model, &fit, &truth);
-        eprintln!("betas {:?} placement {place} v2v {err} report {:?}", fit.betas, fit.stage1);
-        assert!(place < 2e-3, "placement error {place}");
-        assert!(err < 2e-3, "v2v {err}");
+        let db = fit.betas.iter().zip(betas).map(|(a, b)| (a - b as f64).abs()).fold(0.0, f64::max);
+        assert!(place < 1e-3, "placement error {place}");
+        assert!(err < 1e-3, "v2v {err}");
+        assert!(db < 0.03, "betas {:?} vs {betas:?}", fit.betas);
+    }
+
+    #[test]
+    fn joint_targets_recover_shape_and_motion() {
+        let model = tube(5);
+        let betas = [0.6f32, 0.3, -0.4];
+        let truth = capture(&model, &betas, &[0], 0.0, 30, 3);
+        // joints of the truth: rerun the forward pass for the joints
+        let (nj, frames) = (model.num_joints(), 30);
+        let ids: Vec<usize> = (0..nj).collect();
+        let obs = Observations::new(&truth.joints, nj).unwrap();
+        let fit = fit_joints(&model, obs, &ids, &BodyFitOptions::default(), &Progress::new()).unwrap();
+        let worst = fit.motion.residuals.iter().fold(0f32, |m, &x| m.max(x));
+        let db: f64 = fit.betas.iter().zip(betas).map(|(a, b)| (a - b as f64).abs()).fold(0.0, f64::max);
+        assert!(worst < 2e-3, "worst joint error {worst}");
+        assert!(db < 0.1, "betas {:?}", fit.betas);
+        assert_eq!(fit.motion.frames, frames);
     }
 }

@@ -16,7 +16,7 @@ pub mod track;
 #[cfg(test)]
 mod testmodel;
 
-pub use body::{fit_body, BodyFit, BodyFitOptions, JointSet};
+pub use body::{fit_body, fit_joints, BodyFit, BodyFitOptions, JointSet};
 pub use markers::{MarkerSpec, Placement};
 pub use progress::Progress;
 pub use subject::{SubjectOptions, SubjectReport};

@@ -8,6 +8,23 @@
 //! open body's A-pose. Joints not listed (the root, and models without SMPL-X names) have no
 //! limits and use the model axes.
 //!
+//! | joints | (flexion, twist, abduction) limits, rad | prior stiffness |
+//! |---|---|---|
+//! | hip | [−0.7, 2.4], ±1.0, ±1.3 | ball |
+//! | knee | [−0.1, 2.6], ±0.35, ±0.2 | hinge |
+//! | ankle / foot (toes) | [−0.8, 1.0], ±0.6, ±0.6 / [−0.8, 0.7], ±0.3, ±0.35 | ball / toes |
+//! | spine1-3 (model axes) | ±0.8, ±0.7, ±0.7 | ball |
+//! | neck, head (model axes) | ±1.0, ±1.2, ±0.9 | ball |
+//! | jaw (model axes) | [−0.15, 0.8], ±0.25, ±0.25 | ball |
+//! | collar / shoulder | ±0.8 each / ±2.2, ±2.0, ±2.3 | ball |
+//! | elbow | [−0.1, 2.7], ±1.7, ±0.25 | elbow (stiff abduction) |
+//! | wrist | ±1.4, ±1.3, ±0.8 | ball |
+//! | finger 1 / 2, 3 | [−0.6, 1.8], ±0.4, ±0.6 / [−0.25, 2.0], ±0.3, ±0.3 | ball / hinge |
+//!
+//! Prior stiffness (flexion, twist, abduction) × the base weight: ball (1, 3, 1), hinge (1, 10, 10),
+//! elbow (1, 3, 10), toes (3, 10, 10).
+//! | thumb 1-3 (model axes) | ±1.5 each | ball |
+//!
 //! Limits are soft: a quadratic penalty outside [lo, hi] per component (radians). They keep
 //! knees and elbows from bending backwards and fingers from curling the wrong way, the usual
 //! "flipped limb" failures of marker fits. The prior is a per-component Gaussian around the rest
@@ -62,8 +79,23 @@ const TABLE: &[Row] = &[
     ("thumb3", "", Swing::Axes, [-1.5, -1.5, -1.5], [1.5, 1.5, 1.5]),
 ];
 
-/// Prior stiffness per component (flexion, twist, abduction), relative to the base weight.
-const PRIOR_SHAPE: [f64; 3] = [1.0, 3.0, 1.0];
+/// Prior stiffness per component (flexion, twist, abduction), relative to the base weight:
+/// ball joints resist twist most; hinges (knees, elbows, finger middle/end joints) also resist
+/// abduction, which is what lets the child segment's swing plane fix the parent's twist.
+const BALL: [f64; 3] = [1.0, 3.0, 1.0];
+const HINGE: [f64; 3] = [1.0, 10.0, 10.0];
+const ELBOW: [f64; 3] = [1.0, 3.0, 10.0];
+/// Toes barely move in most captures and are seen by one or two markers.
+const TOES: [f64; 3] = [3.0, 10.0, 10.0];
+
+fn prior_shape(base: &str) -> [f64; 3] {
+    match base {
+        "knee" | "index2" | "index3" | "middle2" | "middle3" | "ring2" | "ring3" | "pinky2" | "pinky3" => HINGE,
+        "elbow" => ELBOW,
+        "foot" => TOES,
+        _ => BALL,
+    }
+}
 
 pub struct Limits {
     /// Per joint: anatomical frame F (columns h, d, h × d).
@@ -111,7 +143,7 @@ impl Limits {
             let Some(frame) = frame else { continue };
             lim.frame[j] = frame;
             lim.bounds[j] = Some((DVec3::from_array(lo), DVec3::from_array(hi)));
-            lim.prior[j] = DVec3::from_array(PRIOR_SHAPE);
+            lim.prior[j] = DVec3::from_array(prior_shape(base));
         }
         lim
     }

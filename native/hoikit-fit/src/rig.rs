@@ -42,6 +42,35 @@ pub struct Point {
     /// Pose-corrective rows of the vertex, feature-major (P × 3), empty if none.
     pub posedirs: Vec<[f32; 3]>,
     pub blocks: Vec<usize>,
+    /// For a vertex pushed off the skin: how to recompute its normal on the posed mesh.
+    pub fan: Option<Box<Fan>>,
+}
+
+/// A vertex's 1-ring, to push it along the normal of the posed (skinned) mesh rather than a
+/// rigidly carried rest normal, which drifts where the skin bends (as the synthetic markers and
+/// MoSh's marker model do). Values use the posed normal; Jacobians carry the offset rigidly (the
+/// normal's own turning is left out: it would multiply the cost of every off-skin marker's
+/// Jacobian by the size of its 1-ring, for a term that is small beside the skinning).
+pub struct Fan {
+    pub offset: f64,
+    /// The vertex without the offset, and the rest normal the point's `rest` was pushed along.
+    pub base: DVec3,
+    pub normal: DVec3,
+    pub ring: Vec<(DVec3, Vec<(usize, f64)>)>,
+    /// Incident faces as (ring index, ring index), counter-clockwise around the vertex.
+    pub tris: Vec<[u16; 2]>,
+}
+
+impl Fan {
+    /// Change of the posed point when the rigid normal `b·normal` is replaced by the posed one.
+    fn correction(&self, kin: &Kin, infl: &[(usize, f64)], b: &DMat3) -> DVec3 {
+        let skin = |x: DVec3, infl: &[(usize, f64)]| -> DVec3 { infl.iter().map(|&(k, w)| (kin.rg[k] * (x - kin.jr[k]) + kin.g[k]) * w).sum() };
+        let c = skin(self.base, infl);
+        let posed: Vec<DVec3> = self.ring.iter().map(|(x, w)| skin(*x, w) - c).collect();
+        let n: DVec3 = self.tris.iter().map(|&[a, b]| posed[a as usize].cross(posed[b as usize])).sum();
+        let rigid = *b * self.normal;
+        (n.normalize_or(rigid) - rigid) * self.offset
+    }
 }
 
 pub struct Target {
@@ -97,13 +126,14 @@ impl Rig {
 /// How much of the model a point needs.
 #[derive(Clone, Copy)]
 pub struct PointNeeds {
-    pub shape: usize,
     pub expr: usize,
     pub correctives: bool,
 }
 
-/// A model vertex pushed `offset` along `normal` (rest pose, current shape `verts`).
-pub fn vertex_point(model: &BodyModel, verts: &[f32], v: u32, normal: DVec3, offset: f64, needs: PointNeeds) -> Point {
+/// A model vertex as a point: `rest` position and its `shape` derivatives (one per fitted beta)
+/// come from the caller (they include the normal offset); weights, expression and pose
+/// correctives from the model.
+pub fn vertex_point(model: &BodyModel, v: u32, rest: DVec3, shape: Vec<DVec3>, needs: PointNeeds) -> Point {
     let v3 = model.v_template.len();
     let vi = v as usize * 3;
     let dir = |dirs: &[f32], c: usize| DVec3::new(dirs[c * v3 + vi] as f64, dirs[c * v3 + vi + 1] as f64, dirs[c * v3 + vi + 2] as f64);
@@ -117,12 +147,13 @@ pub fn vertex_point(model: &BodyModel, verts: &[f32], v: u32, normal: DVec3, off
         .filter(|&j| posedirs.get((j - 1) * 9..j * 9).is_some_and(|b| b.iter().flatten().any(|x| x.abs() > BLOCK_EPS)))
         .collect();
     Point {
-        rest: crate::surface::vertex(verts, v) + normal * offset,
+        rest,
         infl: model.weights.of(v as usize).map(|(j, w)| (j, w as f64)).collect(),
-        shape: (0..needs.shape).map(|s| dir(&model.shapedirs, s)).collect(),
+        shape,
         expr: (0..needs.expr).map(|e| dir(&model.exprdirs, e)).collect(),
         posedirs,
         blocks,
+        fan: None,
     }
 }
 
@@ -137,6 +168,7 @@ pub fn joint_point(rig: &Rig, k: usize) -> Point {
         expr: (0..rig.num_expr).map(|e| rig.joint_expr[e * j + k]).collect(),
         posedirs: Vec::new(),
         blocks: Vec::new(),
+        fan: None,
     }
 }
 
@@ -278,7 +310,9 @@ fn add_col(rows: &mut [f64], n: usize, col: usize, v: DVec3) {
     rows[2 * n + col] += v.z;
 }
 
-/// Position of target `t` (translation included); with `out_jac`, its derivatives too.
+/// Position of target `t` (translation included); with `jac`, its derivatives too (and with
+/// `shape`, those along the fitted betas).
+#[allow(clippy::too_many_arguments)]
 pub fn eval_target(rig: &Rig, kin: &Kin, s: &State, t: &Target, out: &mut TargetLin, chain: &mut Chain, jac: bool, shape: bool) {
     out.p = s.transl;
     if jac {
@@ -340,6 +374,9 @@ fn eval_point(rig: &Rig, kin: &Kin, s: &State, pt: &Point, c: f64, out: &mut Tar
                 }
             }
         }
+    }
+    if let Some(fan) = &pt.fan {
+        pos += fan.correction(kin, &pt.infl, &b);
     }
     if !jac {
         return pos;

@@ -2,8 +2,8 @@
 //! well-spread frames, solved jointly. Levenberg–Marquardt on the normal equations; the frames'
 //! pose blocks are eliminated (Schur complement), leaving a small dense system in the shared
 //! unknowns. A marker slides within its face by two barycentric coordinates (exact derivatives:
-//! the differences of the posed corners) and is re-projected onto the neighbouring faces when it
-//! leaves its face. Weak priors keep betas near zero and markers near their initial guess.
+//! the differences of the posed corners); a step that leaves the face continues on the
+//! neighbouring faces, unfolded across their edges, so markers stay on the surface. Weak priors keep betas near zero and markers near their initial guess.
 use glam::DVec3;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -11,8 +11,8 @@ use rayon::prelude::*;
 use crate::geom::kabsch;
 use crate::limits::Limits;
 use crate::markers::Placement;
-use crate::rig::{eval_target, Chain, Kin, Rig, State, TargetLin};
-use crate::setup::{marker_rig, Body, RigSpec};
+use crate::rig::{eval_target, Chain, Kin, Rig, State, TargetLin, NONE};
+use crate::setup::{joint_rig, marker_rig, Body, RigSpec};
 use crate::solve::{add_regularisers, apply_step, at_b, geman_mcclure, gram, Normal, Problem, Weights, Work};
 use crate::track::{cold_start, core_targets, Observations};
 use crate::{FitError, Progress};
@@ -28,6 +28,9 @@ pub struct SubjectOptions {
     /// Residual-equivalent per metre a marker slides from its initial guess.
     pub placement_prior: f64,
     pub weights: Weights,
+    /// Stage I's pose prior (m/rad): stiffer than Stage II's, so that twists and collar/spine
+    /// splits cannot trade against sliding markers and shape.
+    pub pose_prior: f64,
     pub cold_iters: usize,
 }
 
@@ -39,8 +42,9 @@ impl Default for SubjectOptions {
             fit_shape: true,
             fit_placement: true,
             shape_prior: 0.002,
-            placement_prior: 0.01,
+            placement_prior: 0.03,
             weights: Weights::default(),
+            pose_prior: 0.0005,
             cold_iters: 25,
         }
     }
@@ -86,27 +90,37 @@ struct Ctx<'a> {
     spec: RigSpec,
     limits: &'a Limits,
     opts: &'a SubjectOptions,
-    /// Template-space rest position of each corner of each marker's face, for the prior.
+    /// Template-space rest position of each marker, for the placement prior.
     init: Vec<DVec3>,
+    /// Joint targets instead of markers (then nothing slides).
+    joints: Option<&'a [usize]>,
+    /// Multiplier of the shape and placement priors, and the frame weights (both annealed).
+    prior_scale: f64,
+    weights: Weights,
+    /// Whether the current stage solves the shape and lets markers slide.
+    shape: bool,
+    slide: bool,
 }
 
 impl Ctx<'_> {
     fn num_global(&self) -> usize {
-        self.spec.num_shape + if self.opts.fit_placement { 2 * self.obs.targets } else { 0 }
+        self.spec.num_shape + if self.slide { 2 * self.obs.targets } else { 0 }
     }
 
     fn rig(&self, u: &Unknowns) -> Rig {
-        marker_rig(self.body, &self.spec, &u.betas, &u.placements, true)
+        match self.joints {
+            Some(ids) => joint_rig(self.body, &self.spec, &u.betas, ids),
+            None => marker_rig(self.body, &self.spec, &u.betas, &u.placements, true),
+        }
     }
 
     fn template_corners(&self, pl: &Placement) -> [DVec3; 3] {
-        let v0 = &self.body.model.v_template;
-        pl.vertices.map(|v| crate::surface::vertex(v0, v) + self.body.surface.vertex_normal(v0, v) * pl.offset_m)
+        pl.vertices.map(|v| self.body.position(v, &[]) + self.body.normal(v, &[], 0).0 * pl.offset_m)
     }
 
     fn frame_lin(&self, rig: &Rig, fi: usize, s: &State, jac: bool) -> FrameLin {
         let (n, ng, ns) = (rig.num_local(), self.num_global(), rig.num_shape);
-        let p = Problem { rig, limits: self.limits, obs: self.obs.frame(self.frames[fi]), target_weight: None, anchor: None, w: self.opts.weights };
+        let p = Problem { rig, limits: self.limits, obs: self.obs.frame(self.frames[fi]), target_weight: None, anchor: None, w: self.weights };
         let (mut kin, mut chain, mut lin) = (Kin::default(), Chain::default(), TargetLin::new(n, ns));
         kin.compute(rig, s, jac, jac);
         let (mut jl, mut jg, mut r) = (Vec::new(), Vec::new(), Vec::new());
@@ -127,10 +141,10 @@ impl Ctx<'_> {
                 jl.extend(lin.local[c * n..(c + 1) * n].iter().map(|v| v * sw));
                 let row = jg.len();
                 jg.resize(row + ng, 0.0);
-                if self.opts.fit_shape {
+                if self.shape {
                     jg[row..row + ns].iter_mut().zip(&lin.shape[c * ns..(c + 1) * ns]).for_each(|(o, v)| *o = v * sw);
                 }
-                if self.opts.fit_placement {
+                if self.slide {
                     jg[row + ns + 2 * m] = slide[0][c] * sw;
                     jg[row + ns + 2 * m + 1] = slide[1][c] * sw;
                 }
@@ -163,16 +177,16 @@ impl Ctx<'_> {
     fn global_prior(&self, u: &Unknowns) -> (f64, DMatrix<f64>, DVector<f64>) {
         let (ng, ns) = (self.num_global(), self.spec.num_shape);
         let (mut h, mut g, mut cost) = (DMatrix::zeros(ng, ng), DVector::zeros(ng), 0.0);
-        if self.opts.fit_shape {
-            let k2 = self.opts.shape_prior * self.opts.shape_prior;
+        if self.shape {
+            let k2 = (self.opts.shape_prior * self.prior_scale).powi(2);
             for s in 0..ns {
                 cost += k2 * u.betas[s] * u.betas[s];
                 h[(s, s)] += k2;
                 g[s] += k2 * u.betas[s];
             }
         }
-        if self.opts.fit_placement {
-            let k = self.opts.placement_prior;
+        if self.slide {
+            let k = self.opts.placement_prior * self.prior_scale;
             for (m, pl) in u.placements.iter().enumerate() {
                 let x = self.template_corners(pl);
                 let e = (x[0] * pl.bary[0] + x[1] * pl.bary[1] + x[2] * pl.bary[2] - self.init[m]) * k;
@@ -218,41 +232,90 @@ impl Ctx<'_> {
             factors.push((chol, hlg, bl));
         }
         let dg = if ng > 0 { -s.cholesky()?.solve(&rhs) } else { DVector::zeros(0) };
-        let dl = factors.iter().map(|(chol, hlg, bl)| (-chol.solve(&(bl + hlg * &dg))).as_slice().to_vec()).collect();
-        let ok = dg.iter().all(|v| v.is_finite());
-        ok.then(|| (dg.as_slice().to_vec(), dl))
+        let mut dl: Vec<Vec<f64>> = factors.iter().map(|(chol, hlg, bl)| (-chol.solve(&(bl + hlg * &dg))).as_slice().to_vec()).collect();
+        let mut dg = dg.as_slice().to_vec();
+        // A trust region: nearly free directions (twists, shape trading against sliding) must not
+        // take huge steps from a quadratic model.
+        let rot = dl.iter().flat_map(|d| d[..3 * self.spec.active.len()].chunks_exact(3).map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt())).fold(0.0, f64::max);
+        let shape = dg[..if self.shape { self.spec.num_shape } else { 0 }].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let k = (MAX_ROTATION / rot.max(1e-300)).min(MAX_SHAPE_STEP / shape.max(1e-300)).min(1.0);
+        if k < 1.0 {
+            dg.iter_mut().chain(dl.iter_mut().flatten()).for_each(|v| *v *= k);
+        }
+        dg.iter().chain(dl.iter().flatten()).all(|v| v.is_finite()).then_some((dg, dl))
     }
 
     fn apply(&self, rig: &Rig, u: &Unknowns, dg: &[f64], dl: &[Vec<f64>]) -> Unknowns {
         let ns = self.spec.num_shape;
         let mut betas = u.betas.clone();
-        if self.opts.fit_shape {
+        if self.shape {
             betas.iter_mut().zip(dg).for_each(|(b, d)| *b += d);
         }
         let mut placements = u.placements.clone();
-        if self.opts.fit_placement {
+        if self.slide {
             for (m, pl) in placements.iter_mut().enumerate() {
-                pl.bary[1] += dg[ns + 2 * m];
-                pl.bary[2] += dg[ns + 2 * m + 1];
-                pl.bary[0] = 1.0 - pl.bary[1] - pl.bary[2];
+                let (d1, d2) = (dg[ns + 2 * m], dg[ns + 2 * m + 1]);
+                // a trust region on sliding: the face-plane step stays near the surface
+                let x = self.template_corners(pl);
+                let slide = ((x[1] - x[0]) * d1 + (x[2] - x[0]) * d2).length();
+                let k = if slide > MAX_SLIDE_M { MAX_SLIDE_M / slide } else { 1.0 };
+                let step = [-(d1 + d2) * k, d1 * k, d2 * k];
+                let (f, b) = self.body.surface.walk(&self.body.model.v_template, pl.face.unwrap_or(0), pl.bary, step);
+                *pl = Placement { face: Some(f), vertices: self.body.model.faces[f as usize], bary: b, offset_m: pl.offset_m };
             }
         }
         let states = u.states.iter().zip(dl).map(|(s, d)| apply_step(rig, s, d)).collect();
         Unknowns { betas, placements, states }
     }
+}
 
-    /// Markers that slid off their face move to the closest point of the nearby faces.
-    fn reproject(&self, u: &mut Unknowns) {
-        let v0 = &self.body.model.v_template;
-        for pl in u.placements.iter_mut() {
-            if pl.bary.iter().all(|&b| b >= 0.0) {
-                continue;
+/// Largest joint rotation (rad) and beta change in one step.
+const MAX_ROTATION: f64 = 0.2;
+const MAX_SHAPE_STEP: f64 = 0.3;
+
+/// The most a marker slides in one step (m): a trust region for the face-plane linearisation.
+const MAX_SLIDE_M: f64 = 0.015;
+
+/// Annealing stages: (markers slide, shape/placement prior multiplier, robust scale in m, pose
+/// prior multiplier). The first stage holds the markers at their guesses: sliding while the
+/// shape is still far off settles markers in the wrong places. The pose prior starts stiff
+/// (robustness) and ends weak: real poses are far from the rest pose, and a stiff prior would
+/// bend shape and placements to move them towards it.
+const ANNEAL: &[(bool, f64, f64, f64)] = &[(false, 1.0, 0.1, 8.0), (true, 10.0, 0.06, 8.0), (true, 3.0, 0.04, 3.0), (true, 1.0, 0.0, 1.0)];
+
+/// Levenberg–Marquardt on all unknowns at the current prior scale; returns the iterations.
+fn lm(ctx: &Ctx, u: &mut Unknowns, max_iters: usize, progress: &Progress) -> Result<usize, FitError> {
+    let (mut cost, _) = ctx.cost(u);
+    let (mut mu, mut stalls) = (1e-3, 0);
+    for it in 1..=max_iters {
+        if progress.cancelled() {
+            return Err(FitError::Cancelled);
+        }
+        progress.advance(1);
+        let rig = ctx.rig(u);
+        let lins: Vec<FrameLin> = (0..ctx.frames.len()).into_par_iter().map(|fi| ctx.frame_lin(&rig, fi, &u.states[fi], true)).collect();
+        let Some((dg, dl)) = ctx.step(u, &lins, rig.num_local(), mu) else {
+            mu *= 10.0;
+            continue;
+        };
+        let trial = ctx.apply(&rig, u, &dg, &dl);
+        let (tc, _) = ctx.cost(&trial);
+        if tc < cost {
+            let gain = cost - tc;
+            (*u, cost) = (trial, tc);
+            mu = (mu * 0.3).max(1e-9);
+            stalls = if gain < 1e-7 * cost { stalls + 1 } else { 0 };
+            if stalls >= 2 {
+                return Ok(it);
             }
-            let y: DVec3 = (0..3).map(|i| crate::surface::vertex(v0, pl.vertices[i]) * pl.bary[i]).sum();
-            let (f, w) = self.body.surface.project(v0, y, pl.face.unwrap_or(0), 2);
-            *pl = Placement { face: Some(f), vertices: self.body.model.faces[f as usize], bary: w, offset_m: pl.offset_m };
+        } else {
+            mu *= 8.0;
+            if mu > 1e6 {
+                return Ok(it);
+            }
         }
     }
+    Ok(max_iters)
 }
 
 fn damp(a: &mut DMatrix<f64>, mu: f64) {
@@ -304,12 +367,47 @@ pub fn select_frames(obs: Observations, count: usize) -> Vec<usize> {
     chosen
 }
 
-/// Stage I. `placements` are the initial guesses (any vertex placement is moved onto a face).
+/// What Stage I fits to: markers (initial placement guesses; a vertex placement is moved onto
+/// one of its faces) or joints (model joint per target).
+pub enum Targets<'a> {
+    Markers(&'a [Placement]),
+    Joints(&'a [usize]),
+}
+
+/// Markers on the fingers (below a wrist) and the jaw or eyes: fitted after the shape, so their
+/// many extra unknowns cannot pull the body shape astray.
+fn detail_markers(body: &Body, placements: &[Placement]) -> Vec<bool> {
+    let m = body.model;
+    let names = &m.joint_names;
+    let mut detail_joint: Vec<bool> = names.iter().map(|n| n == "jaw" || n.contains("eye")).collect();
+    for k in 0..names.len() {
+        let p = body.parents[k];
+        if p != NONE && (names[p].ends_with("wrist") || detail_joint[p]) {
+            detail_joint[k] = true;
+        }
+    }
+    placements
+        .iter()
+        .map(|pl| {
+            let mut w = vec![0.0; names.len()];
+            for (v, b) in pl.vertices.iter().zip(pl.bary) {
+                m.weights.of(*v as usize).for_each(|(j, x)| w[j] += x as f64 * b);
+            }
+            let dom = (0..w.len()).max_by(|&a, &b| w[a].total_cmp(&w[b])).unwrap_or(0);
+            detail_joint[dom]
+        })
+        .collect()
+}
+
+/// Body markers needed before the shape is fitted from them alone.
+const MIN_BODY_MARKERS: usize = 8;
+
+/// Stage I.
 #[allow(clippy::too_many_arguments)]
 pub fn fit_subject(
     body: &Body,
     obs: Observations,
-    placements: &[Placement],
+    targets: Targets,
     betas: &[f64],
     spec: &RigSpec,
     limits: &Limits,
@@ -320,65 +418,99 @@ pub fn fit_subject(
     if frames.is_empty() {
         return crate::invalid("no frame has 3 or more visible markers: the subject cannot be fitted");
     }
-    progress.add_total(opts.iterations + frames.len());
     let mut betas = betas.to_vec();
     betas.resize(spec.num_shape.max(betas.len()), 0.0);
-    let placements: Vec<Placement> = placements.iter().map(|p| p.on_face(&body.surface)).collect();
-    let mut ctx = Ctx { body, obs, frames: frames.clone(), spec: spec.clone(), limits, opts, init: vec![] };
-    ctx.init = placements.iter().map(|p| body.rest_position(&body.model.v_template, p)).collect();
-    let mut u = Unknowns { betas, placements, states: vec![] };
-    // Each frame starts cold; the frames solved so far join the seeds.
-    let rig = ctx.rig(&u);
-    let core = core_targets(&rig);
-    let mut work = Work::default();
-    let mut seeds = vec![State::rest(rig.num_joints(), rig.num_expr)];
-    for &f in &frames {
-        if progress.cancelled() {
-            return Err(FitError::Cancelled);
-        }
-        let p = Problem { rig: &rig, limits, obs: obs.frame(f), target_weight: None, anchor: None, w: opts.weights };
-        let (s, _) = cold_start(&p, &seeds, &core, &mut work, opts.cold_iters);
-        seeds.push(s.clone());
-        u.states.push(s);
-        progress.advance(1);
-    }
-    let (mut cost, dists) = ctx.cost(&u);
-    let mut report = SubjectReport { frames, rms_start_m: rms(&dists), ..Default::default() };
-    let mut mu = 1e-3;
-    let mut stalls = 0;
-    while report.iterations < opts.iterations && (opts.fit_shape || opts.fit_placement) {
-        if progress.cancelled() {
-            return Err(FitError::Cancelled);
-        }
-        report.iterations += 1;
-        progress.advance(1);
-        let rig = ctx.rig(&u);
-        let lins: Vec<FrameLin> = (0..ctx.frames.len()).into_par_iter().map(|fi| ctx.frame_lin(&rig, fi, &u.states[fi], true)).collect();
-        let Some((dg, dl)) = ctx.step(&u, &lins, rig.num_local(), mu) else {
-            mu *= 10.0;
-            continue;
-        };
-        let mut trial = ctx.apply(&rig, &u, &dg, &dl);
-        let (tc, _) = ctx.cost(&trial);
-        if tc < cost {
-            ctx.reproject(&mut trial);
-            let (after, _) = ctx.cost(&trial);
-            let gain = cost - after;
-            u = trial;
-            cost = after;
-            mu = (mu * 0.3).max(1e-9);
-            stalls = if gain < 1e-7 * cost { stalls + 1 } else { 0 };
-            if stalls >= 2 {
-                break;
+    let (placements, joints): (Vec<Placement>, _) = match targets {
+        Targets::Markers(p) => (p.iter().map(|p| p.on_face(&body.surface)).collect(), None),
+        Targets::Joints(ids) => (vec![], Some(ids)),
+    };
+    let opts = &SubjectOptions { fit_placement: opts.fit_placement && joints.is_none(), ..opts.clone() };
+    let detail = if joints.is_none() { detail_markers(body, &placements) } else { vec![] };
+    let core: Vec<usize> = (0..detail.len()).filter(|&m| !detail[m]).collect();
+    let two_phase = opts.fit_shape && detail.iter().any(|&d| d) && core.len() >= MIN_BODY_MARKERS;
+    progress.add_total(opts.iterations * if two_phase { 2 } else { 1 } + frames.len());
+    let pick = |cols: &[usize]| -> Vec<f32> {
+        frames.iter().flat_map(|&f| cols.iter().flat_map(move |&m| obs.frame(f)[m * 3..m * 3 + 3].iter().copied())).collect()
+    };
+    let all: Vec<usize> = (0..obs.targets).collect();
+    let data = pick(&all);
+    let sub = Observations { data: &data, frames: frames.len(), targets: obs.targets };
+    let phase = Phase { body, spec, limits, opts, joints, progress };
+    let mut result = if two_phase {
+        let core_data = pick(&core);
+        let core_obs = Observations { data: &core_data, frames: frames.len(), targets: core.len() };
+        let core_pl: Vec<Placement> = core.iter().map(|&m| placements[m].clone()).collect();
+        let a = phase.run(core_obs, core_pl, betas, None)?;
+        let mut placements = placements;
+        core.iter().zip(a.placements).for_each(|(&m, p)| placements[m] = p);
+        let fixed = SubjectOptions { fit_shape: false, ..opts.clone() };
+        let mut b = Phase { opts: &fixed, ..phase }.run(sub, placements, a.betas, Some(a.poses))?;
+        b.report.iterations += a.report.iterations;
+        b.report.rms_start_m = a.report.rms_start_m;
+        b
+    } else {
+        phase.run(sub, placements, betas, None)?
+    };
+    result.report.frames = frames;
+    Ok(result)
+}
+
+struct Phase<'a> {
+    body: &'a Body<'a>,
+    spec: &'a RigSpec,
+    limits: &'a Limits,
+    opts: &'a SubjectOptions,
+    joints: Option<&'a [usize]>,
+    progress: &'a Progress,
+}
+
+impl Phase<'_> {
+    /// One annealed solve over the frames of `obs` (all of them are Stage-I frames); frames start
+    /// cold unless `poses` are given.
+    fn run(&self, obs: Observations, placements: Vec<Placement>, betas: Vec<f64>, poses: Option<Vec<State>>) -> Result<Subject, FitError> {
+        let (body, opts, progress) = (self.body, self.opts, self.progress);
+        let weights = Weights { prior: opts.pose_prior, ..opts.weights };
+        let mut ctx = Ctx { body, obs, frames: (0..obs.frames).collect(), spec: self.spec.clone(), limits: self.limits, opts, init: vec![], joints: self.joints, prior_scale: 1.0, weights, shape: opts.fit_shape, slide: opts.fit_placement };
+        ctx.init = placements.iter().map(|p| body.rest_position(&[], p)).collect();
+        let mut u = Unknowns { betas, placements, states: poses.unwrap_or_default() };
+        if u.states.is_empty() {
+            // Each frame starts cold; the frames solved so far join the seeds.
+            let rig = ctx.rig(&u);
+            let core = core_targets(&rig);
+            let mut work = Work::default();
+            let mut seeds = vec![State::rest(rig.num_joints(), rig.num_expr)];
+            for f in 0..obs.frames {
+                if progress.cancelled() {
+                    return Err(FitError::Cancelled);
+                }
+                let p = Problem { rig: &rig, limits: self.limits, obs: obs.frame(f), target_weight: None, anchor: None, w: opts.weights };
+                let (s, _) = cold_start(&p, &seeds, &core, &mut work, opts.cold_iters);
+                seeds.push(s.clone());
+                u.states.push(s);
+                progress.advance(1);
             }
-        } else {
-            mu *= 8.0;
-            if mu > 1e6 {
-                break;
+        }
+        let (_, dists) = ctx.cost(&u);
+        let mut report = SubjectReport { rms_start_m: rms(&dists), ..Default::default() };
+        if opts.fit_shape || opts.fit_placement {
+            // Anneal the shape and placement priors and the robust scale: first fit poses and
+            // shape with markers near their guesses, then let them slide (as MoSh does).
+            let per_stage = (opts.iterations / ANNEAL.len()).max(4);
+            let final_sigma = ctx.weights.sigma;
+            for &(slide, scale, sigma, pose) in ANNEAL {
+                ctx.weights.prior = opts.pose_prior * pose;
+                ctx.slide = slide && opts.fit_placement;
+                if !ctx.slide && !ctx.shape {
+                    continue;
+                }
+                ctx.prior_scale = scale;
+                ctx.weights.sigma = sigma.max(final_sigma);
+                report.iterations += lm(&ctx, &mut u, per_stage, progress)?;
             }
         }
+        progress.advance(opts.iterations.saturating_sub(report.iterations));
+        let (_, dists) = ctx.cost(&u);
+        report.rms_m = rms(&dists);
+        Ok(Subject { betas: u.betas, placements: u.placements, poses: u.states, report })
     }
-    progress.advance(opts.iterations.saturating_sub(report.iterations));
-    report.rms_m = rms(&ctx.cost(&u).1);
-    Ok(Subject { betas: u.betas, placements: u.placements, poses: u.states, report })
 }

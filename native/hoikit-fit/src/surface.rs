@@ -85,6 +85,56 @@ impl Surface {
     }
 }
 
+impl Surface {
+    /// The face across the edge (a, b) of face `f`, if any.
+    pub fn across(&self, f: u32, a: u32, b: u32) -> Option<u32> {
+        self.faces_of(a).iter().copied().find(|&g| g != f && self.faces[g as usize].contains(&b))
+    }
+
+    /// Slides a surface point (face, barycentrics) by the barycentric step `db` (Σ = 0) of its
+    /// face, along the surface: straight within a face, unfolded across each edge it meets (the
+    /// direction keeps its angle to the edge). Stops at a boundary edge.
+    pub fn walk(&self, verts: &[f32], mut f: u32, mut b: [f64; 3], mut db: [f64; 3]) -> (u32, [f64; 3]) {
+        for _ in 0..MAX_CROSSINGS {
+            let exit = (0..3).filter(|&i| db[i] < 0.0).map(|i| (b[i] / -db[i], i)).min_by(|x, y| x.0.total_cmp(&y.0));
+            let Some((t, i)) = exit.filter(|&(t, _)| t < 1.0) else {
+                return (f, [0, 1, 2].map(|k| b[k] + db[k]));
+            };
+            let tri = self.faces[f as usize];
+            (0..3).for_each(|k| b[k] = (b[k] + t * db[k]).max(0.0));
+            b[i] = 0.0;
+            let (j, k) = ((i + 1) % 3, (i + 2) % 3);
+            let Some(g) = self.across(f, tri[j], tri[k]) else { return (f, normalised(b)) };
+            let p = tri.map(|v| vertex(verts, v));
+            let rest: DVec3 = (0..3).map(|k| p[k] * (db[k] * (1.0 - t))).sum();
+            let axis = (p[k] - p[j]).normalize_or_zero();
+            let (nf, ng) = (self.face_normal_area(verts, f).normalize_or_zero(), self.face_normal_area(verts, g).normalize_or_zero());
+            let turned = glam::DQuat::from_axis_angle(axis, axis.dot(nf.cross(ng)).atan2(nf.dot(ng))) * rest;
+            let gt = self.faces[g as usize];
+            let q = gt.map(|v| vertex(verts, v));
+            let bg = gt.map(|v| if v == tri[j] { b[j] } else if v == tri[k] { b[k] } else { 0.0 });
+            let (e1, e2) = (q[1] - q[0], q[2] - q[0]);
+            let (a11, a12, a22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+            let det = a11 * a22 - a12 * a12;
+            if det.abs() < 1e-300 {
+                return (f, normalised(b));
+            }
+            let (r1, r2) = (e1.dot(turned), e2.dot(turned));
+            let (d1, d2) = ((a22 * r1 - a12 * r2) / det, (a11 * r2 - a12 * r1) / det);
+            (f, b, db) = (g, bg, [-d1 - d2, d1, d2]);
+        }
+        (f, normalised(b.map(|x| x.max(0.0))))
+    }
+}
+
+/// A walk crossing more faces than this in one step is cut short there.
+const MAX_CROSSINGS: usize = 64;
+
+fn normalised(b: [f64; 3]) -> [f64; 3] {
+    let s: f64 = b.iter().sum();
+    if s > 0.0 { b.map(|x| x / s) } else { [1.0, 0.0, 0.0] }
+}
+
 /// Barycentric weights of the point of triangle (a, b, c) closest to p (Ericson, Real-Time
 /// Collision Detection §5.1.5); degenerate triangles fall back to the nearest corner.
 pub fn closest_on_triangle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> [f64; 3] {
@@ -138,6 +188,23 @@ mod tests {
     fn square() -> (Vec<f32>, Vec<[u32; 3]>) {
         let v = vec![0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0f32];
         (v, vec![[0, 1, 2], [0, 2, 3]])
+    }
+
+    /// A roof: two unit right triangles folded 90° along the x axis (one in z = 0, one in y = 0).
+    #[test]
+    fn walking_unfolds_across_edges() {
+        let v = vec![0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 0.0, -1.0f32];
+        let s = Surface::new(4, &[[0, 1, 2], [1, 0, 3]]);
+        let start = [0.25, 0.25, 0.5]; // (1, 0.5, 0)
+        // 0.9 straight towards −y: 0.5 to the ridge, then 0.4 down the other face (z = −0.4)
+        let dir = [0.45, 0.45, -0.9]; // barycentric step of (0, −0.9, 0) in face 0
+        let (f, w) = s.walk(&v, 0, start, dir);
+        assert_eq!(f, 1);
+        let q = s.faces[1].map(|i| vertex(&v, i));
+        let p = q[0] * w[0] + q[1] * w[1] + q[2] * w[2];
+        assert!((p - DVec3::new(1.0, 0.0, -0.4)).length() < 1e-12, "{p}");
+        let (f, w) = s.walk(&v, 0, start, [-0.1, 0.0, 0.1]);
+        assert!(f == 0 && (w[0] - 0.15).abs() + (w[2] - 0.6).abs() < 1e-12, "a step inside the face stays in it");
     }
 
     #[test]

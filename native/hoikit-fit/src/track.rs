@@ -66,7 +66,7 @@ pub struct Observations<'a> {
 
 impl<'a> Observations<'a> {
     pub fn new(data: &'a [f32], targets: usize) -> Result<Self, FitError> {
-        if targets == 0 || data.len() % (targets * 3) != 0 {
+        if targets == 0 || !data.len().is_multiple_of(targets * 3) {
             return crate::invalid(format!("{} values are not frames × {targets} targets × 3", data.len()));
         }
         Ok(Observations { data, frames: data.len() / (targets * 3), targets })
