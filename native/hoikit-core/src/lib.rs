@@ -10,6 +10,7 @@ pub mod model;
 pub mod npz;
 pub mod obj;
 pub mod open_body;
+pub mod open_shape;
 pub mod pickle;
 pub mod ply;
 pub mod pose;

@@ -34,7 +34,7 @@ pub fn build(assets_dir: &Path) -> Result<BodyModel> {
     let weights_path = assets_dir.join(WEIGHTS_FILE);
     let mut rows = joint_weight_rows(&weights_path, &rig, &body, mesh.num_vertices())?;
     fill_unweighted(&mut rows, &body.v_template);
-    let model = BodyModel {
+    let mut model = BodyModel {
         kind: ModelKind::Open,
         source: Some(assets_dir.display().to_string()),
         joint_names: SMPLX_JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
@@ -51,6 +51,7 @@ pub fn build(assets_dir: &Path) -> Result<BodyModel> {
         hand_left: None,
         hand_right: None,
     };
+    (model.shapedirs, model.num_betas) = crate::open_shape::directions(&model);
     model.validate()?;
     Ok(model)
 }
@@ -456,7 +457,7 @@ mod tests {
         assert!(used.iter().all(|&u| u), "every kept vertex is used by a face");
         assert!(m.faces.iter().all(|f| f[0] != f[1] && f[1] != f[2] && f[0] != f[2]));
         assert!(m.v_template.iter().all(|x| x.is_finite()));
-        assert_eq!((m.num_betas, m.num_expression, m.num_pose_correctives()), (0, 0, 0));
+        assert_eq!((m.num_betas, m.num_expression, m.num_pose_correctives()), (crate::open_shape::names().len(), 0, 0));
         assert!(m.hand_left.is_none() && m.hand_right.is_none());
     }
 
