@@ -48,9 +48,8 @@ pub struct Point {
 
 /// A vertex's 1-ring, to push it along the normal of the posed (skinned) mesh rather than a
 /// rigidly carried rest normal, which drifts where the skin bends (as the synthetic markers and
-/// MoSh's marker model do). Values use the posed normal; Jacobians carry the offset rigidly (the
-/// normal's own turning is left out: it would multiply the cost of every off-skin marker's
-/// Jacobian by the size of its 1-ring, for a term that is small beside the skinning).
+/// MoSh's marker model do). The ring is skinned without pose correctives (their effect on the
+/// normal is negligible).
 pub struct Fan {
     pub offset: f64,
     /// The vertex without the offset, and the rest normal the point's `rest` was pushed along.
@@ -59,18 +58,125 @@ pub struct Fan {
     pub ring: Vec<(DVec3, Vec<(usize, f64)>)>,
     /// Incident faces as (ring index, ring index), counter-clockwise around the vertex.
     pub tris: Vec<[u16; 2]>,
+    /// Per fitted beta: the vertex's shape direction, the rest normal's derivative, and each
+    /// ring vertex's shape direction ([u][s]).
+    pub base_shape: Vec<DVec3>,
+    pub dnormal: Vec<DVec3>,
+    pub ring_shape: Vec<Vec<DVec3>>,
+}
+
+/// Scratch for a fan's Jacobian: per (joint, ring slot) sums, slot 0 the vertex itself.
+#[derive(Default)]
+pub struct FanScratch {
+    acc: Vec<DVec3>,
+    wsum: Vec<f64>,
+    rigid: Vec<DVec3>,
+    touched: Vec<usize>,
+}
+
+fn skin(kin: &Kin, x: DVec3, infl: &[(usize, f64)]) -> DVec3 {
+    infl.iter().map(|&(k, w)| (kin.rg[k] * (x - kin.jr[k]) + kin.g[k]) * w).sum()
 }
 
 impl Fan {
+    /// The posed vertex (slot 0) and ring, skinned.
+    fn posed(&self, kin: &Kin, infl: &[(usize, f64)]) -> (DVec3, Vec<DVec3>) {
+        (skin(kin, self.base, infl), self.ring.iter().map(|(x, w)| skin(kin, *x, w)).collect())
+    }
+
+    fn area_normal(&self, e: &[DVec3]) -> DVec3 {
+        self.tris.iter().map(|&[a, b]| e[a as usize].cross(e[b as usize])).sum()
+    }
+
     /// Change of the posed point when the rigid normal `b·normal` is replaced by the posed one.
     fn correction(&self, kin: &Kin, infl: &[(usize, f64)], b: &DMat3) -> DVec3 {
-        let skin = |x: DVec3, infl: &[(usize, f64)]| -> DVec3 { infl.iter().map(|&(k, w)| (kin.rg[k] * (x - kin.jr[k]) + kin.g[k]) * w).sum() };
-        let c = skin(self.base, infl);
-        let posed: Vec<DVec3> = self.ring.iter().map(|(x, w)| skin(*x, w) - c).collect();
-        let n: DVec3 = self.tris.iter().map(|&[a, b]| posed[a as usize].cross(posed[b as usize])).sum();
+        let (c, p) = self.posed(kin, infl);
+        let e: Vec<DVec3> = p.iter().map(|x| *x - c).collect();
         let rigid = *b * self.normal;
-        (n.normalize_or(rigid) - rigid) * self.offset
+        (self.area_normal(&e).normalize_or(rigid) - rigid) * self.offset
     }
+
+    /// Adds the derivatives of that correction, d·(∂n_posed − ∂(b·normal)), scaled by `coeff`.
+    #[allow(clippy::too_many_arguments)]
+    fn jacobian(&self, rig: &Rig, kin: &Kin, infl: &[(usize, f64)], b: &DMat3, coeff: f64, out: &mut TargetLin, sc: &mut FanScratch, shape: bool) {
+        let (c, p) = self.posed(kin, infl);
+        let e: Vec<DVec3> = p.iter().map(|x| *x - c).collect();
+        let nv = self.area_normal(&e);
+        let len = nv.length();
+        if len < 1e-300 {
+            return;
+        }
+        let n = nv / len;
+        let proj = (DMat3::IDENTITY - outer(n, n)) * (1.0 / len);
+        let (nj, slots) = (rig.num_joints(), self.ring.len() + 1);
+        if sc.acc.len() != nj * slots {
+            sc.acc = vec![DVec3::ZERO; nj * slots];
+            sc.wsum = vec![0.0; nj * slots];
+        }
+        sc.rigid.resize(nj, DVec3::ZERO);
+        let vertices = std::iter::once((self.base, infl)).chain(self.ring.iter().map(|(x, w)| (*x, w.as_slice())));
+        for (slot, (x, inf)) in vertices.enumerate() {
+            for &(k, w) in inf {
+                let y = kin.rg[k] * (x - kin.jr[k]) + kin.g[k];
+                let mut j = k;
+                while j != NONE {
+                    if rig.active[j] != NONE {
+                        if !sc.touched.contains(&j) {
+                            sc.touched.push(j);
+                        }
+                        sc.acc[j * slots + slot] += y * w;
+                        sc.wsum[j * slots + slot] += w;
+                        if slot == 0 {
+                            sc.rigid[j] += kin.rg[k] * self.normal * w;
+                        }
+                    }
+                    j = rig.parents[j];
+                }
+            }
+        }
+        let nl = rig.num_local();
+        for &j in &sc.touched {
+            let row = j * slots;
+            let a = |u: usize| sc.acc[row + u] - kin.g[j] * sc.wsum[row + u];
+            let a0 = a(0);
+            let mut l = DMat3::ZERO;
+            for &[ta, tb] in &self.tris {
+                let (ua, ub) = (a(ta as usize + 1) - a0, a(tb as usize + 1) - a0);
+                l += skew(e[tb as usize]) * skew(ua) - skew(e[ta as usize]) * skew(ub);
+            }
+            let m = (proj * l + skew(sc.rigid[j])) * kin.rg[j] * (self.offset * coeff);
+            add_block(&mut out.local, nl, rig.joint_col(j), &m);
+            sc.acc[row..row + slots].iter_mut().for_each(|x| *x = DVec3::ZERO);
+            sc.wsum[row..row + slots].iter_mut().for_each(|x| *x = 0.0);
+            sc.rigid[j] = DVec3::ZERO;
+        }
+        sc.touched.clear();
+        // Blend coefficients move the ring through the joints (and, for betas, the rest shape).
+        let moved = |m: &[DVec3], cidx: usize, x: DVec3, inf: &[(usize, f64)]| -> DVec3 {
+            inf.iter().map(|&(k, w)| (kin.rg[k] * x + m[cidx * nj + k]) * w).sum()
+        };
+        let normal_change = |de: &[DVec3]| -> DVec3 {
+            let dn: DVec3 = self.tris.iter().map(|&[ta, tb]| de[ta as usize].cross(e[tb as usize]) + e[ta as usize].cross(de[tb as usize])).sum();
+            proj * dn
+        };
+        for x in 0..rig.num_expr {
+            let dc = moved(&kin.m_expr, x, DVec3::ZERO, infl);
+            let de: Vec<DVec3> = self.ring.iter().map(|(_, w)| moved(&kin.m_expr, x, DVec3::ZERO, w) - dc).collect();
+            add_col(&mut out.local, nl, rig.expr_col() + x, normal_change(&de) * (self.offset * coeff));
+        }
+        if !shape {
+            return;
+        }
+        for s in 0..rig.num_shape.min(self.base_shape.len()) {
+            let dc = moved(&kin.m_shape, s, self.base_shape[s], infl);
+            let de: Vec<DVec3> = self.ring.iter().zip(&self.ring_shape).map(|((_, w), d)| moved(&kin.m_shape, s, d[s], w) - dc).collect();
+            add_col(&mut out.shape, rig.num_shape, s, (normal_change(&de) - *b * self.dnormal[s]) * (self.offset * coeff));
+        }
+    }
+}
+
+fn outer(a: DVec3, b: DVec3) -> DMat3 {
+    DMat3::from_cols(a * b.x, a * b.y, a * b.z)
 }
 
 pub struct Target {
@@ -276,6 +382,7 @@ pub struct Chain {
     acc: Vec<DVec3>,
     wsum: Vec<f64>,
     touched: Vec<usize>,
+    fan: FanScratch,
 }
 
 /// One target's position and derivatives (rows x, y, z).
@@ -389,6 +496,9 @@ fn eval_point(rig: &Rig, kin: &Kin, s: &State, pt: &Point, c: f64, out: &mut Tar
         chain.wsum[j] = 0.0;
     }
     chain.touched.clear();
+    if let Some(fan) = &pt.fan {
+        fan.jacobian(rig, kin, &pt.infl, &b, c, out, &mut chain.fan, shape);
+    }
     if !kin.pf.is_empty() {
         let bc = b * c;
         for &j in &pt.blocks {

@@ -124,7 +124,7 @@ impl<'m> Body<'m> {
                 let base = self.position(v, betas);
                 let mut point = vertex_point(self.model, v, base + n * pl.offset_m, shape, needs);
                 if pl.offset_m != 0.0 {
-                    point.fan = Some(Box::new(self.fan(v, betas, base, n, pl.offset_m)));
+                    point.fan = Some(Box::new(self.fan(v, betas, rig.num_shape, base, (n, dn), pl.offset_m)));
                 }
                 (point, pl.bary[i])
             })
@@ -132,7 +132,7 @@ impl<'m> Body<'m> {
         Target { points }
     }
 
-    fn fan(&self, v: u32, betas: &[f64], base: DVec3, normal: DVec3, offset: f64) -> Fan {
+    fn fan(&self, v: u32, betas: &[f64], num_shape: usize, base: DVec3, (normal, dnormal): (DVec3, Vec<DVec3>), offset: f64) -> Fan {
         let mut ids: Vec<u32> = Vec::new();
         let mut index = |u: u32| -> u16 {
             let k = ids.iter().position(|&x| x == u).unwrap_or_else(|| {
@@ -152,7 +152,9 @@ impl<'m> Body<'m> {
             })
             .collect();
         let ring = ids.iter().map(|&u| (self.position(u, betas), self.model.weights.of(u as usize).map(|(j, w)| (j, w as f64)).collect())).collect();
-        Fan { offset, base, normal, ring, tris }
+        let dirs = |u: u32| (0..num_shape).map(|s| self.shape_dir(u, s)).collect::<Vec<_>>();
+        let ring_shape = ids.iter().map(|&u| dirs(u)).collect();
+        Fan { offset, base, normal, ring, tris, base_shape: dirs(v), dnormal, ring_shape }
     }
 
     /// Rest position of a placement at `betas`.
@@ -213,7 +215,7 @@ mod tests {
         s
     }
 
-    /// Exact-Jacobian targets (skin markers, joints), then two markers off the skin.
+    /// Skin markers, joints, and markers off the skin (riding the posed normal).
     fn targets(body: &Body, rig: &Rig, betas: &[f64]) -> Vec<Target> {
         let on = Placement { face: Some(7), vertices: body.model.faces[7], bary: [0.2, 0.5, 0.3], offset_m: 0.0 };
         let off = Placement { offset_m: 0.0095, ..on.clone() };
@@ -222,12 +224,6 @@ mod tests {
         vec![m(&on, true), joint_target(rig, 3), joint_target(rig, 0), m(&off, true), m(&vtx, false)]
     }
 
-    /// Off-skin targets ride the posed normal, while their Jacobian carries the offset rigidly
-    /// (the normal's own derivative is left out): it is exact for that rigid-offset model.
-    fn rigid(mut t: Target) -> Target {
-        t.points.iter_mut().for_each(|(p, _)| p.fan = None);
-        t
-    }
 
     #[test]
     fn offset_markers_follow_the_posed_normal() {
@@ -268,8 +264,7 @@ mod tests {
         let (mut kin, mut chain) = (Kin::default(), Chain::default());
         kin.compute(&rig, &s, true, true);
         let h = 1e-6;
-        for (ti, t) in ts.into_iter().map(rigid).enumerate() {
-            let t = &t;
+        for (ti, t) in ts.iter().enumerate() {
             let mut lin = TargetLin::new(n, 3);
             eval_target(&rig, &kin, &s, t, &mut lin, &mut chain, true, true);
             assert!((lin.p - position(&rig, &s, t)).length() < 1e-12);
@@ -290,7 +285,7 @@ mod tests {
                     b[sh] += db;
                     let mut r2 = body.rig(&b, 3, 2, true);
                     r2.set_active(&[0, 1, 2, 4, 6]);
-                    let t2 = rigid(targets(&body, &r2, &b).swap_remove(ti));
+                    let t2 = targets(&body, &r2, &b).swap_remove(ti);
                     position(&r2, &s, &t2)
                 };
                 let fd = (at(h) - at(-h)) / (2.0 * h);

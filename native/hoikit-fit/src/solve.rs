@@ -286,7 +286,7 @@ pub fn solve(p: &Problem, s: &mut State, work: &mut Work, max_iters: usize) -> S
             stats.cost = cost;
             mu = (mu * 0.3).max(1e-9);
             let step = delta.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            if step < 1e-6 || gain <= 1e-12 + 1e-9 * cost {
+            if step < 1e-5 || gain <= 1e-12 + 1e-6 * cost {
                 stats.converged = true;
                 break;
             }
