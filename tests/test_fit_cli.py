@@ -135,7 +135,7 @@ def test_fit_body_cmu_capture(shared_data, tmp_path):
     c3d = hoikit.read_c3d(shared_data / CMU)
     captured = c3d_points_m(c3d)[:, [c3d.labels.index(label) for label in fitted.labels]]
     frames = [0, 927, 1853]
-    verts, _ = body.forward(sequence.full_pose[frames], transl=sequence.trans[frames])
+    verts, _ = body.forward(sequence.full_pose[frames], betas=sequence.betas, transl=sequence.trans[frames])
     for k, f in enumerate(frames):
         distance = np.linalg.norm(fitted.surface_points(verts[k], body.faces) - captured[f], axis=1)
         assert np.nanmedian(distance) < 0.015, (f, np.nanmedian(distance))
