@@ -72,8 +72,8 @@ def _group_markers(model, groups: dict, sides: bool, select=None) -> list[tuple[
             ids = np.flatnonzero(dom == j)
             if select is not None:
                 ids = ids[select(verts[ids])]
-            for k in _spread(verts[ids], count):
-                out.append((f"{side}{base}_{k}", int(ids[k])))
+            for i, k in enumerate(_spread(verts[ids], count)):
+                out.append((f"{side}{base}_{i}", int(ids[k])))
     return out
 
 
@@ -103,8 +103,9 @@ def _wave(rng, frames, lo, hi, size=()):
     return lo + (hi - lo) * (0.5 + 0.5 * s)
 
 
-def animate(model, frames: int, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Varied body poses, moving hands and face: (poses (F,J,3), transl (F,3), expression (F,E))."""
+def animate(model, frames: int, rng, hands=True, face=True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Varied body poses, moving hands and face: (poses (F,J,3), transl (F,3), expression (F,E)).
+    Without ``hands``/``face`` the fingers and the jaw stay still (nothing would observe them)."""
     names = model.joint_names
     pose = np.zeros((model.num_joints, 3, frames))
     j = names.index
@@ -145,6 +146,10 @@ def animate(model, frames: int, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray
     transl = np.stack([_wave(rng, frames, -0.8, 0.8), _wave(rng, frames, -0.03, 0.03),
                        _wave(rng, frames, -0.8, 0.8)], 1)
     expression = _wave(rng, frames, -1.5, 1.5, (model.num_expression,)).T
+    if not hands:
+        pose[[k for k, n in enumerate(names) if any(f in n for f in ("index", "middle", "ring", "pinky", "thumb"))]] = 0
+    if not face:
+        pose[j("jaw")] = 0
     return pose.transpose(2, 0, 1).astype(np.float32), transl.astype(np.float32), expression.astype(np.float32)
 
 
@@ -154,7 +159,7 @@ def capture(model, frames: int, seed: int, hands=True, face=True, betas=None, no
     labels, verts_idx, offsets = dense_layout(model, hands, face)
     if betas is None:
         betas = rng.normal(0, 0.8, min(10, model.num_betas)).astype(np.float32)
-    poses, transl, expression = animate(model, frames, rng)
+    poses, transl, expression = animate(model, frames, rng, hands, face)
     expr = expression if face and model.num_expression else None
     verts, _ = model.forward(poses, betas=betas, expression=expr, transl=transl)
     normals = vertex_normals(verts, model.faces)
@@ -216,6 +221,21 @@ def v2v_errors(model, fit, cap) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # Tests
 
+MOSH_ADAPTED = {"stage1_mean_mm": 3.09, "stage2_mean_mm": 4.86}  # thesis Table 2.1, shape known
+MOSH_VANILLA = {"stage1_mean_mm": 4.76, "stage2_mean_mm": 5.59}  # thesis Table 2.1, shape fitted
+PROTOCOL_FRAMES = 240
+
+
+@pytest.fixture(scope="module")
+def full_body(tmp_path_factory):
+    """The test body at SMPL-X's 10,475 vertices: its 1-ring (about 1.5 cm) matches SMPL-X's, which
+    is what the thesis' "guesses in the 1-ring" protocol assumes."""
+    import hoikit
+    from hoikit.testbody import write_test_body
+
+    path = write_test_body(tmp_path_factory.mktemp("models") / "SMPLX_TEST_FULL.npz", seed=0, size="full")
+    return hoikit.load_model(str(path))
+
 
 @pytest.fixture(scope="module")
 def body(test_body_path):
@@ -225,31 +245,199 @@ def body(test_body_path):
 
 
 @pytest.fixture(scope="module")
-def protocol(body):
-    """Stage I + II on the dense layout, run once for the acceptance tests."""
+def protocol_capture(full_body):
+    return capture(full_body, PROTOCOL_FRAMES, SEED)
+
+
+def _report(name, fit, cap, model):
+    place = placement_errors(model, fit, cap) * 1e3
+    v2v = v2v_errors(model, fit, cap) * 1e3
+    print(f"{name}: Stage I placement {place.mean():.2f} ± {place.std():.2f} mm (median {np.median(place):.2f}), "
+          f"Stage II v2v {v2v.mean():.2f} ± {v2v.std():.2f} mm (median {np.median(v2v):.2f}); "
+          f"{fit.timings['frames_per_s']:.0f} frames/s, Stage I {fit.timings['stage1_s']:.1f} s")
+    return place, v2v
+
+
+def test_synthetic_protocol_with_known_shape_meets_adapted_mosh(full_body, protocol_capture):
+    """The thesis' adapted MoSh++ uses the subject's scanned shape: placement and pose are fitted."""
     from hoikit.fit import fit_body
 
-    cap = capture(body, 240, SEED)
+    cap = protocol_capture
     layout = Layout(cap["labels"], cap["guesses"], cap["offsets"])
-    fit = fit_body(body, cap["markers"], cap["labels"], layout)
-    return cap, fit
-
-
-def test_stage1_placement_error_meets_the_thesis(body, protocol):
-    cap, fit = protocol
-    err = placement_errors(body, fit, cap) * 1e3
-    start = np.linalg.norm(body.v_template[cap["guesses"]] - body.v_template[cap["vertices"]], axis=1).mean() * 1e3
-    print(f"Stage I placement: {err.mean():.2f} ± {err.std():.2f} mm, median {np.median(err):.2f} mm "
-          f"(1-ring guesses start {start:.1f} mm off); betas {np.round(fit.betas, 2)} vs {np.round(cap['betas'], 2)}")
-    assert start > 10.0, "the guesses must start well away from the truth"
-    assert err.mean() <= 3.09
-
-
-def test_stage2_v2v_error_meets_the_thesis(body, protocol):
-    cap, fit = protocol
-    err = v2v_errors(body, fit, cap) * 1e3
-    print(f"Stage II v2v: {err.mean():.2f} ± {err.std():.2f} mm, median {np.median(err):.2f} mm; "
-          f"{fit.timings['frames_per_s']:.0f} frames/s, Stage I {fit.timings['stage1_s']:.1f} s")
-    assert err.mean() <= 4.86
-    assert fit.expression.shape == (240, body.num_expression), "face markers solve the expression"
+    fit = fit_body(full_body, cap["markers"], cap["labels"], layout, betas=cap["betas"], fit_shape=False)
+    place, v2v = _report("known shape", fit, cap, full_body)
+    start = np.linalg.norm(full_body.v_template[cap["guesses"]] - full_body.v_template[cap["vertices"]], axis=1)
+    assert start.mean() > 0.012, "the 1-ring guesses start well away from the truth"
+    assert place.mean() <= MOSH_ADAPTED["stage1_mean_mm"]
+    assert v2v.mean() <= MOSH_ADAPTED["stage2_mean_mm"]
+    assert fit.expression.shape == (PROTOCOL_FRAMES, full_body.num_expression), "face markers solve the expression"
     assert {"left_index3", "right_thumb2", "jaw"} <= set(fit.active_joints)
+    np.testing.assert_allclose(fit.betas, cap["betas"], atol=1e-6)
+
+
+def test_synthetic_protocol_with_fitted_shape_meets_vanilla_mosh(full_body, protocol_capture):
+    """Shape, placement and poses all fitted (vanilla MoSh++ fits the shape too)."""
+    from hoikit.fit import fit_body
+
+    cap = protocol_capture
+    layout = Layout(cap["labels"], cap["guesses"], cap["offsets"])
+    fit = fit_body(full_body, cap["markers"], cap["labels"], layout)
+    place, v2v = _report("fitted shape", fit, cap, full_body)
+    assert place.mean() <= MOSH_VANILLA["stage1_mean_mm"]
+    assert v2v.mean() <= MOSH_VANILLA["stage2_mean_mm"]
+    height = full_body.height(fit.betas) - full_body.height(cap["betas"])
+    assert abs(height) < 0.01, f"height off by {height * 1e3:.1f} mm"
+    assert len(fit.stage1["frames"]) == 12
+
+
+# --------------------------------------------------------------------------------------------
+# Bad input and edge cases (small body, body markers, Stage II alone for speed)
+
+
+@pytest.fixture(scope="module")
+def body_capture(body):
+    return capture(body, 60, 1, hands=False, face=False)
+
+
+def _fit(body, cap, markers=None, labels=None, **kw):
+    from hoikit.fit import fit_body
+
+    layout = Layout(cap["labels"], cap["vertices"], cap["offsets"])
+    kw.setdefault("stage1", False)
+    return fit_body(body, cap["markers"] if markers is None else markers, cap["labels"] if labels is None else labels,
+                    layout, betas=cap["betas"], **kw)
+
+
+def test_missing_markers_and_frames_are_held_and_flagged(body, body_capture):
+    from hoikit import fit
+
+    cap = body_capture
+    markers = cap["markers"].copy()
+    markers[20:24] = np.nan                      # four frames with no marker at all
+    markers[30, :40] = np.inf                    # non-finite samples count as missing
+    result = _fit(body, cap, markers)
+    assert np.all(result.flags[20:24] & fit.MISSING)
+    np.testing.assert_allclose(result.poses[20:24], result.poses[19:20].repeat(4, 0), atol=1e-6)
+    assert result.flags[30] & fit.FEW
+    assert np.isnan(result.residuals[20:24]).all() and np.isnan(result.residuals[30, :40]).all()
+    assert np.isnan(result.residuals[np.isnan(markers[..., 0])]).all()
+    err = v2v_errors(body, result, cap)
+    assert err[np.r_[0:20, 24:60]].mean() < 0.004 and np.isfinite(result.poses).all()
+
+
+def test_swapped_markers_are_left_out_and_flagged(body, body_capture):
+    from hoikit import fit
+
+    cap = body_capture
+    markers = cap["markers"].copy()
+    a, b = cap["labels"].index("left_knee_0"), cap["labels"].index("right_elbow_0")
+    markers[10:15, [a, b]] = markers[10:15, [b, a]]
+    result = _fit(body, cap, markers)
+    assert np.all(result.flags[10:15] & fit.OUTLIERS)
+    assert not np.any(result.flags[:10] & fit.OUTLIERS)
+    assert np.all(result.residuals[10:15, [a, b]] > 0.3), "the swapped markers are reported far off"
+    assert np.nanmax(np.delete(result.residuals[10:15], [a, b], axis=1)) < 0.01, "the rest still fit"
+
+
+def test_labels_match_ignoring_prefix_and_case_and_unknowns_are_reported(body, body_capture):
+    cap = body_capture
+    labels = ["Subject:" + name.upper() for name in cap["labels"]]
+    markers = np.concatenate([cap["markers"], np.zeros((60, 1, 3), np.float32)], axis=1)
+    result = _fit(body, cap, markers, labels + ["Subject:STRAY"])
+    assert result.unmatched == ["Subject:STRAY"] and result.absent == []
+    assert np.isnan(result.residuals[:, -1]).all() and result.residuals.shape == (60, len(labels) + 1)
+    assert np.nanmedian(result.residuals) < 0.003
+
+
+def test_bad_input_is_a_clear_error(body, body_capture):
+    from hoikit.fit import fit_body
+
+    cap = body_capture
+    bad = Layout(cap["labels"], cap["vertices"].copy(), cap["offsets"])
+    bad.vertices[3] = body.num_vertices + 5
+    with pytest.raises(ValueError, match=f"marker '{cap['labels'][3]}'.*past the model's {body.num_vertices} vertices"):
+        fit_body(body, cap["markers"], cap["labels"], bad, stage1=False)
+    with pytest.raises(ValueError, match="only 0 capture labels match"):
+        fit_body(body, cap["markers"], [f"x{i}" for i in range(len(cap["labels"]))], bad)
+    with pytest.raises(ValueError, match="not metres"):
+        fit_body(body, cap["markers"] * 1e6, cap["labels"], Layout(cap["labels"], cap["vertices"], cap["offsets"]))
+    with pytest.raises(ValueError, match="shape"):
+        fit_body(body, cap["markers"][0], cap["labels"], bad)
+    with pytest.raises(ValueError, match="unknown fit option"):
+        _fit(body, cap, sigmaa=0.1)
+
+
+def test_all_missing_capture_is_flagged_not_a_crash(body, body_capture):
+    from hoikit import fit
+
+    cap = body_capture
+    result = _fit(body, cap, np.full_like(cap["markers"], np.nan))
+    assert np.all(result.flags & fit.MISSING) and np.isfinite(result.poses).all()
+    with pytest.raises(ValueError, match="no frame has 3 or more visible markers"):
+        _fit(body, cap, np.full_like(cap["markers"], np.nan), stage1=True)
+
+
+def test_job_reports_progress_and_cancels_cleanly(body, body_capture):
+    from hoikit.fit import FitCancelled, start_fit_body
+
+    cap = body_capture
+    many = np.tile(cap["markers"], (40, 1, 1))
+    layout = Layout(cap["labels"], cap["vertices"], cap["offsets"])
+    job = start_fit_body(body, many, cap["labels"], layout, stage1=False, betas=cap["betas"])
+    job.cancel()
+    with pytest.raises(FitCancelled):
+        job.result()
+    assert job.done()
+    job = start_fit_body(body, cap["markers"], cap["labels"], layout, stage1=False, betas=cap["betas"])
+    fit_result = job.result()
+    done, total = job.progress()
+    assert done == total == 60 and job.done() and fit_result.poses.shape == (60, body.num_joints, 3)
+
+
+# --------------------------------------------------------------------------------------------
+# Joint targets and the open body
+
+
+def test_joint_targets_recover_a_synthetic_skeleton(body):
+    """Joints of a posed, reshaped test body (plus 2 mm noise) through a name map."""
+    from hoikit.fit import fit_joints
+
+    rng = np.random.default_rng(3)
+    betas = rng.normal(0, 0.8, 10).astype(np.float32)
+    poses, transl, _ = animate(body, 80, rng)
+    poses[:, 22:25] = 0  # jaw and eyes: no joint below them is observed
+    _, joints = body.forward(poses, betas=betas, transl=transl)
+    names = [f"J_{n}" for n in body.joint_names] + ["stray"]
+    noisy = joints + rng.normal(0, 0.002, joints.shape).astype(np.float32)
+    noisy = np.concatenate([noisy, np.zeros((80, 1, 3), np.float32)], axis=1)
+    result = fit_joints(body, noisy, names, {f"J_{n}": n for n in body.joint_names if "eye" not in n})
+    print("per-joint error mm:", {k: round(v["mean_mm"], 1) for k, v in list(result.per_joint.items())[:8]})
+    assert result.errors.shape == (80, body.num_joints - 2)
+    assert result.unmapped == ["J_left_eye_smplhf", "J_right_eye_smplhf", "stray"]
+    assert np.nanmean(result.errors) < 0.003
+    assert max(v["mean_mm"] for v in result.per_joint.values()) < 6.0
+    bones = np.linalg.norm(body.joints_rest(result.betas) - body.joints_rest(betas), axis=1)[:22]
+    assert bones.max() < 0.01, "the shape fit reproduces the skeleton's proportions"
+    _, fitted = body.forward(result.poses, betas=result.betas, transl=result.transl)
+    assert np.linalg.norm(fitted - joints, axis=2)[:, :22].mean() < 0.004
+
+
+def test_open_body_fits_a_reshaped_version_of_itself():
+    import hoikit
+    from hoikit.fit import fit_body
+
+    model = hoikit.open_body()
+    assert model.num_betas >= 12
+    rng = np.random.default_rng(2)
+    betas = np.zeros(model.num_betas, np.float32)
+    betas[:9] = rng.normal(0, 1.0, 9)  # scale, bone lengths, widths
+    labels, verts, offsets = dense_layout(model, hands=False, face=False)
+    frames = 90
+    poses, transl, _ = animate(model, frames, rng, hands=False, face=False)
+    v, _ = model.forward(poses, betas=betas, transl=transl)
+    normals = vertex_normals(v, model.faces)
+    markers = (v[:, verts] + offsets[None, :, None] * normals[:, verts] + rng.normal(0, 1e-3, (frames, len(verts), 3)))
+    result = fit_body(model, markers.astype(np.float32), labels, Layout(labels, verts, offsets))
+    assert np.abs(result.betas[:9] - betas[:9]).max() < 0.3, (result.betas[:9], betas[:9])
+    assert abs(model.height(result.betas) - model.height(betas)) < 0.01
+    assert np.nanmedian(result.residuals) < 0.003

@@ -65,10 +65,12 @@ pub struct BodyFit {
     pub stage2_seconds: f64,
 }
 
-/// A joint is observed when the markers' skinning weight on its subtree adds up to this.
-const OBSERVED_WEIGHT: f64 = 0.3;
-/// Expressions are solved when some marker moves this much per unit coefficient (m).
-const EXPRESSION_MOVES: f64 = 1e-4;
+/// A joint is observed when the markers' skinning weight on its subtree adds up to this (a
+/// marker on the skin between two joints carries half its weight to each).
+const OBSERVED_WEIGHT: f64 = 0.75;
+/// A marker the expressions move this much per unit coefficient (m) observes them; expressions
+/// are solved when there are at least as many such markers as coefficients.
+const EXPRESSION_MOVES: f64 = 1e-3;
 
 /// The root plus the joints whose subtree carries marker weight.
 fn observed_joints(rig: &Rig) -> Vec<usize> {
@@ -90,9 +92,8 @@ fn observed_joints(rig: &Rig) -> Vec<usize> {
 fn wants_expression(body: &Body, placements: &[Placement]) -> bool {
     let m = body.model;
     let v3 = m.v_template.len();
-    placements.iter().flat_map(|p| p.vertices).any(|v| {
-        (0..m.num_expression).any(|e| (0..3).any(|c| m.exprdirs[e * v3 + v as usize * 3 + c].abs() as f64 > EXPRESSION_MOVES))
-    })
+    let moved = |v: u32| (0..m.num_expression).any(|e| (0..3).any(|c| m.exprdirs[e * v3 + v as usize * 3 + c].abs() as f64 > EXPRESSION_MOVES));
+    m.num_expression > 0 && placements.iter().filter(|p| p.vertices.iter().any(|&v| moved(v))).count() >= m.num_expression
 }
 
 pub fn check_observations(obs: &Observations, model: &BodyModel) -> Result<(), FitError> {

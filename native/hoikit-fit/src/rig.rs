@@ -39,8 +39,8 @@ pub struct Point {
     /// ∂rest/∂β (Stage I) and ∂rest/∂ε (expression), one vector per coefficient.
     pub shape: Vec<DVec3>,
     pub expr: Vec<DVec3>,
-    /// Pose-corrective rows of the vertex, feature-major (P × 3), empty if none.
-    pub posedirs: Vec<[f32; 3]>,
+    /// Pose-corrective rows of the vertex, one array of P per coordinate (empty if none).
+    pub posedirs: [Vec<f64>; 3],
     pub blocks: Vec<usize>,
     /// For a vertex pushed off the skin: how to recompute its normal on the posed mesh.
     pub fan: Option<Box<Fan>>,
@@ -137,14 +137,21 @@ impl Fan {
         let nl = rig.num_local();
         for &j in &sc.touched {
             let row = j * slots;
-            let a = |u: usize| sc.acc[row + u] - kin.g[j] * sc.wsum[row + u];
-            let a0 = a(0);
-            let mut l = DMat3::ZERO;
-            for &[ta, tb] in &self.tris {
-                let (ua, ub) = (a(ta as usize + 1) - a0, a(tb as usize + 1) - a0);
-                l += skew(e[tb as usize]) * skew(ua) - skew(e[ta as usize]) * skew(ub);
-            }
-            let m = (proj * l + skew(sc.rigid[j])) * kin.rg[j] * (self.offset * coeff);
+            // Above every joint the fan is skinned to, the ring turns rigidly: ∂n = −[n]×.
+            let upstream = sc.wsum[row..row + slots].iter().all(|&w| (w - 1.0).abs() < 1e-6);
+            let turn = if upstream {
+                -skew(n)
+            } else {
+                let a = |u: usize| sc.acc[row + u] - kin.g[j] * sc.wsum[row + u];
+                let a0 = a(0);
+                let mut l = DMat3::ZERO;
+                for &[ta, tb] in &self.tris {
+                    let (ua, ub) = (a(ta as usize + 1) - a0, a(tb as usize + 1) - a0);
+                    l += skew(e[tb as usize]) * skew(ua) - skew(e[ta as usize]) * skew(ub);
+                }
+                proj * l
+            };
+            let m = (turn + skew(sc.rigid[j])) * kin.rg[j] * (self.offset * coeff);
             add_block(&mut out.local, nl, rig.joint_col(j), &m);
             sc.acc[row..row + slots].iter_mut().for_each(|x| *x = DVec3::ZERO);
             sc.wsum[row..row + slots].iter_mut().for_each(|x| *x = 0.0);
@@ -244,13 +251,10 @@ pub fn vertex_point(model: &BodyModel, v: u32, rest: DVec3, shape: Vec<DVec3>, n
     let vi = v as usize * 3;
     let dir = |dirs: &[f32], c: usize| DVec3::new(dirs[c * v3 + vi] as f64, dirs[c * v3 + vi + 1] as f64, dirs[c * v3 + vi + 2] as f64);
     let p = model.num_pose_correctives();
-    let posedirs: Vec<[f32; 3]> = if needs.correctives && p > 0 {
-        (0..p).map(|k| [0, 1, 2].map(|c| model.posedirs[k * v3 + vi + c])).collect()
-    } else {
-        Vec::new()
-    };
+    let p = if needs.correctives { p } else { 0 };
+    let posedirs = [0, 1, 2].map(|c| (0..p).map(|k| model.posedirs[k * v3 + vi + c] as f64).collect::<Vec<f64>>());
     let blocks = (1..model.num_joints())
-        .filter(|&j| posedirs.get((j - 1) * 9..j * 9).is_some_and(|b| b.iter().flatten().any(|x| x.abs() > BLOCK_EPS)))
+        .filter(|&j| posedirs.iter().any(|d| d.get((j - 1) * 9..j * 9).is_some_and(|b| b.iter().any(|x| x.abs() > BLOCK_EPS as f64))))
         .collect();
     Point {
         rest,
@@ -272,7 +276,7 @@ pub fn joint_point(rig: &Rig, k: usize) -> Point {
         infl: vec![(parent, 1.0)],
         shape: (0..rig.num_shape).map(|s| rig.joint_shape[s * j + k]).collect(),
         expr: (0..rig.num_expr).map(|e| rig.joint_expr[e * j + k]).collect(),
-        posedirs: Vec::new(),
+        posedirs: Default::default(),
         blocks: Vec::new(),
         fan: None,
     }
@@ -446,14 +450,9 @@ fn eval_point(rig: &Rig, kin: &Kin, s: &State, pt: &Point, c: f64, out: &mut Tar
     for (d, &x) in pt.expr.iter().zip(&s.expr) {
         q += *d * x;
     }
-    if !kin.pf.is_empty() {
-        let mut off = [0f64; 3];
-        for (d, &f) in pt.posedirs.iter().zip(&kin.pf) {
-            off[0] += d[0] as f64 * f;
-            off[1] += d[1] as f64 * f;
-            off[2] += d[2] as f64 * f;
-        }
-        q += DVec3::from_array(off);
+    if !kin.pf.is_empty() && !pt.posedirs[0].is_empty() {
+        let dot = |d: &[f64]| d.iter().zip(&kin.pf).map(|(a, b)| a * b).sum::<f64>();
+        q += DVec3::new(dot(&pt.posedirs[0]), dot(&pt.posedirs[1]), dot(&pt.posedirs[2]));
     }
     let nj = rig.num_joints();
     if jac && chain.acc.len() != nj {
@@ -505,18 +504,12 @@ fn eval_point(rig: &Rig, kin: &Kin, s: &State, pt: &Point, c: f64, out: &mut Tar
             if rig.active[j] == NONE {
                 continue;
             }
-            let rows = &pt.posedirs[(j - 1) * 9..j * 9];
             let d = &kin.dpf[j];
-            let mut m = [[0f64; 3]; 3]; // m[axis][comp]
-            for (e, pr) in rows.iter().enumerate() {
-                for a in 0..3 {
-                    let f = d[a][e];
-                    m[a][0] += pr[0] as f64 * f;
-                    m[a][1] += pr[1] as f64 * f;
-                    m[a][2] += pr[2] as f64 * f;
-                }
-            }
-            let cm = DMat3::from_cols(DVec3::from_array(m[0]), DVec3::from_array(m[1]), DVec3::from_array(m[2]));
+            let col = |a: usize| {
+                let comp = |c: usize| pt.posedirs[c][(j - 1) * 9..j * 9].iter().zip(&d[a]).map(|(&p, &f)| p * f).sum::<f64>();
+                DVec3::new(comp(0), comp(1), comp(2))
+            };
+            let cm = DMat3::from_cols(col(0), col(1), col(2));
             add_block(&mut out.local, n, rig.joint_col(j), &(bc * cm));
         }
     }

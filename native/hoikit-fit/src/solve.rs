@@ -264,7 +264,12 @@ pub fn damped_step(h: &[f64], g: &[f64], n: usize, mu: f64) -> Option<Vec<f64>> 
     x.iter().all(|v| v.is_finite()).then(|| x.as_slice().to_vec())
 }
 
-/// Levenberg–Marquardt from `s` (updated in place). `work.cur` holds the final linearisation.
+/// A step smaller than this (rad, m) ends the solve: 0.1 mm at a metre's lever, far below the
+/// markers' noise.
+const STEP_TOL: f64 = 1e-4;
+
+/// Levenberg–Marquardt from `s` (updated in place). `work.cur` holds the final linearisation
+/// (its distances at least: a last small step is only evaluated, not linearised).
 pub fn solve(p: &Problem, s: &mut State, work: &mut Work, max_iters: usize) -> SolveStats {
     let n = p.rig.num_local();
     linearize(p, s, work, true);
@@ -277,19 +282,22 @@ pub fn solve(p: &Problem, s: &mut State, work: &mut Work, max_iters: usize) -> S
             mu *= 10.0;
             continue;
         };
+        let last = delta.iter().fold(0.0f64, |m, v| m.max(v.abs())) < STEP_TOL;
         let trial = apply_step(p.rig, s, &delta);
-        let cost = linearize(p, &trial, work, true);
+        let cost = linearize(p, &trial, work, !last);
         if cost <= work.cur.cost {
             let gain = work.cur.cost - cost;
             *s = trial;
             std::mem::swap(&mut work.cur, &mut work.trial);
             stats.cost = cost;
             mu = (mu * 0.3).max(1e-9);
-            let step = delta.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            if step < 1e-5 || gain <= 1e-12 + 1e-6 * cost {
+            if last || gain <= 1e-12 + 1e-6 * cost {
                 stats.converged = true;
                 break;
             }
+        } else if last {
+            stats.converged = true; // the minimum is within the step tolerance
+            break;
         } else {
             mu *= 8.0;
             if mu > 1e6 {

@@ -178,7 +178,7 @@ impl Ctx<'_> {
         let (ng, ns) = (self.num_global(), self.spec.num_shape);
         let (mut h, mut g, mut cost) = (DMatrix::zeros(ng, ng), DVector::zeros(ng), 0.0);
         if self.shape {
-            let k2 = (self.opts.shape_prior * self.prior_scale).powi(2);
+            let k2 = (self.opts.shape_prior * self.prior_scale.min(SHAPE_ANNEAL_CAP)).powi(2);
             for s in 0..ns {
                 cost += k2 * u.betas[s] * u.betas[s];
                 h[(s, s)] += k2;
@@ -268,6 +268,10 @@ impl Ctx<'_> {
         Unknowns { betas, placements, states }
     }
 }
+
+/// The shape prior anneals less than the placement prior: held near zero too long, the shape
+/// settles in a valley of nearly equivalent shapes with slid markers.
+const SHAPE_ANNEAL_CAP: f64 = 3.0;
 
 /// Largest joint rotation (rad) and beta change in one step.
 const MAX_ROTATION: f64 = 0.2;
