@@ -47,7 +47,7 @@ impl Default for TrackOptions {
             weights: Weights::default(),
             max_iters: 12,
             cold_iters: 25,
-            chunk_frames: 256,
+            chunk_frames: 1024,
             overlap: 12,
             outlier_m: 0.05,
             restart_m: 0.04,
@@ -291,7 +291,7 @@ pub fn track(rig: &Rig, limits: &Limits, obs: Observations, seeds: &[State], opt
     let tracker = Tracker { rig, limits, obs, seeds: &all_seeds, core: core_targets(rig), opts };
     progress.add_total(obs.frames);
     let threads = rayon::current_num_threads().max(1);
-    let size = obs.frames.div_ceil(4 * threads).clamp(32, opts.chunk_frames.max(1));
+    let size = obs.frames.div_ceil(2 * threads).clamp(64, opts.chunk_frames.max(1));
     let chunks: Vec<usize> = (0..obs.frames).step_by(size).collect();
     let outs: Vec<ChunkOut> = chunks
         .par_iter()
