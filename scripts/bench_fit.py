@@ -3,7 +3,7 @@
 
     .venv/bin/python scripts/bench_fit.py                 # speed + Table 2.1 (3 seeds)
     .venv/bin/python scripts/bench_fit.py --quick         # one seed, shorter captures
-    /usr/bin/time -v .venv/bin/python scripts/bench_fit.py --memory   # 72,000 frames, peak RSS
+    .venv/bin/python scripts/bench_fit.py --memory        # 72,000 frames, peak RSS (time -v)
 
 Speed (issue 4): Stage II >= 500 frames/s on 2 cores for a 53-marker body layout; Stage I <= 30 s
 per subject. The machine is shared and noisy, so every timing is printed with a baseline timed in
@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import os
 import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -109,22 +110,34 @@ def table(body, seeds, frames: int):
 
 
 def memory(body, total: int, cores: int):
-    """A 72,000-frame capture: a 2,000-frame synthetic clip tiled (each repeat shifted), fitted
-    end to end. Peak memory is the process's maximum resident set size."""
-    clip = protocol.capture(body, 2000, 4, hands=False, face=False)
-    reps = -(-total // 2000)
-    markers = np.concatenate([clip["markers"] + np.float32(0.5 * k) * np.array([1, 0, 0], np.float32)
-                              for k in range(reps)])[:total]
-    del clip["verts"]
-    layout = protocol.Layout(clip["labels"], clip["guesses"], clip["offsets"])
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    """A 72,000-frame capture (a 500-frame synthetic clip tiled, each repeat shifted) written to a
+    file, then fitted end to end in a fresh process under `/usr/bin/time -v`, so the peak memory
+    is the fit's alone (numpy's capture synthesis does not count)."""
+    clip = protocol.capture(body, 500, 4, hands=False, face=False)
+    reps = -(-total // 500)
+    shift = np.array([0.5, 0.0, 0.0], np.float32)
+    markers = np.concatenate([clip["markers"] + np.float32(k) * shift for k in range(reps)])[:total]
+    path = Path(tempfile.gettempdir()) / f"hoikit_bench_capture_{total}.npz"
+    np.savez(path, markers=markers, labels=np.array(clip["labels"]), guesses=clip["guesses"], offsets=clip["offsets"])
+    timer = ["/usr/bin/time", "-v"] if Path("/usr/bin/time").exists() else []
+    run = subprocess.run([*timer, sys.executable, __file__, "--memory-fit", str(path)], capture_output=True, text=True)
+    print(run.stdout.rstrip())
+    rss = [line.strip() for line in run.stderr.splitlines() if "Maximum resident" in line or "Elapsed" in line]
+    print("  /usr/bin/time -v: " + "; ".join(rss) + " (target <= 1 GB)" if rss else run.stderr[-2000:])
+
+
+def memory_fit(path: str, cores: int):
+    body = load_body("small")
+    data = np.load(path)
+    labels = [str(x) for x in data["labels"]]
+    layout = protocol.Layout(labels, data["guesses"], data["offsets"])
+    markers = data["markers"]
     with Clock() as c:
-        fit = fit_body(body, markers, clip["labels"], layout)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"Memory: {total} frames x {markers.shape[1]} markers ({markers.nbytes / 2**20:.0f} MiB of markers): "
-          f"fit in {c.wall:.0f} s ({total / c.cpu * cores:.0f} frames/s per {cores} CPU-s); peak RSS "
-          f"{peak:.0f} MiB (before the fit {before:.0f} MiB; target <= 1024)")
-    print(f"  flags: {np.count_nonzero(fit.flags & 16)} restarted frames (the tiled clip jumps at each seam)")
+        fit = fit_body(body, markers, labels, layout)
+    print(f"Memory: {len(markers)} frames x {markers.shape[1]} markers ({markers.nbytes / 2**20:.0f} MiB of markers): "
+          f"fit in {c.wall:.0f} s ({len(markers) / c.cpu * cores:.0f} frames/s per {cores} CPU-s), "
+          f"{np.count_nonzero(fit.flags & 16)} frames re-initialised, peak RSS "
+          f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 
 def main():
@@ -132,8 +145,12 @@ def main():
     ap.add_argument("--quick", action="store_true", help="one seed, shorter captures")
     ap.add_argument("--memory", action="store_true", help="only the 72,000-frame memory check")
     ap.add_argument("--frames", type=int, default=72000, help="frames for --memory")
+    ap.add_argument("--memory-fit", metavar="FILE", help=argparse.SUPPRESS)
     args = ap.parse_args()
     cores = len(os.sched_getaffinity(0))
+    if args.memory_fit:
+        memory_fit(args.memory_fit, cores)
+        return
     small = load_body("small")
     if args.memory:
         memory(small, args.frames, cores)

@@ -96,7 +96,7 @@ fn wants_expression(body: &Body, placements: &[Placement]) -> bool {
     m.num_expression > 0 && placements.iter().filter(|p| p.vertices.iter().any(|&v| moved(v))).count() >= m.num_expression
 }
 
-pub fn check_observations(obs: &Observations, model: &BodyModel) -> Result<(), FitError> {
+fn check_observations(obs: &Observations, model: &BodyModel) -> Result<(), FitError> {
     if obs.frames == 0 {
         return invalid("no frames to fit");
     }

@@ -1,18 +1,19 @@
 //! Fitting bodies and rigid objects to markers and joint targets (thesis §2.4, Table 2.1).
+//! The body solver is described in this crate's README.md.
 pub mod layout;
 pub mod rigid;
 
-pub mod body;
+mod body;
 mod geom;
-pub mod limits;
-pub mod markers;
-pub mod progress;
+mod limits;
+mod markers;
+mod progress;
 mod rig;
 mod setup;
 mod solve;
-pub mod subject;
+mod subject;
 mod surface;
-pub mod track;
+mod track;
 #[cfg(test)]
 mod testmodel;
 

@@ -72,14 +72,6 @@ impl<'m> Body<'m> {
         (u, dn.iter().map(|d| (*d - u * u.dot(*d)) / len).collect())
     }
 
-    /// Rest vertices at `betas` (missing components are zero).
-    pub fn shaped(&self, betas: &[f64]) -> Vec<f32> {
-        let b: Vec<f32> = betas.iter().take(self.model.num_betas).map(|&x| x as f32).collect();
-        let mut v = self.model.v_template.clone();
-        hoikit_core::model::add_blend(&mut v, &self.model.shapedirs, &b);
-        v
-    }
-
     /// Rest joints at `betas`: exact, the regressor is linear.
     pub fn joints(&self, betas: &[f64]) -> Vec<DVec3> {
         let nj = self.num_joints();

@@ -193,11 +193,33 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// A chunk's frames, already in output form (a State per frame would cost 4 kB a frame).
 struct ChunkOut {
-    first: usize,
-    states: Vec<Option<State>>,
+    poses: Vec<f32>,
+    transl: Vec<f32>,
+    expression: Vec<f32>,
+    /// False for frames before the chunk's first fit: they take the nearest fitted frame's pose.
+    fitted: Vec<bool>,
     residuals: Vec<f32>,
     flags: Vec<u8>,
+}
+
+impl ChunkOut {
+    fn push(&mut self, state: Option<&State>, nj: usize, ne: usize) {
+        self.fitted.push(state.is_some());
+        match state {
+            Some(s) => {
+                self.poses.extend(s.rot.iter().flat_map(|r| log_so3(r).as_vec3().to_array()));
+                self.transl.extend(s.transl.as_vec3().to_array());
+                self.expression.extend(s.expr.iter().map(|&e| e as f32));
+            }
+            None => {
+                self.poses.extend(std::iter::repeat_n(0.0, nj * 3));
+                self.transl.extend([0.0; 3]);
+                self.expression.extend(std::iter::repeat_n(0.0, ne));
+            }
+        }
+    }
 }
 
 struct Tracker<'a> {
@@ -216,7 +238,16 @@ impl Tracker<'_> {
 
     fn chunk(&self, first: usize, end: usize, progress: &Progress) -> Result<ChunkOut, FitError> {
         let m = self.obs.targets;
-        let mut out = ChunkOut { first, states: vec![], residuals: vec![f32::NAN; (end - first) * m], flags: vec![0; end - first] };
+        let n = end - first;
+        let (nj, ne) = (self.rig.num_joints(), self.rig.num_expr);
+        let mut out = ChunkOut {
+            poses: Vec::with_capacity(n * nj * 3),
+            transl: Vec::with_capacity(n * 3),
+            expression: Vec::with_capacity(n * ne),
+            fitted: Vec::with_capacity(n),
+            residuals: vec![f32::NAN; n * m],
+            flags: vec![0; n],
+        };
         let mut work = Work::default();
         let (mut prev, mut prev2): (Option<State>, Option<State>) = (None, None);
         for f in first.saturating_sub(self.opts.overlap)..end {
@@ -236,7 +267,7 @@ impl Tracker<'_> {
                 if let Some(d) = dist {
                     out.residuals[k * m..(k + 1) * m].iter_mut().zip(&d).for_each(|(o, &x)| *o = x as f32);
                 }
-                out.states.push(state);
+                out.push(state.as_ref(), nj, ne);
                 progress.advance(1);
             }
         }
@@ -302,22 +333,27 @@ pub fn track(rig: &Rig, limits: &Limits, obs: Observations, seeds: &[State], opt
 
 fn assemble(rig: &Rig, obs: Observations, outs: Vec<ChunkOut>) -> Motion {
     let (nf, nj, ne) = (obs.frames, rig.num_joints(), rig.num_expr);
-    let mut states: Vec<Option<State>> = Vec::with_capacity(nf);
-    let mut motion = Motion { frames: nf, num_expression: ne, ..Default::default() };
+    let mut m = Motion { frames: nf, num_expression: ne, ..Default::default() };
+    let mut fitted = Vec::with_capacity(nf);
     for o in outs {
-        debug_assert_eq!(o.first, states.len());
-        states.extend(o.states);
-        motion.residuals.extend(o.residuals);
-        motion.flags.extend(o.flags);
+        m.poses.extend(o.poses);
+        m.transl.extend(o.transl);
+        m.expression.extend(o.expression);
+        m.residuals.extend(o.residuals);
+        m.flags.extend(o.flags);
+        fitted.extend(o.fitted);
     }
-    // frames before any fit hold the first fitted state (later ones already hold the previous)
-    let first = states.iter().flatten().next().cloned().unwrap_or_else(|| State::rest(nj, ne));
-    motion.poses.reserve(nf * nj * 3);
-    for s in &states {
-        let s = s.as_ref().unwrap_or(&first);
-        motion.poses.extend(s.rot.iter().flat_map(|r| log_so3(r).as_vec3().to_array()));
-        motion.transl.extend(s.transl.as_vec3().to_array());
-        motion.expression.extend(s.expr.iter().map(|&e| e as f32));
+    // Frames no fit reached hold the previous fitted frame (the first one, at the start).
+    let Some(first) = fitted.iter().position(|&f| f) else { return m };
+    let mut source = first;
+    for f in 0..nf {
+        if fitted[f] {
+            source = f;
+            continue;
+        }
+        m.poses.copy_within(source * nj * 3..(source + 1) * nj * 3, f * nj * 3);
+        m.transl.copy_within(source * 3..(source + 1) * 3, f * 3);
+        m.expression.copy_within(source * ne..(source + 1) * ne, f * ne);
     }
-    motion
+    m
 }
