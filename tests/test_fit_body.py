@@ -44,6 +44,21 @@ def vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n[0] if verts.ndim == 2 else n
 
 
+def vertex_normals_at(verts: np.ndarray, faces: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """Area-weighted normals of vertices ``ids`` of (F, V, 3) meshes, from their faces only."""
+    ids = np.asarray(ids)
+    near = faces[np.isin(faces, ids).any(1)]
+    local = np.full(verts.shape[1], -1)
+    local[ids] = np.arange(len(ids))
+    a, b, c = (verts[:, near[:, i]] for i in range(3))
+    fn = np.cross(b - a, c - a)
+    n = np.zeros((verts.shape[0], len(ids), 3))
+    for i in range(3):
+        hit = local[near[:, i]] >= 0
+        np.add.at(n, (slice(None), local[near[hit, i]]), fn[:, hit])
+    return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+
+
 def _spread(points: np.ndarray, count: int) -> list[int]:
     """``count`` well-spread points: farthest-point sampling, then two Lloyd steps, so the
     markers sit inside their region rather than on its rim (a rim vertex's 1-ring neighbours all
@@ -162,8 +177,8 @@ def capture(model, frames: int, seed: int, hands=True, face=True, betas=None, no
     poses, transl, expression = animate(model, frames, rng, hands, face)
     expr = expression if face and model.num_expression else None
     verts, _ = model.forward(poses, betas=betas, expression=expr, transl=transl)
-    normals = vertex_normals(verts, model.faces)
-    truth = verts[:, verts_idx] + offsets[None, :, None] * normals[:, verts_idx]
+    normals = vertex_normals_at(verts, model.faces, verts_idx)
+    truth = verts[:, verts_idx] + offsets[None, :, None] * normals
     markers = truth + rng.normal(0, noise_m, truth.shape)
     for f in range(frames):
         k = rng.integers(0, drop + 1)
@@ -435,8 +450,8 @@ def test_open_body_fits_a_reshaped_version_of_itself():
     frames = 90
     poses, transl, _ = animate(model, frames, rng, hands=False, face=False)
     v, _ = model.forward(poses, betas=betas, transl=transl)
-    normals = vertex_normals(v, model.faces)
-    markers = (v[:, verts] + offsets[None, :, None] * normals[:, verts] + rng.normal(0, 1e-3, (frames, len(verts), 3)))
+    normals = vertex_normals_at(v, model.faces, verts)
+    markers = (v[:, verts] + offsets[None, :, None] * normals + rng.normal(0, 1e-3, (frames, len(verts), 3)))
     result = fit_body(model, markers.astype(np.float32), labels, Layout(labels, verts, offsets))
     assert np.abs(result.betas[:9] - betas[:9]).max() < 0.3, (result.betas[:9], betas[:9])
     assert abs(model.height(result.betas) - model.height(betas)) < 0.01
