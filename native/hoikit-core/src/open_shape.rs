@@ -20,9 +20,16 @@ use crate::model::BodyModel;
 enum Dir {
     Scale,
     /// Bone from joint a to joint b (names without side prefix for `bilateral`).
-    Length { a: &'static str, b: &'static str, bilateral: bool },
+    Length {
+        a: &'static str,
+        b: &'static str,
+        bilateral: bool,
+    },
     /// Scale about joint `at` of its subtree's skin.
-    Size { at: &'static str, bilateral: bool },
+    Size {
+        at: &'static str,
+        bilateral: bool,
+    },
     Girth,
 }
 
@@ -62,7 +69,11 @@ impl Skeleton<'_> {
     /// The joint, or its left and right twins (a central joint like the pelvis has none).
     fn sides(&self, name: &str, bilateral: bool) -> Vec<usize> {
         let twins: Vec<usize> = ["left_", "right_"].iter().filter_map(|s| self.index(&format!("{s}{name}"))).collect();
-        if bilateral && !twins.is_empty() { twins } else { self.index(name).into_iter().collect() }
+        if bilateral && !twins.is_empty() {
+            twins
+        } else {
+            self.index(name).into_iter().collect()
+        }
     }
 
     /// Σ of vertex v's weights on the joints flagged in `set`.
@@ -78,13 +89,15 @@ impl Skeleton<'_> {
     /// The child that continues joint k's bone (or points up, at the root).
     fn main_child(&self, k: usize) -> Option<usize> {
         let parents = &self.model.parents;
-        let up = if parents[k] < 0 { DVec3::Y } else { (self.joints[k] - self.joints[parents[k] as usize]).normalize_or_zero() };
-        (0..parents.len())
-            .filter(|&c| parents[c] == k as i32)
-            .max_by(|&a, &b| {
-                let d = |c: usize| (self.joints[c] - self.joints[k]).normalize_or_zero().dot(up);
-                d(a).total_cmp(&d(b))
-            })
+        let up = if parents[k] < 0 {
+            DVec3::Y
+        } else {
+            (self.joints[k] - self.joints[parents[k] as usize]).normalize_or_zero()
+        };
+        (0..parents.len()).filter(|&c| parents[c] == k as i32).max_by(|&a, &b| {
+            let d = |c: usize| (self.joints[c] - self.joints[k]).normalize_or_zero().dot(up);
+            d(a).total_cmp(&d(b))
+        })
     }
 
     fn length(&self, a: usize, b: usize, amount: f64, out: &mut [f64]) {
@@ -123,7 +136,9 @@ impl Skeleton<'_> {
         let axes: Vec<(DVec3, DVec3, bool)> = (0..self.joints.len())
             .map(|k| match self.main_child(k) {
                 Some(c) => (self.joints[k], self.joints[c], true),
-                None if self.model.parents[k] >= 0 => (self.joints[self.model.parents[k] as usize], self.joints[k], false),
+                None if self.model.parents[k] >= 0 => {
+                    (self.joints[self.model.parents[k] as usize], self.joints[k], false)
+                }
                 None => (self.joints[k], self.joints[k] + DVec3::Y, false),
             })
             .collect();
@@ -149,8 +164,12 @@ impl Skeleton<'_> {
 /// whose joints the model lacks come out zero.
 pub fn directions(model: &BodyModel) -> (Vec<f32>, usize) {
     let nj = model.num_joints();
-    let joints: Vec<DVec3> =
-        model.j_regressor.apply(&model.v_template).chunks_exact(3).map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
+    let joints: Vec<DVec3> = model
+        .j_regressor
+        .apply(&model.v_template)
+        .chunks_exact(3)
+        .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+        .collect();
     let below = |k: usize, a: usize| {
         let mut j = k as i32;
         while j >= 0 && j as usize != a {
@@ -179,7 +198,9 @@ pub fn directions(model: &BodyModel) -> (Vec<f32>, usize) {
                     sk.length(ia, ib, *amount, &mut d);
                 }
             }
-            Dir::Size { at, bilateral } => sk.sides(at, *bilateral).into_iter().for_each(|j| sk.size(j, *amount, &mut d)),
+            Dir::Size { at, bilateral } => {
+                sk.sides(at, *bilateral).into_iter().for_each(|j| sk.size(j, *amount, &mut d))
+            }
             Dir::Girth => sk.girth(*amount, &mut d),
         }
         out.extend(d.iter().map(|&x| x as f32));
@@ -198,7 +219,11 @@ mod tests {
     }
 
     fn joints(m: &BodyModel, betas: &[f32]) -> Vec<DVec3> {
-        m.joints_rest(betas).unwrap().chunks_exact(3).map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect()
+        m.joints_rest(betas)
+            .unwrap()
+            .chunks_exact(3)
+            .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .collect()
     }
 
     fn beta(name: &str, x: f32) -> Vec<f32> {
@@ -233,7 +258,9 @@ mod tests {
         // hip width moves the hips apart, symmetrically
         let hw = joints(&m, &beta("hip_width", 1.0));
         assert!(hw[at("left_hip")].x - j0[at("left_hip")].x > 0.005);
-        assert!((hw[at("left_hip")].x - j0[at("left_hip")].x + hw[at("right_hip")].x - j0[at("right_hip")].x).abs() < 1e-3);
+        assert!(
+            (hw[at("left_hip")].x - j0[at("left_hip")].x + hw[at("right_hip")].x - j0[at("right_hip")].x).abs() < 1e-3
+        );
     }
 
     #[test]
@@ -242,15 +269,27 @@ mod tests {
         // no edge stretches more than the bone it lies on: lengths blend smoothly through the joints
         let v0 = m.shaped_vertices(&[], &[]).unwrap();
         let v1 = m.shaped_vertices(&beta("thigh_length", 2.0), &[]).unwrap();
-        let edge = |v: &[f32], a: u32, b: u32| (0..3).map(|c| (v[3 * a as usize + c] - v[3 * b as usize + c]).powi(2)).sum::<f32>().sqrt();
-        let worst = m.faces.iter().flat_map(|f| [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])]).map(|(a, b)| edge(&v1, a, b) / edge(&v0, a, b).max(1e-6)).fold(0f32, f32::max);
+        let edge = |v: &[f32], a: u32, b: u32| {
+            (0..3).map(|c| (v[3 * a as usize + c] - v[3 * b as usize + c]).powi(2)).sum::<f32>().sqrt()
+        };
+        let worst = m
+            .faces
+            .iter()
+            .flat_map(|f| [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])])
+            .map(|(a, b)| edge(&v1, a, b) / edge(&v0, a, b).max(1e-6))
+            .fold(0f32, f32::max);
         assert!(worst < 1.5, "an edge stretched {worst}×");
         let g = m.shaped_vertices(&beta("girth", 1.0), &[]).unwrap();
         let vol = |v: &[f32]| -> f64 {
-            m.faces.iter().map(|f| {
-                let p = f.map(|i| DVec3::new(v[3 * i as usize] as f64, v[3 * i as usize + 1] as f64, v[3 * i as usize + 2] as f64));
-                p[0].dot(p[1].cross(p[2])) / 6.0
-            }).sum()
+            m.faces
+                .iter()
+                .map(|f| {
+                    let p = f.map(|i| {
+                        DVec3::new(v[3 * i as usize] as f64, v[3 * i as usize + 1] as f64, v[3 * i as usize + 2] as f64)
+                    });
+                    p[0].dot(p[1].cross(p[2])) / 6.0
+                })
+                .sum()
         };
         assert!(vol(&g) > vol(&v0) * 1.1, "girth adds volume");
     }

@@ -92,8 +92,12 @@ fn observed_joints(rig: &Rig) -> Vec<usize> {
 fn wants_expression(body: &Body, placements: &[Placement]) -> bool {
     let m = body.model;
     let v3 = m.v_template.len();
-    let moved = |v: u32| (0..m.num_expression).any(|e| (0..3).any(|c| m.exprdirs[e * v3 + v as usize * 3 + c].abs() as f64 > EXPRESSION_MOVES));
-    m.num_expression > 0 && placements.iter().filter(|p| p.vertices.iter().any(|&v| moved(v))).count() >= m.num_expression
+    let moved = |v: u32| {
+        (0..m.num_expression)
+            .any(|e| (0..3).any(|c| m.exprdirs[e * v3 + v as usize * 3 + c].abs() as f64 > EXPRESSION_MOVES))
+    };
+    m.num_expression > 0
+        && placements.iter().filter(|p| p.vertices.iter().any(|&v| moved(v))).count() >= m.num_expression
 }
 
 fn check_observations(obs: &Observations, model: &BodyModel) -> Result<(), FitError> {
@@ -116,7 +120,8 @@ fn rig_spec(body: &Body, opts: &BodyFitOptions, targets: &Targets, betas: &[f64]
         _ => 0,
     };
     let num_shape = if opts.stage1 && opts.subject.fit_shape { opts.num_betas.min(m.num_betas) } else { 0 };
-    let mut spec = RigSpec { num_shape, num_expr, correctives: opts.correctives, active: (0..m.num_joints()).collect() };
+    let mut spec =
+        RigSpec { num_shape, num_expr, correctives: opts.correctives, active: (0..m.num_joints()).collect() };
     spec.active = match &opts.joints {
         JointSet::Observed => observed_joints(&match targets {
             Targets::Markers(p) => marker_rig(body, &spec, betas, p, false),
@@ -137,7 +142,13 @@ fn rig_spec(body: &Body, opts: &BodyFitOptions, targets: &Targets, betas: &[f64]
 }
 
 /// Stage I then Stage II. `obs` holds one target per spec, in model coordinates (metres).
-pub fn fit_body(model: &BodyModel, obs: Observations, specs: &[MarkerSpec], opts: &BodyFitOptions, progress: &Progress) -> Result<BodyFit, FitError> {
+pub fn fit_body(
+    model: &BodyModel,
+    obs: Observations,
+    specs: &[MarkerSpec],
+    opts: &BodyFitOptions,
+    progress: &Progress,
+) -> Result<BodyFit, FitError> {
     if obs.targets != specs.len() {
         return invalid(format!("{} marker columns for {} layout markers", obs.targets, specs.len()));
     }
@@ -147,21 +158,39 @@ pub fn fit_body(model: &BodyModel, obs: Observations, specs: &[MarkerSpec], opts
 
 /// The same solver fitted to joint positions: target i is model joint `joints[i]` (BVH
 /// skeletons, C3D joint centres). Stage I solves only the shape; residuals are per joint.
-pub fn fit_joints(model: &BodyModel, obs: Observations, joints: &[usize], opts: &BodyFitOptions, progress: &Progress) -> Result<BodyFit, FitError> {
+pub fn fit_joints(
+    model: &BodyModel,
+    obs: Observations,
+    joints: &[usize],
+    opts: &BodyFitOptions,
+    progress: &Progress,
+) -> Result<BodyFit, FitError> {
     if obs.targets != joints.len() {
         return invalid(format!("{} target columns for {} mapped joints", obs.targets, joints.len()));
     }
     if let Some(&j) = joints.iter().find(|&&j| j >= model.num_joints()) {
         return invalid(format!("joint {j} is past the model's {} joints", model.num_joints()));
     }
-    let opts = BodyFitOptions { subject: SubjectOptions { fit_placement: false, ..opts.subject.clone() }, ..opts.clone() };
+    let opts =
+        BodyFitOptions { subject: SubjectOptions { fit_placement: false, ..opts.subject.clone() }, ..opts.clone() };
     fit(model, obs, Targets::Joints(joints), &opts, progress)
 }
 
-fn fit(model: &BodyModel, obs: Observations, targets: Targets, opts: &BodyFitOptions, progress: &Progress) -> Result<BodyFit, FitError> {
+fn fit(
+    model: &BodyModel,
+    obs: Observations,
+    targets: Targets,
+    opts: &BodyFitOptions,
+    progress: &Progress,
+) -> Result<BodyFit, FitError> {
     check_observations(&obs, model)?;
     if opts.betas.len() > model.num_betas || opts.betas.iter().any(|b| !b.is_finite()) {
-        return invalid(format!("{} betas given, {} has {} (all must be finite)", opts.betas.len(), model.name(), model.num_betas));
+        return invalid(format!(
+            "{} betas given, {} has {} (all must be finite)",
+            opts.betas.len(),
+            model.name(),
+            model.num_betas
+        ));
     }
     let body = Body::new(model);
     let mut betas = opts.betas.clone();
@@ -233,7 +262,13 @@ mod tests {
         }
         let rot: Vec<_> = poses.chunks_exact(3).map(|c| aa_to_mat([c[0], c[1], c[2]])).collect();
         let transl: Vec<f32> = (0..frames).flat_map(|f| [0.01 * f as f32, 0.0, -0.005 * f as f32]).collect();
-        let input = ForwardInput { rotmats: &rot, betas: Coeffs::Shared(betas), expression: Coeffs::None, transl: Coeffs::PerFrame { data: &transl, width: 3 }, correctives: true };
+        let input = ForwardInput {
+            rotmats: &rot,
+            betas: Coeffs::Shared(betas),
+            expression: Coeffs::None,
+            transl: Coeffs::PerFrame { data: &transl, width: 3 },
+            correctives: true,
+        };
         let (mut verts, mut joints) = (vec![0f32; frames * v3], vec![0f32; frames * nj * 3]);
         forward(model, &JointBlend::new(model), &input, &mut verts, &mut joints).unwrap();
         let surface = Surface::new(model.num_vertices(), &model.faces);
@@ -251,10 +286,20 @@ mod tests {
         let frames = fit.motion.frames;
         let rot: Vec<_> = fit.motion.poses.chunks_exact(3).map(|c| aa_to_mat([c[0], c[1], c[2]])).collect();
         let betas: Vec<f32> = fit.betas.iter().map(|&b| b as f32).collect();
-        let input = ForwardInput { rotmats: &rot, betas: Coeffs::Shared(&betas), expression: Coeffs::None, transl: Coeffs::PerFrame { data: &fit.motion.transl, width: 3 }, correctives: true };
+        let input = ForwardInput {
+            rotmats: &rot,
+            betas: Coeffs::Shared(&betas),
+            expression: Coeffs::None,
+            transl: Coeffs::PerFrame { data: &fit.motion.transl, width: 3 },
+            correctives: true,
+        };
         let (mut verts, mut joints) = (vec![0f32; truth.verts.len()], vec![0f32; frames * model.num_joints() * 3]);
         forward(model, &JointBlend::new(model), &input, &mut verts, &mut joints).unwrap();
-        let d: f64 = verts.chunks_exact(3).zip(truth.verts.chunks_exact(3)).map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2) as f64).sum::<f64>().sqrt()).sum();
+        let d: f64 = verts
+            .chunks_exact(3)
+            .zip(truth.verts.chunks_exact(3))
+            .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2) as f64).sum::<f64>().sqrt())
+            .sum();
         d / (verts.len() / 3) as f64
     }
 
@@ -263,7 +308,10 @@ mod tests {
         let model = tube(5);
         let markers: Vec<u32> = (0..model.num_vertices() as u32).step_by(3).collect();
         let truth = capture(&model, &[], &markers, 0.0, 40, 1);
-        let specs: Vec<MarkerSpec> = markers.iter().map(|&v| MarkerSpec { label: format!("m{v}"), vertex: v, offset_m: 0.0, face: None }).collect();
+        let specs: Vec<MarkerSpec> = markers
+            .iter()
+            .map(|&v| MarkerSpec { label: format!("m{v}"), vertex: v, offset_m: 0.0, face: None })
+            .collect();
         let obs = Observations::new(&truth.markers, specs.len()).unwrap();
         let opts = BodyFitOptions { stage1: false, ..Default::default() };
         let fit = fit_body(&model, obs, &specs, &opts, &Progress::new()).unwrap();
@@ -297,7 +345,12 @@ mod tests {
         let body = Body::new(&model);
         let real = betas.map(|b| b as f64);
         let truth_pl = |v: u32| Placement { face: None, vertices: [v; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.0095 };
-        let err: Vec<DVec3> = fit.placements.iter().zip(&markers).map(|(pl, &v)| body.rest_position(&fit.betas, pl) - body.rest_position(&real, &truth_pl(v))).collect();
+        let err: Vec<DVec3> = fit
+            .placements
+            .iter()
+            .zip(&markers)
+            .map(|(pl, &v)| body.rest_position(&fit.betas, pl) - body.rest_position(&real, &truth_pl(v)))
+            .collect();
         // a translation of the whole rest body is invisible in the data
         let mean = err.iter().sum::<DVec3>() / err.len() as f64;
         let place = err.iter().map(|e| (*e - mean).length()).sum::<f64>() / err.len() as f64;

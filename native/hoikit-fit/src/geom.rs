@@ -55,7 +55,17 @@ pub fn kabsch(src: &[DVec3], dst: &[DVec3], w: &[f64]) -> Option<(DMat3, DVec3)>
     let v = vt.transpose();
     let d = (v * u.transpose()).determinant().signum();
     let r = v * nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, 1.0, d)) * u.transpose();
-    let rot = DMat3::from_cols_array(&[r[(0, 0)], r[(1, 0)], r[(2, 0)], r[(0, 1)], r[(1, 1)], r[(2, 1)], r[(0, 2)], r[(1, 2)], r[(2, 2)]]);
+    let rot = DMat3::from_cols_array(&[
+        r[(0, 0)],
+        r[(1, 0)],
+        r[(2, 0)],
+        r[(0, 1)],
+        r[(1, 1)],
+        r[(2, 1)],
+        r[(0, 2)],
+        r[(1, 2)],
+        r[(2, 2)],
+    ]);
     Some((rot, cd - rot * cs))
 }
 

@@ -191,15 +191,42 @@ mod tests {
     use crate::geom::exp_so3;
 
     fn tpose() -> (Vec<String>, Vec<usize>, Vec<DVec3>) {
-        let names = ["pelvis", "left_hip", "left_knee", "left_ankle", "left_shoulder", "left_elbow", "left_wrist",
-            "left_index1", "left_pinky1", "left_middle1", "right_shoulder", "right_elbow", "right_wrist"];
+        let names = [
+            "pelvis",
+            "left_hip",
+            "left_knee",
+            "left_ankle",
+            "left_shoulder",
+            "left_elbow",
+            "left_wrist",
+            "left_index1",
+            "left_pinky1",
+            "left_middle1",
+            "right_shoulder",
+            "right_elbow",
+            "right_wrist",
+        ];
         let parents = [usize::MAX, 0, 1, 2, 0, 4, 5, 6, 6, 6, 0, 10, 11];
         let rest = [
-            (0.0, 0.9, 0.0), (0.1, 0.85, 0.0), (0.1, 0.45, 0.0), (0.1, 0.05, 0.0), (0.2, 1.4, 0.0), (0.45, 1.4, 0.0),
-            (0.7, 1.4, 0.0), (0.79, 1.4, 0.02), (0.78, 1.4, -0.03), (0.8, 1.4, 0.0), (-0.2, 1.4, 0.0), (-0.45, 1.4, 0.0),
+            (0.0, 0.9, 0.0),
+            (0.1, 0.85, 0.0),
+            (0.1, 0.45, 0.0),
+            (0.1, 0.05, 0.0),
+            (0.2, 1.4, 0.0),
+            (0.45, 1.4, 0.0),
+            (0.7, 1.4, 0.0),
+            (0.79, 1.4, 0.02),
+            (0.78, 1.4, -0.03),
+            (0.8, 1.4, 0.0),
+            (-0.2, 1.4, 0.0),
+            (-0.45, 1.4, 0.0),
             (-0.7, 1.4, 0.0),
         ];
-        (names.iter().map(|s| s.to_string()).collect(), parents.to_vec(), rest.iter().map(|&(x, y, z)| DVec3::new(x, y, z)).collect())
+        (
+            names.iter().map(|s| s.to_string()).collect(),
+            parents.to_vec(),
+            rest.iter().map(|&(x, y, z)| DVec3::new(x, y, z)).collect(),
+        )
     }
 
     /// Where a positive flexion of joint j sends its bone.

@@ -36,7 +36,12 @@ impl Placement {
             if b.iter().any(|x| !x.is_finite() || *x < -1e-3) || (sum - 1.0).abs() > 1e-3 {
                 return bad(format!("barycentric weights {b:?} must be ≥ 0 and sum to 1"));
             }
-            return Ok(Placement { face: Some(f), vertices: model.faces[f as usize], bary: b.map(|x| x / sum), offset_m: off });
+            return Ok(Placement {
+                face: Some(f),
+                vertices: model.faces[f as usize],
+                bary: b.map(|x| x / sum),
+                offset_m: off,
+            });
         }
         if spec.vertex as usize >= nv {
             return bad(format!("vertex {} is past the model's {nv} vertices", spec.vertex));

@@ -98,7 +98,17 @@ impl Fan {
 
     /// Adds the derivatives of that correction, d·(∂n_posed − ∂(b·normal)), scaled by `coeff`.
     #[allow(clippy::too_many_arguments)]
-    fn jacobian(&self, rig: &Rig, kin: &Kin, infl: &[(usize, f64)], b: &DMat3, coeff: f64, out: &mut TargetLin, sc: &mut FanScratch, shape: bool) {
+    fn jacobian(
+        &self,
+        rig: &Rig,
+        kin: &Kin,
+        infl: &[(usize, f64)],
+        b: &DMat3,
+        coeff: f64,
+        out: &mut TargetLin,
+        sc: &mut FanScratch,
+        shape: bool,
+    ) {
         let (c, p) = self.posed(kin, infl);
         let e: Vec<DVec3> = p.iter().map(|x| *x - c).collect();
         let nv = self.area_normal(&e);
@@ -163,7 +173,11 @@ impl Fan {
             inf.iter().map(|&(k, w)| (kin.rg[k] * x + m[cidx * nj + k]) * w).sum()
         };
         let normal_change = |de: &[DVec3]| -> DVec3 {
-            let dn: DVec3 = self.tris.iter().map(|&[ta, tb]| de[ta as usize].cross(e[tb as usize]) + e[ta as usize].cross(de[tb as usize])).sum();
+            let dn: DVec3 = self
+                .tris
+                .iter()
+                .map(|&[ta, tb]| de[ta as usize].cross(e[tb as usize]) + e[ta as usize].cross(de[tb as usize]))
+                .sum();
             proj * dn
         };
         for x in 0..rig.num_expr {
@@ -176,8 +190,18 @@ impl Fan {
         }
         for s in 0..rig.num_shape.min(self.base_shape.len()) {
             let dc = moved(&kin.m_shape, s, self.base_shape[s], infl);
-            let de: Vec<DVec3> = self.ring.iter().zip(&self.ring_shape).map(|((_, w), d)| moved(&kin.m_shape, s, d[s], w) - dc).collect();
-            add_col(&mut out.shape, rig.num_shape, s, (normal_change(&de) - *b * self.dnormal[s]) * (self.offset * coeff));
+            let de: Vec<DVec3> = self
+                .ring
+                .iter()
+                .zip(&self.ring_shape)
+                .map(|((_, w), d)| moved(&kin.m_shape, s, d[s], w) - dc)
+                .collect();
+            add_col(
+                &mut out.shape,
+                rig.num_shape,
+                s,
+                (normal_change(&de) - *b * self.dnormal[s]) * (self.offset * coeff),
+            );
         }
     }
 }
@@ -249,12 +273,18 @@ pub struct PointNeeds {
 pub fn vertex_point(model: &BodyModel, v: u32, rest: DVec3, shape: Vec<DVec3>, needs: PointNeeds) -> Point {
     let v3 = model.v_template.len();
     let vi = v as usize * 3;
-    let dir = |dirs: &[f32], c: usize| DVec3::new(dirs[c * v3 + vi] as f64, dirs[c * v3 + vi + 1] as f64, dirs[c * v3 + vi + 2] as f64);
+    let dir = |dirs: &[f32], c: usize| {
+        DVec3::new(dirs[c * v3 + vi] as f64, dirs[c * v3 + vi + 1] as f64, dirs[c * v3 + vi + 2] as f64)
+    };
     let p = model.num_pose_correctives();
     let p = if needs.correctives { p } else { 0 };
     let posedirs = [0, 1, 2].map(|c| (0..p).map(|k| model.posedirs[k * v3 + vi + c] as f64).collect::<Vec<f64>>());
     let blocks = (1..model.num_joints())
-        .filter(|&j| posedirs.iter().any(|d| d.get((j - 1) * 9..j * 9).is_some_and(|b| b.iter().any(|x| x.abs() > BLOCK_EPS as f64))))
+        .filter(|&j| {
+            posedirs
+                .iter()
+                .any(|d| d.get((j - 1) * 9..j * 9).is_some_and(|b| b.iter().any(|x| x.abs() > BLOCK_EPS as f64)))
+        })
         .collect();
     Point {
         rest,
@@ -402,7 +432,12 @@ pub struct TargetLin {
 
 impl TargetLin {
     pub fn new(n_local: usize, n_shape: usize) -> Self {
-        TargetLin { p: DVec3::ZERO, local: vec![0.0; 3 * n_local], shape: vec![0.0; 3 * n_shape], corners: [DVec3::ZERO; 3] }
+        TargetLin {
+            p: DVec3::ZERO,
+            local: vec![0.0; 3 * n_local],
+            shape: vec![0.0; 3 * n_shape],
+            corners: [DVec3::ZERO; 3],
+        }
     }
 }
 
@@ -424,7 +459,16 @@ fn add_col(rows: &mut [f64], n: usize, col: usize, v: DVec3) {
 /// Position of target `t` (translation included); with `jac`, its derivatives too (and with
 /// `shape`, those along the fitted betas).
 #[allow(clippy::too_many_arguments)]
-pub fn eval_target(rig: &Rig, kin: &Kin, s: &State, t: &Target, out: &mut TargetLin, chain: &mut Chain, jac: bool, shape: bool) {
+pub fn eval_target(
+    rig: &Rig,
+    kin: &Kin,
+    s: &State,
+    t: &Target,
+    out: &mut TargetLin,
+    chain: &mut Chain,
+    jac: bool,
+    shape: bool,
+) {
     out.p = s.transl;
     if jac {
         out.local.iter_mut().for_each(|x| *x = 0.0);
@@ -445,7 +489,17 @@ pub fn eval_target(rig: &Rig, kin: &Kin, s: &State, t: &Target, out: &mut Target
 }
 
 #[allow(clippy::too_many_arguments)]
-fn eval_point(rig: &Rig, kin: &Kin, s: &State, pt: &Point, c: f64, out: &mut TargetLin, chain: &mut Chain, jac: bool, shape: bool) -> DVec3 {
+fn eval_point(
+    rig: &Rig,
+    kin: &Kin,
+    s: &State,
+    pt: &Point,
+    c: f64,
+    out: &mut TargetLin,
+    chain: &mut Chain,
+    jac: bool,
+    shape: bool,
+) -> DVec3 {
     let mut q = pt.rest;
     for (d, &x) in pt.expr.iter().zip(&s.expr) {
         q += *d * x;
@@ -506,7 +560,8 @@ fn eval_point(rig: &Rig, kin: &Kin, s: &State, pt: &Point, c: f64, out: &mut Tar
             }
             let d = &kin.dpf[j];
             let col = |a: usize| {
-                let comp = |c: usize| pt.posedirs[c][(j - 1) * 9..j * 9].iter().zip(&d[a]).map(|(&p, &f)| p * f).sum::<f64>();
+                let comp =
+                    |c: usize| pt.posedirs[c][(j - 1) * 9..j * 9].iter().zip(&d[a]).map(|(&p, &f)| p * f).sum::<f64>();
                 DVec3::new(comp(0), comp(1), comp(2))
             };
             let cm = DMat3::from_cols(col(0), col(1), col(2));

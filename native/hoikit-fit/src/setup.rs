@@ -124,7 +124,15 @@ impl<'m> Body<'m> {
         Target { points }
     }
 
-    fn fan(&self, v: u32, betas: &[f64], num_shape: usize, base: DVec3, (normal, dnormal): (DVec3, Vec<DVec3>), offset: f64) -> Fan {
+    fn fan(
+        &self,
+        v: u32,
+        betas: &[f64],
+        num_shape: usize,
+        base: DVec3,
+        (normal, dnormal): (DVec3, Vec<DVec3>),
+        offset: f64,
+    ) -> Fan {
         let mut ids: Vec<u32> = Vec::new();
         let mut index = |u: u32| -> u16 {
             let k = ids.iter().position(|&x| x == u).unwrap_or_else(|| {
@@ -143,7 +151,12 @@ impl<'m> Body<'m> {
                 [index(t[(k + 1) % 3]), index(t[(k + 2) % 3])]
             })
             .collect();
-        let ring = ids.iter().map(|&u| (self.position(u, betas), self.model.weights.of(u as usize).map(|(j, w)| (j, w as f64)).collect())).collect();
+        let ring = ids
+            .iter()
+            .map(|&u| {
+                (self.position(u, betas), self.model.weights.of(u as usize).map(|(j, w)| (j, w as f64)).collect())
+            })
+            .collect();
         let dirs = |u: u32| (0..num_shape).map(|s| self.shape_dir(u, s)).collect::<Vec<_>>();
         let ring_shape = ids.iter().map(|&u| dirs(u)).collect();
         Fan { offset, base, normal, ring, tris, base_shape: dirs(v), dnormal, ring_shape }
@@ -216,7 +229,6 @@ mod tests {
         vec![m(&on, true), joint_target(rig, 3), joint_target(rig, 0), m(&off, true), m(&vtx, false)]
     }
 
-
     #[test]
     fn offset_markers_follow_the_posed_normal() {
         use hoikit_core::lbs::{forward, Coeffs, ForwardInput, JointBlend};
@@ -224,10 +236,21 @@ mod tests {
         let body = Body::new(&model);
         let rig = body.rig(&[], 0, 0, false);
         let s = random_state(&rig, &mut Rng::new(5));
-        let t = body.marker_target(&rig, &[], &Placement { face: None, vertices: [30; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.02 }, false);
+        let t = body.marker_target(
+            &rig,
+            &[],
+            &Placement { face: None, vertices: [30; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.02 },
+            false,
+        );
         let rot: Vec<_> = s.rot.iter().map(|r| r.transpose().as_mat3().to_cols_array()).collect();
         let tr = s.transl.as_vec3().to_array();
-        let input = ForwardInput { rotmats: &rot, betas: Coeffs::None, expression: Coeffs::None, transl: Coeffs::Shared(&tr), correctives: false };
+        let input = ForwardInput {
+            rotmats: &rot,
+            betas: Coeffs::None,
+            expression: Coeffs::None,
+            transl: Coeffs::Shared(&tr),
+            correctives: false,
+        };
         let (mut verts, mut joints) = (vec![0f32; model.v_template.len()], vec![0f32; model.num_joints() * 3]);
         forward(&model, &JointBlend::new(&model), &input, &mut verts, &mut joints).unwrap();
         let want = crate::surface::vertex(&verts, 30) + body.surface.vertex_normal(&verts, 30) * 0.02;
@@ -235,7 +258,8 @@ mod tests {
     }
 
     fn position(rig: &Rig, s: &State, t: &Target) -> DVec3 {
-        let (mut kin, mut chain, mut lin) = (Kin::default(), Chain::default(), TargetLin::new(rig.num_local(), rig.num_shape));
+        let (mut kin, mut chain, mut lin) =
+            (Kin::default(), Chain::default(), TargetLin::new(rig.num_local(), rig.num_shape));
         kin.compute(rig, s, false, false);
         eval_target(rig, &kin, s, t, &mut lin, &mut chain, false, false);
         lin.p

@@ -107,10 +107,20 @@ pub fn at_b(a: &[f64], b: &[f64], rows: usize, n: usize, m: usize, c: &mut [f64]
     // SAFETY: a holds rows·n values, b rows·m, c n·m; the strides describe those layouts.
     unsafe {
         matrixmultiply::dgemm(
-            n, rows, m, 1.0,
-            a.as_ptr(), 1, n as isize,
-            b.as_ptr(), m as isize, 1,
-            0.0, c.as_mut_ptr(), m as isize, 1,
+            n,
+            rows,
+            m,
+            1.0,
+            a.as_ptr(),
+            1,
+            n as isize,
+            b.as_ptr(),
+            m as isize,
+            1,
+            0.0,
+            c.as_mut_ptr(),
+            m as isize,
+            1,
         );
     }
 }

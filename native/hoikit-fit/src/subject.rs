@@ -120,7 +120,14 @@ impl Ctx<'_> {
 
     fn frame_lin(&self, rig: &Rig, fi: usize, s: &State, jac: bool) -> FrameLin {
         let (n, ng, ns) = (rig.num_local(), self.num_global(), rig.num_shape);
-        let p = Problem { rig, limits: self.limits, obs: self.obs.frame(self.frames[fi]), target_weight: None, anchor: None, w: self.weights };
+        let p = Problem {
+            rig,
+            limits: self.limits,
+            obs: self.obs.frame(self.frames[fi]),
+            target_weight: None,
+            anchor: None,
+            w: self.weights,
+        };
         let (mut kin, mut chain, mut lin) = (Kin::default(), Chain::default(), TargetLin::new(n, ns));
         kin.compute(rig, s, jac, jac);
         let (mut jl, mut jg, mut r) = (Vec::new(), Vec::new(), Vec::new());
@@ -152,7 +159,8 @@ impl Ctx<'_> {
             }
         }
         let rows = r.len();
-        let mut out = FrameLin { cost: 0.0, hll: vec![], bl: vec![], hlg: vec![], hgg: vec![], bg: vec![], dist: vec![] };
+        let mut out =
+            FrameLin { cost: 0.0, hll: vec![], bl: vec![], hlg: vec![], hgg: vec![], bg: vec![], dist: vec![] };
         if jac {
             nm.h = vec![0.0; n * n];
             gram(&jl, rows, n, &mut nm.h);
@@ -206,7 +214,8 @@ impl Ctx<'_> {
 
     fn cost(&self, u: &Unknowns) -> (f64, Vec<Vec<f64>>) {
         let rig = self.rig(u);
-        let lins: Vec<FrameLin> = (0..self.frames.len()).into_par_iter().map(|fi| self.frame_lin(&rig, fi, &u.states[fi], false)).collect();
+        let lins: Vec<FrameLin> =
+            (0..self.frames.len()).into_par_iter().map(|fi| self.frame_lin(&rig, fi, &u.states[fi], false)).collect();
         let c = lins.iter().map(|l| l.cost).sum::<f64>() + self.global_prior(u).0;
         (c, lins.into_iter().map(|l| l.dist).collect())
     }
@@ -232,11 +241,19 @@ impl Ctx<'_> {
             factors.push((chol, hlg, bl));
         }
         let dg = if ng > 0 { -s.cholesky()?.solve(&rhs) } else { DVector::zeros(0) };
-        let mut dl: Vec<Vec<f64>> = factors.iter().map(|(chol, hlg, bl)| (-chol.solve(&(bl + hlg * &dg))).as_slice().to_vec()).collect();
+        let mut dl: Vec<Vec<f64>> =
+            factors.iter().map(|(chol, hlg, bl)| (-chol.solve(&(bl + hlg * &dg))).as_slice().to_vec()).collect();
         let mut dg = dg.as_slice().to_vec();
         // A trust region: nearly free directions (twists, shape trading against sliding) must not
         // take huge steps from a quadratic model.
-        let rot = dl.iter().flat_map(|d| d[..3 * self.spec.active.len()].chunks_exact(3).map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt())).fold(0.0, f64::max);
+        let rot = dl
+            .iter()
+            .flat_map(|d| {
+                d[..3 * self.spec.active.len()]
+                    .chunks_exact(3)
+                    .map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt())
+            })
+            .fold(0.0, f64::max);
         let shape = dg[..if self.shape { self.spec.num_shape } else { 0 }].iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let k = (MAX_ROTATION / rot.max(1e-300)).min(MAX_SHAPE_STEP / shape.max(1e-300)).min(1.0);
         if k < 1.0 {
@@ -261,7 +278,12 @@ impl Ctx<'_> {
                 let k = if slide > MAX_SLIDE_M { MAX_SLIDE_M / slide } else { 1.0 };
                 let step = [-(d1 + d2) * k, d1 * k, d2 * k];
                 let (f, b) = self.body.surface.walk(&self.body.model.v_template, pl.face.unwrap_or(0), pl.bary, step);
-                *pl = Placement { face: Some(f), vertices: self.body.model.faces[f as usize], bary: b, offset_m: pl.offset_m };
+                *pl = Placement {
+                    face: Some(f),
+                    vertices: self.body.model.faces[f as usize],
+                    bary: b,
+                    offset_m: pl.offset_m,
+                };
             }
         }
         let states = u.states.iter().zip(dl).map(|(s, d)| apply_step(rig, s, d)).collect();
@@ -285,7 +307,8 @@ const MAX_SLIDE_M: f64 = 0.015;
 /// shape is still far off settles markers in the wrong places. The pose prior starts stiff
 /// (robustness) and ends weak: real poses are far from the rest pose, and a stiff prior would
 /// bend shape and placements to move them towards it.
-const ANNEAL: &[(bool, f64, f64, f64)] = &[(false, 1.0, 0.1, 8.0), (true, 10.0, 0.06, 8.0), (true, 3.0, 0.04, 3.0), (true, 1.0, 0.0, 1.0)];
+const ANNEAL: &[(bool, f64, f64, f64)] =
+    &[(false, 1.0, 0.1, 8.0), (true, 10.0, 0.06, 8.0), (true, 3.0, 0.04, 3.0), (true, 1.0, 0.0, 1.0)];
 
 /// Levenberg–Marquardt on all unknowns at the current prior scale; returns the iterations.
 fn lm(ctx: &Ctx, u: &mut Unknowns, max_iters: usize, progress: &Progress) -> Result<usize, FitError> {
@@ -297,7 +320,8 @@ fn lm(ctx: &Ctx, u: &mut Unknowns, max_iters: usize, progress: &Progress) -> Res
         }
         progress.advance(1);
         let rig = ctx.rig(u);
-        let lins: Vec<FrameLin> = (0..ctx.frames.len()).into_par_iter().map(|fi| ctx.frame_lin(&rig, fi, &u.states[fi], true)).collect();
+        let lins: Vec<FrameLin> =
+            (0..ctx.frames.len()).into_par_iter().map(|fi| ctx.frame_lin(&rig, fi, &u.states[fi], true)).collect();
         let Some((dg, dl)) = ctx.step(u, &lins, rig.num_local(), mu) else {
             mu *= 10.0;
             continue;
@@ -352,7 +376,9 @@ pub fn select_frames(obs: Observations, count: usize) -> Vec<usize> {
         let common: Vec<usize> = (0..obs.targets).filter(|&m| obs.visible(a, m) && obs.visible(b, m)).collect();
         let (src, dst): (Vec<DVec3>, Vec<DVec3>) = common.iter().map(|&m| (point(a, m), point(b, m))).unzip();
         match kabsch(&src, &dst, &vec![1.0; src.len()]) {
-            Some((r, t)) => (src.iter().zip(&dst).map(|(s, d)| (r * *s + t - *d).length_squared()).sum::<f64>() / src.len() as f64).sqrt(),
+            Some((r, t)) => (src.iter().zip(&dst).map(|(s, d)| (r * *s + t - *d).length_squared()).sum::<f64>()
+                / src.len() as f64)
+                .sqrt(),
             None => 0.0,
         }
     };
@@ -434,7 +460,10 @@ pub fn fit_subject(
     let two_phase = opts.fit_shape && detail.iter().any(|&d| d) && core.len() >= MIN_BODY_MARKERS;
     progress.add_total(opts.iterations * if two_phase { 2 } else { 1 } + frames.len());
     let pick = |cols: &[usize]| -> Vec<f32> {
-        frames.iter().flat_map(|&f| cols.iter().flat_map(move |&m| obs.frame(f)[m * 3..m * 3 + 3].iter().copied())).collect()
+        frames
+            .iter()
+            .flat_map(|&f| cols.iter().flat_map(move |&m| obs.frame(f)[m * 3..m * 3 + 3].iter().copied()))
+            .collect()
     };
     let all: Vec<usize> = (0..obs.targets).collect();
     let data = pick(&all);
@@ -471,10 +500,29 @@ struct Phase<'a> {
 impl Phase<'_> {
     /// One annealed solve over the frames of `obs` (all of them are Stage-I frames); frames start
     /// cold unless `poses` are given.
-    fn run(&self, obs: Observations, placements: Vec<Placement>, betas: Vec<f64>, poses: Option<Vec<State>>) -> Result<Subject, FitError> {
+    fn run(
+        &self,
+        obs: Observations,
+        placements: Vec<Placement>,
+        betas: Vec<f64>,
+        poses: Option<Vec<State>>,
+    ) -> Result<Subject, FitError> {
         let (body, opts, progress) = (self.body, self.opts, self.progress);
         let weights = Weights { prior: opts.pose_prior, ..opts.weights };
-        let mut ctx = Ctx { body, obs, frames: (0..obs.frames).collect(), spec: self.spec.clone(), limits: self.limits, opts, init: vec![], joints: self.joints, prior_scale: 1.0, weights, shape: opts.fit_shape, slide: opts.fit_placement };
+        let mut ctx = Ctx {
+            body,
+            obs,
+            frames: (0..obs.frames).collect(),
+            spec: self.spec.clone(),
+            limits: self.limits,
+            opts,
+            init: vec![],
+            joints: self.joints,
+            prior_scale: 1.0,
+            weights,
+            shape: opts.fit_shape,
+            slide: opts.fit_placement,
+        };
         ctx.init = placements.iter().map(|p| body.rest_position(&[], p)).collect();
         let mut u = Unknowns { betas, placements, states: poses.unwrap_or_default() };
         if u.states.is_empty() {
@@ -487,7 +535,14 @@ impl Phase<'_> {
                 if progress.cancelled() {
                     return Err(FitError::Cancelled);
                 }
-                let p = Problem { rig: &rig, limits: self.limits, obs: obs.frame(f), target_weight: None, anchor: None, w: opts.weights };
+                let p = Problem {
+                    rig: &rig,
+                    limits: self.limits,
+                    obs: obs.frame(f),
+                    target_weight: None,
+                    anchor: None,
+                    w: opts.weights,
+                };
                 let (s, _) = cold_start(&p, &seeds, &core, &mut work, opts.cold_iters);
                 seeds.push(s.clone());
                 u.states.push(s);

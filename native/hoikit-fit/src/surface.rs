@@ -49,7 +49,8 @@ impl Surface {
 
     /// The vertices sharing a face with `v` (its 1-ring), sorted, without `v`.
     pub fn ring(&self, v: u32) -> Vec<u32> {
-        let mut r: Vec<u32> = self.faces_of(v).iter().flat_map(|&f| self.faces[f as usize]).filter(|&x| x != v).collect();
+        let mut r: Vec<u32> =
+            self.faces_of(v).iter().flat_map(|&f| self.faces[f as usize]).filter(|&x| x != v).collect();
         r.sort_unstable();
         r.dedup();
         r
@@ -108,11 +109,22 @@ impl Surface {
             let p = tri.map(|v| vertex(verts, v));
             let rest: DVec3 = (0..3).map(|k| p[k] * (db[k] * (1.0 - t))).sum();
             let axis = (p[k] - p[j]).normalize_or_zero();
-            let (nf, ng) = (self.face_normal_area(verts, f).normalize_or_zero(), self.face_normal_area(verts, g).normalize_or_zero());
+            let (nf, ng) = (
+                self.face_normal_area(verts, f).normalize_or_zero(),
+                self.face_normal_area(verts, g).normalize_or_zero(),
+            );
             let turned = glam::DQuat::from_axis_angle(axis, axis.dot(nf.cross(ng)).atan2(nf.dot(ng))) * rest;
             let gt = self.faces[g as usize];
             let q = gt.map(|v| vertex(verts, v));
-            let bg = gt.map(|v| if v == tri[j] { b[j] } else if v == tri[k] { b[k] } else { 0.0 });
+            let bg = gt.map(|v| {
+                if v == tri[j] {
+                    b[j]
+                } else if v == tri[k] {
+                    b[k]
+                } else {
+                    0.0
+                }
+            });
             let (e1, e2) = (q[1] - q[0], q[2] - q[0]);
             let (a11, a12, a22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
             let det = a11 * a22 - a12 * a12;
@@ -132,7 +144,11 @@ const MAX_CROSSINGS: usize = 64;
 
 fn normalised(b: [f64; 3]) -> [f64; 3] {
     let s: f64 = b.iter().sum();
-    if s > 0.0 { b.map(|x| x / s) } else { [1.0, 0.0, 0.0] }
+    if s > 0.0 {
+        b.map(|x| x / s)
+    } else {
+        [1.0, 0.0, 0.0]
+    }
 }
 
 /// Barycentric weights of the point of triangle (a, b, c) closest to p (Ericson, Real-Time
@@ -196,7 +212,7 @@ mod tests {
         let v = vec![0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 0.0, -1.0f32];
         let s = Surface::new(4, &[[0, 1, 2], [1, 0, 3]]);
         let start = [0.25, 0.25, 0.5]; // (1, 0.5, 0)
-        // 0.9 straight towards −y: 0.5 to the ridge, then 0.4 down the other face (z = −0.4)
+                                       // 0.9 straight towards −y: 0.5 to the ridge, then 0.4 down the other face (z = −0.4)
         let dir = [0.45, 0.45, -0.9]; // barycentric step of (0, −0.9, 0) in face 0
         let (f, w) = s.walk(&v, 0, start, dir);
         assert_eq!(f, 1);

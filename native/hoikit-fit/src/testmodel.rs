@@ -24,7 +24,15 @@ pub const SEGS: usize = 8;
 pub fn tube(seed: u64) -> BodyModel {
     let mut rng = Rng::new(seed);
     let parents = vec![-1, 0, 1, 2, 0, 4, 1];
-    let joints = [[0.0, 0.0, 0.0], [0.0, 0.3, 0.0], [0.0, 0.6, 0.0], [0.0, 0.9, 0.0], [0.1, 0.1, 0.0], [0.15, 0.2, 0.0], [0.0, 0.45, 0.1]];
+    let joints = [
+        [0.0, 0.0, 0.0],
+        [0.0, 0.3, 0.0],
+        [0.0, 0.6, 0.0],
+        [0.0, 0.9, 0.0],
+        [0.1, 0.1, 0.0],
+        [0.15, 0.2, 0.0],
+        [0.0, 0.45, 0.1],
+    ];
     let nj = joints.len();
     let mut verts = Vec::new();
     let mut dense_w = Vec::new();
@@ -55,7 +63,8 @@ pub fn tube(seed: u64) -> BodyModel {
             faces.push([b, c, d]);
         }
     }
-    let mut dirs = |count: usize, scale: f64| -> Vec<f32> { (0..count * v * 3).map(|_| (rng.next() * scale) as f32).collect() };
+    let mut dirs =
+        |count: usize, scale: f64| -> Vec<f32> { (0..count * v * 3).map(|_| (rng.next() * scale) as f32).collect() };
     let shapedirs = dirs(3, 0.01);
     let exprdirs = dirs(2, 0.005);
     let posedirs = dirs(9 * (nj - 1), 0.002);

@@ -142,16 +142,16 @@ fn aligned_seed(p: &Problem, seeds: &[State], core: &[bool], work: &mut Work) ->
         let pos = positions(p.rig, &s, work);
         let root = work.kin.jr[0];
         let pick = |m: usize| obs[m].is_some() && (ncore < 3 || core[m]);
-        let (src, dst): (Vec<DVec3>, Vec<DVec3>) = (0..obs.len()).filter(|&m| pick(m)).map(|m| (pos[m], obs[m].unwrap())).unzip();
+        let (src, dst): (Vec<DVec3>, Vec<DVec3>) =
+            (0..obs.len()).filter(|&m| pick(m)).map(|m| (pos[m], obs[m].unwrap())).unzip();
         let (ra, ta) = kabsch(&src, &dst, &vec![1.0; src.len()]).unwrap_or_else(|| {
             let n = src.len().max(1) as f64;
             (glam::DMat3::IDENTITY, (dst.iter().sum::<DVec3>() - src.iter().sum::<DVec3>()) / n)
         });
         s.rot[0] = ra * s.rot[0];
         s.transl = ra * root + ta - root;
-        let score: f64 = (0..obs.len())
-            .filter_map(|m| obs[m].map(|x| (ra * pos[m] + ta - x).length_squared().min(0.01)))
-            .sum();
+        let score: f64 =
+            (0..obs.len()).filter_map(|m| obs[m].map(|x| (ra * pos[m] + ta - x).length_squared().min(0.01))).sum();
         if best.as_ref().is_none_or(|b| score < b.0) {
             best = Some((score, s));
         }
@@ -233,7 +233,14 @@ struct Tracker<'a> {
 
 impl Tracker<'_> {
     fn problem<'b>(&'b self, f: usize, anchor: Option<&'b State>) -> Problem<'b> {
-        Problem { rig: self.rig, limits: self.limits, obs: self.obs.frame(f), target_weight: None, anchor, w: self.opts.weights }
+        Problem {
+            rig: self.rig,
+            limits: self.limits,
+            obs: self.obs.frame(f),
+            target_weight: None,
+            anchor,
+            w: self.opts.weights,
+        }
     }
 
     fn chunk(&self, first: usize, end: usize, progress: &Progress) -> Result<ChunkOut, FitError> {
@@ -275,7 +282,13 @@ impl Tracker<'_> {
     }
 
     /// One frame: (state, flags, per-target distances).
-    fn frame(&self, f: usize, prev: Option<&State>, prev2: Option<&State>, work: &mut Work) -> (Option<State>, u8, Option<Vec<f64>>) {
+    fn frame(
+        &self,
+        f: usize,
+        prev: Option<&State>,
+        prev2: Option<&State>,
+        work: &mut Work,
+    ) -> (Option<State>, u8, Option<Vec<f64>>) {
         let p = self.problem(f, None);
         let visible = p.visible();
         if visible == 0 {
@@ -313,7 +326,14 @@ impl Tracker<'_> {
 
 /// Stage II over all frames. `seeds` initialise cold starts (Stage I's poses; the rest pose is
 /// always tried as well).
-pub fn track(rig: &Rig, limits: &Limits, obs: Observations, seeds: &[State], opts: &TrackOptions, progress: &Progress) -> Result<Motion, FitError> {
+pub fn track(
+    rig: &Rig,
+    limits: &Limits,
+    obs: Observations,
+    seeds: &[State],
+    opts: &TrackOptions,
+    progress: &Progress,
+) -> Result<Motion, FitError> {
     if obs.targets != rig.targets.len() {
         return crate::invalid(format!("{} observed targets for {} fitted ones", obs.targets, rig.targets.len()));
     }

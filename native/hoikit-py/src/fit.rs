@@ -65,7 +65,9 @@ impl PyFitJob {
     fn wait(&self, py: Python<'_>) {
         let handle = self.thread.lock().unwrap_or_else(|e| e.into_inner()).take();
         if let Some(h) = handle {
-            let r = py.detach(|| h.join()).unwrap_or_else(|_| Err(FitError::Invalid("internal error while fitting".into())));
+            let r = py
+                .detach(|| h.join())
+                .unwrap_or_else(|_| Err(FitError::Invalid("internal error while fitting".into())));
             *self.outcome.lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
         }
     }
@@ -109,8 +111,14 @@ fn to_dict<'py>(py: Python<'py>, fit: &BodyFit) -> PyResult<Bound<'py, PyDict>> 
     d.set_item("flags", PyArray1::from_vec(py, m.flags.clone()))?;
     let pl = &fit.placements;
     let np = pl.len();
-    d.set_item("placement_face", array_i32(py, pl.iter().map(|p| p.face.map_or(-1, |x| x as i32)).collect(), vec![np])?)?;
-    d.set_item("placement_vertices", array_i32(py, pl.iter().flat_map(|p| p.vertices.map(|v| v as i32)).collect(), vec![np, 3])?)?;
+    d.set_item(
+        "placement_face",
+        array_i32(py, pl.iter().map(|p| p.face.map_or(-1, |x| x as i32)).collect(), vec![np])?,
+    )?;
+    d.set_item(
+        "placement_vertices",
+        array_i32(py, pl.iter().flat_map(|p| p.vertices.map(|v| v as i32)).collect(), vec![np, 3])?,
+    )?;
     d.set_item("placement_bary", array(py, pl.iter().flat_map(|p| p.bary.map(|b| b as f32)).collect(), vec![np, 3])?)?;
     d.set_item("placement_vertex", array_i32(py, pl.iter().map(|p| p.vertex() as i32).collect(), vec![np])?)?;
     d.set_item("placement_offset", array(py, pl.iter().map(|p| p.offset_m as f32).collect(), vec![np])?)?;
@@ -130,15 +138,40 @@ fn to_dict<'py>(py: Python<'py>, fit: &BodyFit) -> PyResult<Bound<'py, PyDict>> 
 
 fn get<'py, T: FromPyObjectOwned<'py>>(opts: &Bound<'py, PyDict>, key: &str) -> PyResult<Option<T>> {
     match opts.get_item(key)? {
-        Some(v) if !v.is_none() => v.extract().map(Some).map_err(|_| value_err(format!("option '{key}' has the wrong type"))),
+        Some(v) if !v.is_none() => {
+            v.extract().map(Some).map_err(|_| value_err(format!("option '{key}' has the wrong type")))
+        }
         _ => Ok(None),
     }
 }
 
 const OPTION_KEYS: &[&str] = &[
-    "betas", "num_betas", "joints", "expression", "correctives", "stage1", "stage1_frames", "stage1_iterations", "fit_shape",
-    "fit_placement", "shape_prior", "placement_prior", "stage1_prior", "sigma", "prior", "limit", "temporal", "temporal_transl",
-    "expr_prior", "expr_temporal", "max_iterations", "cold_iterations", "chunk_frames", "overlap", "outlier_m", "restart_m",
+    "betas",
+    "num_betas",
+    "joints",
+    "expression",
+    "correctives",
+    "stage1",
+    "stage1_frames",
+    "stage1_iterations",
+    "fit_shape",
+    "fit_placement",
+    "shape_prior",
+    "placement_prior",
+    "stage1_prior",
+    "sigma",
+    "prior",
+    "limit",
+    "temporal",
+    "temporal_transl",
+    "expr_prior",
+    "expr_temporal",
+    "max_iterations",
+    "cold_iterations",
+    "chunk_frames",
+    "overlap",
+    "outlier_m",
+    "restart_m",
 ];
 
 /// Options from a dict of the keys above (None values keep the defaults).
@@ -203,18 +236,32 @@ fn frames_of(a: &PyReadonlyArrayDyn<'_, f32>, what: &str) -> PyResult<(Vec<f32>,
 
 /// Marker specs from parallel arrays: vertex (M,), offset (M,), face (M,) with −1 for none and
 /// barycentric weights (M, 3).
-fn specs(labels: Vec<String>, vertex: Vec<i64>, offset: Vec<f32>, face: Option<Vec<i64>>, bary: Option<Vec<[f32; 3]>>) -> PyResult<Vec<MarkerSpec>> {
+fn specs(
+    labels: Vec<String>,
+    vertex: Vec<i64>,
+    offset: Vec<f32>,
+    face: Option<Vec<i64>>,
+    bary: Option<Vec<[f32; 3]>>,
+) -> PyResult<Vec<MarkerSpec>> {
     let m = labels.len();
-    let lens_ok = vertex.len() == m && offset.len() == m && face.as_ref().is_none_or(|f| f.len() == m) && bary.as_ref().is_none_or(|b| b.len() == m);
+    let lens_ok = vertex.len() == m
+        && offset.len() == m
+        && face.as_ref().is_none_or(|f| f.len() == m)
+        && bary.as_ref().is_none_or(|b| b.len() == m);
     if !lens_ok {
         return Err(value_err(format!("layout arrays must all have {m} entries (one per label)")));
     }
     (0..m)
         .map(|i| {
-            let v = u32::try_from(vertex[i]).map_err(|_| value_err(format!("marker '{}': vertex {} is not a vertex index", labels[i], vertex[i])))?;
+            let v = u32::try_from(vertex[i]).map_err(|_| {
+                value_err(format!("marker '{}': vertex {} is not a vertex index", labels[i], vertex[i]))
+            })?;
             let f = face.as_ref().map(|f| f[i]).filter(|&f| f >= 0);
             let face = match f {
-                Some(f) => Some((u32::try_from(f).map_err(|_| value_err(format!("marker '{}': bad face {f}", labels[i])))?, bary.as_ref().map_or([1.0, 0.0, 0.0], |b| b[i]))),
+                Some(f) => Some((
+                    u32::try_from(f).map_err(|_| value_err(format!("marker '{}': bad face {f}", labels[i])))?,
+                    bary.as_ref().map_or([1.0, 0.0, 0.0], |b| b[i]),
+                )),
                 None => None,
             };
             Ok(MarkerSpec { label: labels[i].clone(), vertex: v, offset_m: offset[i], face })
@@ -251,7 +298,13 @@ fn start_fit_joints(
     options: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PyFitJob> {
     let (data, n) = frames_of(&targets, "targets")?;
-    PyFitJob::start(Input { model: model.get().inner.clone(), data, targets: n, task: Task::Joints(joints), opts: parse_options(options)? })
+    PyFitJob::start(Input {
+        model: model.get().inner.clone(),
+        data,
+        targets: n,
+        task: Task::Joints(joints),
+        opts: parse_options(options)?,
+    })
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
