@@ -392,8 +392,11 @@ class HOIKIT_OT_import_amass(BodyImport, bpy.types.Operator):
             raise ValueError(f"{path.name}: {sequence.full_pose.shape[1]} joints, the body has {model.num_joints}")
         timing = self.timing(context, sequence.rate)
         motion = body_motion(timing, sequence.full_pose, sequence.trans, self.keys_correctives(model))
-        return PreparedBody(timing, model, model_path, gender, np.asarray(sequence.betas, dtype=np.float32),
-                            motion)
+        betas = np.asarray(sequence.betas, dtype=np.float32)
+        if model.kind == "open" and sequence.body_kind != "open":
+            # SMPL(-X/-H) betas mean nothing in the open body's own shape space.
+            betas = np.zeros(0, dtype=np.float32)
+        return PreparedBody(timing, model, model_path, gender, betas, motion)
 
     def create(self, context, path, prepared):
         model = prepared.model

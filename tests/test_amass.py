@@ -126,3 +126,12 @@ def test_inspect_amass(tmp_path):
     pts = np.array([f["frame"]["points"][n] for n in info["labels"]])
     np.testing.assert_allclose(pts, joints, atol=1e-6)
     assert np.ptp(pts, axis=0).max() > 0.3
+
+
+def test_body_kind_says_which_body_the_betas_belong_to(tmp_path):
+    # AMASS betas are SMPL(-X) betas; a hoikit fit of the open body records that its betas are
+    # the open body's own, so importers know whether they may apply them.
+    _amass(tmp_path / "amass.npz")
+    _amass(tmp_path / "fit.npz", hoikit_body=np.array("open"))
+    assert motion.read_amass(tmp_path / "amass.npz").body_kind == ""
+    assert motion.read_amass(tmp_path / "fit.npz").body_kind == "open"

@@ -181,6 +181,7 @@ class AmassSequence:
     gender: str
     model_type: str        # "smplx" or "smplh"
     num_frames: int
+    body_kind: str = ""    # hoikit fits record the body their betas belong to ("open", "smplx")
 
     def resampled(self, rate: float) -> "AmassSequence":
         """The same motion at another frame rate (slerp for rotations, linear for trans)."""
@@ -190,7 +191,17 @@ class AmassSequence:
 
 
 def read_amass(path) -> AmassSequence:
-    return AmassSequence(path=str(path), **_native.amass_read(str(path)))
+    arrays = _native.amass_read(str(path))  # validates the file first: errors name it
+    return AmassSequence(path=str(path), body_kind=_hoikit_body(path), **arrays)
+
+
+def _hoikit_body(path) -> str:
+    """The `hoikit_body` entry written by `hoikit fit`, or "" (a plain string array: no pickle)."""
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return str(npz["hoikit_body"]) if "hoikit_body" in npz.files else ""
+    except (ValueError, OSError, zipfile.BadZipFile):
+        return ""
 
 
 def resample_aa(poses, src_rate: float, dst_rate: float) -> np.ndarray:
