@@ -100,7 +100,7 @@ def render_markers(out: Path, model, saved) -> Path:
     captured = c3d_points_m(c3d)[:, [c3d.labels.index(label) for label in fitted.labels]]
     poses = saved["poses"].reshape(len(saved["poses"]), -1, 3)
     frames = list(RENDER_FRAMES)
-    verts, _ = model.forward(poses[frames], transl=saved["trans"][frames])
+    verts, _ = model.forward(poses[frames], betas=saved["betas"][:model.num_betas], transl=saved["trans"][frames])
     panels = []
     for k, f in enumerate(frames):
         to_model = lambda p: layouts.world_to_model(p, "z")  # noqa: E731  (the renderer takes model axes)
