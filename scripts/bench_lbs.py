@@ -156,7 +156,8 @@ def main():
         model = hoikit.load_model(path)
         ref = NumpySmplx(path, np)
     print(f"model: V={model.num_vertices} J={model.num_joints} "
-          f"correctives={model.num_pose_correctives} shape dirs={model.num_betas}")
+          f"correctives={model.num_pose_correctives} shape dirs={model.num_betas}; "
+          f"Rust corrective kernel: {model.lbs_kernel}")
     print(thread_report())
     print(f"{'case':<22}{'batch':>6}{'rust f/s':>12}{'numpy f/s':>12}{'ratio':>8}{'max err m':>11}")
     best_fps, worst_ratio = 0.0, float("inf")

@@ -25,7 +25,7 @@
 use crate::metrics::{self, ContactConsistency, FootSliding, Penetration};
 use crate::spatial::{Closest, MeshIndex};
 use crate::take::{inverse_transform, StoredContacts, Take};
-use hoikit_core::lbs::{self, Coeffs, ForwardInput, JointBlend};
+use hoikit_core::lbs::{self, Coeffs, ForwardInput, ForwardPlan};
 use hoikit_core::mesh::TriMesh;
 use hoikit_core::model::BodyModel;
 use hoikit_core::rotation::{aa_to_mat, Mat3};
@@ -760,7 +760,7 @@ pub fn annotate_take(base: &BodyModel, take: &Take, opts: &Options, progress: &P
     let mut foot = FootSliding::new(opts.foot_sliding, take.up_axis).map_err(|e| bad(e.0))?;
     progress.total.store(f, Ordering::Relaxed);
     progress.done.store(0, Ordering::Relaxed);
-    let jb = JointBlend::new(&model);
+    let jb = ForwardPlan::new(&model);
     let mut out = TakeContacts::new(f, v, object.mesh.positions.len());
     for start in (0..f).step_by(opts.chunk_frames.max(1)) {
         if progress.cancel.load(Ordering::Relaxed) {
@@ -911,7 +911,7 @@ fn crossing(t: &[[f64; 3]; 3], x: f64, y: f64) -> Option<(f64, i32)> {
 }
 
 /// Posed world vertices (frames × V) of `frames`.
-fn pose_chunk(model: &BodyModel, jb: &JointBlend, take: &Take, poses: &[f32], frames: std::ops::Range<usize>, correctives: bool) -> Result<Vec<[f32; 3]>> {
+fn pose_chunk(model: &BodyModel, jb: &ForwardPlan, take: &Take, poses: &[f32], frames: std::ops::Range<usize>, correctives: bool) -> Result<Vec<[f32; 3]>> {
     let (v, j, n) = (model.num_vertices(), model.num_joints(), frames.len());
     let rotmats: Vec<Mat3> = poses[frames.start * j * 3..frames.end * j * 3].chunks_exact(3).map(|a| aa_to_mat([a[0], a[1], a[2]])).collect();
     let betas = if take.betas.is_empty() { Coeffs::None } else { Coeffs::Shared(&take.betas) };

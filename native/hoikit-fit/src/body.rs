@@ -239,7 +239,7 @@ mod tests {
     use crate::surface::Surface;
     use crate::testmodel::{tube, Rng};
     use glam::DVec3;
-    use hoikit_core::lbs::{forward, Coeffs, ForwardInput, JointBlend};
+    use hoikit_core::lbs::{forward, Coeffs, ForwardInput, ForwardPlan};
     use hoikit_core::rotation::aa_to_mat;
 
     struct Capture {
@@ -270,7 +270,7 @@ mod tests {
             correctives: true,
         };
         let (mut verts, mut joints) = (vec![0f32; frames * v3], vec![0f32; frames * nj * 3]);
-        forward(model, &JointBlend::new(model), &input, &mut verts, &mut joints).unwrap();
+        forward(model, &ForwardPlan::new(model), &input, &mut verts, &mut joints).unwrap();
         let surface = Surface::new(model.num_vertices(), &model.faces);
         let mut markers = Vec::new();
         for fv in verts.chunks_exact(v3) {
@@ -294,7 +294,7 @@ mod tests {
             correctives: true,
         };
         let (mut verts, mut joints) = (vec![0f32; truth.verts.len()], vec![0f32; frames * model.num_joints() * 3]);
-        forward(model, &JointBlend::new(model), &input, &mut verts, &mut joints).unwrap();
+        forward(model, &ForwardPlan::new(model), &input, &mut verts, &mut joints).unwrap();
         let d: f64 = verts
             .chunks_exact(3)
             .zip(truth.verts.chunks_exact(3))

@@ -231,7 +231,7 @@ mod tests {
 
     #[test]
     fn offset_markers_follow_the_posed_normal() {
-        use hoikit_core::lbs::{forward, Coeffs, ForwardInput, JointBlend};
+        use hoikit_core::lbs::{forward, Coeffs, ForwardInput, ForwardPlan};
         let model = tube(3);
         let body = Body::new(&model);
         let rig = body.rig(&[], 0, 0, false);
@@ -252,7 +252,7 @@ mod tests {
             correctives: false,
         };
         let (mut verts, mut joints) = (vec![0f32; model.v_template.len()], vec![0f32; model.num_joints() * 3]);
-        forward(&model, &JointBlend::new(&model), &input, &mut verts, &mut joints).unwrap();
+        forward(&model, &ForwardPlan::new(&model), &input, &mut verts, &mut joints).unwrap();
         let want = crate::surface::vertex(&verts, 30) + body.surface.vertex_normal(&verts, 30) * 0.02;
         assert!((position(&rig, &s, &t) - want).length() < 2e-6, "{} vs {want}", position(&rig, &s, &t));
     }

@@ -1,5 +1,5 @@
 //! Thin pyo3 layer over hoikit-core: argument conversion only, no algorithms here.
-use hoikit_core::lbs::{self, Coeffs, ForwardInput, JointBlend};
+use hoikit_core::lbs::{self, Coeffs, ForwardInput, ForwardPlan};
 use hoikit_core::model::BodyModel;
 use hoikit_core::npz::{self, Expect};
 use hoikit_core::pose::{self, HandOptions, SmplxParts};
@@ -87,15 +87,15 @@ fn to_rotmats(pose: &[f32], kind: &str) -> PyResult<Vec<Mat3>> {
 #[pyclass(frozen, name = "NativeModel", module = "hoikit._native")]
 struct PyModel {
     inner: Arc<BodyModel>,
-    joint_blend: OnceLock<JointBlend>,
+    plan: OnceLock<ForwardPlan>,
 }
 
 impl PyModel {
     fn wrap(m: BodyModel) -> Self {
-        PyModel { inner: Arc::new(m), joint_blend: OnceLock::new() }
+        PyModel { inner: Arc::new(m), plan: OnceLock::new() }
     }
-    fn jb(&self) -> &JointBlend {
-        self.joint_blend.get_or_init(|| JointBlend::new(&self.inner))
+    fn plan(&self) -> &ForwardPlan {
+        self.plan.get_or_init(|| ForwardPlan::new(&self.inner))
     }
     fn hand(&self, side: &str) -> PyResult<&hoikit_core::model::HandPca> {
         let h = match side {
@@ -174,6 +174,11 @@ impl PyModel {
     #[getter]
     fn num_pose_correctives(&self) -> usize {
         self.inner.num_pose_correctives()
+    }
+    /// The pose-corrective kernel batched forward calls use ("amx-bf16x3" or "f32").
+    #[getter]
+    fn lbs_kernel(&self) -> &'static str {
+        self.plan().kernel_name()
     }
     #[getter]
     fn joint_names(&self) -> Vec<String> {
@@ -281,9 +286,9 @@ impl PyModel {
             transl: coeffs(&transl, "transl")?,
             correctives,
         };
-        let jb = self.jb();
+        let plan = self.plan();
         let (mut verts, mut joints) = (vec![0f32; n * v * 3], vec![0f32; n * j * 3]);
-        py.detach(|| lbs::forward(m, jb, &input, &mut verts, &mut joints)).map_err(model_err)?;
+        py.detach(|| lbs::forward(m, plan, &input, &mut verts, &mut joints)).map_err(model_err)?;
         Ok((array(py, verts, vec![n, v, 3])?, array(py, joints, vec![n, j, 3])?))
     }
 

@@ -1,0 +1,153 @@
+//! The corrective kernels against each other and against f64 products. End-to-end accuracy
+//! against an independent numpy smplx lives in tests/test_lbs*.py.
+use super::*;
+use crate::model::{ModelKind, SparseRegressor, SparseWeights};
+use crate::rotation::aa_to_mat;
+
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f32 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+    }
+    fn fill(&mut self, n: usize, scale: f32) -> Vec<f32> {
+        (0..n).map(|_| self.next() * scale).collect()
+    }
+}
+
+/// A chain of `j` joints over `v` vertices, each weighted to two neighbouring joints, with
+/// random shape directions and correctives of a few centimetres.
+fn synthetic_model(v: usize, j: usize, rng: &mut Rng) -> BodyModel {
+    let v3 = v * 3;
+    let mut dense = vec![0f32; v * j];
+    for vi in 0..v {
+        let a = vi * j / v;
+        let w = rng.next() + 0.5;
+        dense[vi * j + a] = w;
+        dense[vi * j + (a + 1) % j] += 1.0 - w;
+    }
+    let reg: Vec<f32> = (0..j * v).map(|i| if i % v / (v / j).max(1) == i / v { 1.0 / (v / j) as f32 } else { 0.0 }).collect();
+    BodyModel {
+        kind: ModelKind::Generic,
+        source: None,
+        joint_names: (0..j).map(|i| format!("j{i}")).collect(),
+        parents: (0..j as i32).map(|i| i - 1).collect(),
+        v_template: rng.fill(v3, 1.0),
+        faces: Vec::new(),
+        shapedirs: rng.fill(4 * v3, 0.02),
+        num_betas: 4,
+        exprdirs: Vec::new(),
+        num_expression: 0,
+        posedirs: rng.fill(9 * (j - 1) * v3, 0.02),
+        j_regressor: SparseRegressor::from_dense(&reg, j, v),
+        weights: SparseWeights::from_dense(&dense, v, j),
+        hand_left: None,
+        hand_right: None,
+    }
+}
+
+fn run(model: &BodyModel, plan: &ForwardPlan, rot: &[Mat3], betas: &[f32], transl: &[f32]) -> Vec<f32> {
+    let n = rot.len() / model.num_joints();
+    let input = ForwardInput {
+        rotmats: rot,
+        betas: Coeffs::PerFrame { data: betas, width: 4 },
+        expression: Coeffs::None,
+        transl: Coeffs::PerFrame { data: transl, width: 3 },
+        correctives: true,
+    };
+    let (mut v, mut jo) = (vec![0f32; n * model.v_template.len()], vec![0f32; n * model.num_joints() * 3]);
+    forward(model, plan, &input, &mut v, &mut jo).unwrap();
+    v
+}
+
+fn random_frames(model: &BodyModel, n: usize, rng: &mut Rng) -> (Vec<Mat3>, Vec<f32>, Vec<f32>) {
+    let rot = (0..n * model.num_joints()).map(|_| aa_to_mat([rng.next() * 1.6, rng.next() * 1.6, rng.next() * 1.6])).collect();
+    (rot, rng.fill(n * 4, 2.0), rng.fill(n * 3, 1.0))
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+#[test]
+fn batched_frames_match_frames_posed_alone() {
+    let mut rng = Rng(7);
+    let model = synthetic_model(500, 8, &mut rng);
+    let (rot, betas, transl) = random_frames(&model, 20, &mut rng);
+    let plan = ForwardPlan::with_kernel(&model, Kernel::F32);
+    let batch = run(&model, &plan, &rot, &betas, &transl);
+    let (v3, j) = (model.v_template.len(), model.num_joints());
+    for f in [0, 7, 19] {
+        let alone = run(&model, &plan, &rot[f * j..(f + 1) * j], &betas[f * 4..f * 4 + 4], &transl[f * 3..f * 3 + 3]);
+        assert!(max_diff(&alone, &batch[f * v3..(f + 1) * v3]) < 2e-6, "frame {f}");
+    }
+}
+
+#[test]
+fn auto_kernel_matches_f32_across_block_and_tile_edges() {
+    let mut rng = Rng(11);
+    let model = synthetic_model(700, 10, &mut rng);
+    let (f32_plan, auto_plan) = (ForwardPlan::with_kernel(&model, Kernel::F32), ForwardPlan::with_kernel(&model, Kernel::Auto));
+    println!("auto kernel: {}", auto_plan.kernel_name());
+    for n in [1, 7, 8, 17, 260] {
+        let (rot, betas, transl) = random_frames(&model, n, &mut rng);
+        let d = max_diff(&run(&model, &f32_plan, &rot, &betas, &transl), &run(&model, &auto_plan, &rot, &betas, &transl));
+        assert!(d < 1e-6, "{n} frames: kernels differ by {d} m");
+    }
+}
+
+#[test]
+fn plan_for_another_model_is_an_error() {
+    let mut rng = Rng(3);
+    let (a, b) = (synthetic_model(300, 4, &mut rng), synthetic_model(310, 4, &mut rng));
+    let (rot, betas, transl) = random_frames(&a, 2, &mut rng);
+    let input = ForwardInput {
+        rotmats: &rot,
+        betas: Coeffs::PerFrame { data: &betas, width: 4 },
+        expression: Coeffs::None,
+        transl: Coeffs::PerFrame { data: &transl, width: 3 },
+        correctives: true,
+    };
+    let (mut v, mut jo) = (vec![0f32; 2 * 900], vec![0f32; 2 * 12]);
+    let err = forward(&a, &ForwardPlan::new(&b), &input, &mut v, &mut jo).unwrap_err();
+    assert!(err.to_string().contains("another model"), "{err}");
+}
+
+#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+#[test]
+fn amx_bf16x3_products_match_f64() {
+    if !amx::available() {
+        eprintln!("skipped: this CPU/kernel has no AMX-BF16 (the f32 kernels are used)");
+        return;
+    }
+    let mut rng = Rng(5);
+    for (frames, k, n) in [(16, 486, 31425 / 20), (17, 63, 1500), (40, 33, 100), (128, 486, 2000), (8, 9, 64)] {
+        let (pf, p) = (rng.fill(frames * k, 4.0), rng.fill(k * n, 0.05));
+        let mut out = rng.fill(frames * n, 1.0);
+        let init = out.clone();
+        let (a, b) = (amx::PackedFeatures::new(&pf, frames, k), amx::PackedPosedirs::new(&p, k, n));
+        // SAFETY: AMX is available and `out` is frames × n, used by this thread only.
+        let done = unsafe { amx::add_columns(&a, &b, out.as_mut_ptr(), n, 0, n) };
+        assert_eq!(done, n / 32 * 32);
+        let mut relative = Vec::new();
+        for f in 0..frames {
+            for c in 0..done {
+                let terms = (0..k).map(|i| pf[f * k + i] as f64 * p[i * n + c] as f64);
+                let (sum, abs) = terms.fold((0.0, 0.0), |(s, a), t| (s + t, a + t.abs()));
+                let err = (out[f * n + c] as f64 - init[f * n + c] as f64 - sum).abs();
+                // Worst case per product: 3 · 2^-16 (two split remainders, one dropped lo·lo),
+                // plus f32 accumulation and the rounding of `out`.
+                let bound = (3.0 * 2f64.powi(-16) + k as f64 * 2f64.powi(-24)) * abs + 2e-7;
+                assert!(err <= bound, "{frames}×{k}×{n} at ({f},{c}): error {err:e}, Σ|terms| {abs:e}");
+                relative.push(err / abs);
+            }
+            assert_eq!(&out[f * n + done..(f + 1) * n], &init[f * n + done..(f + 1) * n], "unpacked columns untouched");
+        }
+        // Typical errors sit far below the bound; without the hi·lo terms they would be ~1e-3.
+        relative.sort_by(f64::total_cmp);
+        let median = relative[relative.len() / 2];
+        assert!(median < 2e-6, "{frames}×{k}×{n}: median relative error {median:e}");
+    }
+}
