@@ -12,9 +12,20 @@ FRAMES = 100
 ROTS = ["aa", "matrix", "6d_row", "6d_col"]
 
 
-@pytest.fixture(scope="module")
-def body(test_body_path):
-    return hoikit.load_model(test_body_path), ref.ReferenceModel(test_body_path)
+def load_with_kernel(path, kernel):
+    """HOIKIT_LBS_KERNEL is read when a model loads; "auto" is AMX bf16x3 where the CPU has it."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("HOIKIT_LBS_KERNEL", kernel)
+        return hoikit.load_model(path)
+
+
+# Every forward test runs with the fastest kernel and with plain f32.
+@pytest.fixture(scope="module", params=["auto", "f32"])
+def body(request, test_body_path):
+    model = load_with_kernel(test_body_path, request.param)
+    if request.param == "f32":
+        assert model.lbs_kernel == "f32"
+    return model, ref.ReferenceModel(test_body_path)
 
 
 @pytest.fixture(scope="module", params=["right", "left"])

@@ -87,15 +87,17 @@ fn to_rotmats(pose: &[f32], kind: &str) -> PyResult<Vec<Mat3>> {
 #[pyclass(frozen, name = "NativeModel", module = "hoikit._native")]
 struct PyModel {
     inner: Arc<BodyModel>,
+    /// Read from HOIKIT_LBS_KERNEL when the model loads; the plan itself is built on first use.
+    kernel: lbs::Kernel,
     plan: OnceLock<ForwardPlan>,
 }
 
 impl PyModel {
     fn wrap(m: BodyModel) -> Self {
-        PyModel { inner: Arc::new(m), plan: OnceLock::new() }
+        PyModel { inner: Arc::new(m), kernel: lbs::Kernel::from_env(), plan: OnceLock::new() }
     }
     fn plan(&self) -> &ForwardPlan {
-        self.plan.get_or_init(|| ForwardPlan::new(&self.inner))
+        self.plan.get_or_init(|| ForwardPlan::with_kernel(&self.inner, self.kernel))
     }
     fn hand(&self, side: &str) -> PyResult<&hoikit_core::model::HandPca> {
         let h = match side {

@@ -172,8 +172,15 @@ unsafe fn load_tile_config() {
 /// # Safety
 /// `available()` must be true; `out` points to frames × `ldc` floats, and no other thread touches
 /// columns c0..c1 meanwhile.
-pub unsafe fn add_columns(a: &PackedFeatures, b: &PackedPosedirs, out: *mut f32, ldc: usize, c0: usize, c1: usize) -> usize {
-    debug_assert!(c0 % PAIR == 0 && a.k_steps == b.k_steps);
+pub unsafe fn add_columns(
+    a: &PackedFeatures,
+    b: &PackedPosedirs,
+    out: *mut f32,
+    ldc: usize,
+    c0: usize,
+    c1: usize,
+) -> usize {
+    debug_assert!(c0.is_multiple_of(PAIR) && a.k_steps == b.k_steps);
     let pairs = c0 / PAIR..(c1 / PAIR).min(b.pairs);
     load_tile_config();
     let full_tiles = a.frames / ROWS;
@@ -186,7 +193,14 @@ pub unsafe fn add_columns(a: &PackedFeatures, b: &PackedPosedirs, out: *mut f32,
             let b_tiles = b.data.as_ptr().add(pair * b.k_steps * 4 * TILE);
             let c = out.add(row_tile * ROWS * ldc + pair * PAIR);
             if two {
-                tile_quad(a_tiles(row_tile), a_tiles(row_tile + 1), b_tiles, a.k_steps, c, ldc);
+                // The first pass over a pair streams its posedirs from memory: fetch the next
+                // pair's meanwhile.
+                let next = if row_tile == 0 && pair + 1 < b.pairs {
+                    b_tiles.add(b.k_steps * 4 * TILE)
+                } else {
+                    std::ptr::null()
+                };
+                tile_quad(a_tiles(row_tile), a_tiles(row_tile + 1), b_tiles, a.k_steps, c, ldc, next);
             } else if rows == ROWS {
                 tile_pair(a_tiles(row_tile), b_tiles, a.k_steps, c, ldc);
             } else {
@@ -197,6 +211,15 @@ pub unsafe fn add_columns(a: &PackedFeatures, b: &PackedPosedirs, out: *mut f32,
     }
     asm!("tilerelease", options(nostack, nomem));
     pairs.end.max(pairs.start) * PAIR
+}
+
+/// Prefetches one K step of a pair (4 tiles, 64 lines) into L2.
+#[inline(always)]
+unsafe fn prefetch_tiles(p: *const u16) {
+    use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
+    for line in 0..4 * TILE / 32 {
+        _mm_prefetch::<_MM_HINT_T1>(p.add(line * 32).cast());
+    }
 }
 
 /// A last row tile with fewer than 16 frames goes through a 16-row scratch block so the tile
@@ -218,7 +241,15 @@ unsafe fn partial_tile_pair(a: *const u16, b: *const u16, k_steps: usize, c: *mu
 /// 6. tmm0–3: C; tmm4/5: A of the two row tiles (hi, then lo); tmm6/7: B of the two column
 /// tiles (hi, lo, then hi again).
 #[inline(always)]
-unsafe fn tile_quad(a0: *const u16, a1: *const u16, b: *const u16, k_steps: usize, c: *mut f32, ldc: usize) {
+unsafe fn tile_quad(
+    a0: *const u16,
+    a1: *const u16,
+    b: *const u16,
+    k_steps: usize,
+    c: *mut f32,
+    ldc: usize,
+    next_b: *const u16,
+) {
     let (c_stride, tile_stride) = (ldc * 4, 64usize);
     let c2 = c.add(ROWS * ldc);
     asm!("tileloadd tmm0, [{c} + {s}*1]", "tileloadd tmm1, [{c1} + {s}*1]",
@@ -227,6 +258,9 @@ unsafe fn tile_quad(a0: *const u16, a1: *const u16, b: *const u16, k_steps: usiz
         options(nostack, readonly));
     for step in 0..k_steps {
         let (p0, p1, bp) = (a0.add(step * 2 * TILE), a1.add(step * 2 * TILE), b.add(step * 4 * TILE));
+        if !next_b.is_null() {
+            prefetch_tiles(next_b.add(step * 4 * TILE));
+        }
         asm!(
             "tileloadd tmm4, [{ah0} + {s}*1]",
             "tileloadd tmm6, [{bh0} + {s}*1]",

@@ -30,7 +30,11 @@ impl Kernel {
 }
 
 pub fn kernel_name(kernel: Kernel) -> &'static str {
-    if uses_amx(kernel) { "amx-bf16x3" } else { "f32" }
+    if uses_amx(kernel) {
+        "amx-bf16x3"
+    } else {
+        "f32"
+    }
 }
 
 fn uses_amx(kernel: Kernel) -> bool {
@@ -104,10 +108,20 @@ impl Columns {
         // least `width` rows of `stride`; this view owns its columns of the output.
         unsafe {
             matrixmultiply::sgemm(
-                self.frames, width, self.c1 - self.c0, 1.0,
-                coeffs, row_stride as isize, 1,
-                dirs.as_ptr().add(self.c0), self.stride as isize, 1,
-                1.0, self.base.0.add(self.c0), self.stride as isize, 1,
+                self.frames,
+                width,
+                self.c1 - self.c0,
+                1.0,
+                coeffs,
+                row_stride as isize,
+                1,
+                dirs.as_ptr().add(self.c0),
+                self.stride as isize,
+                1,
+                1.0,
+                self.base.0.add(self.c0),
+                self.stride as isize,
+                1,
             );
         }
     }
@@ -188,10 +202,20 @@ impl<'a> Correctives<'a> {
     unsafe fn sgemm(&self, cols: &Columns) {
         let (p, ld, c0) = (self.p, cols.stride, cols.c0);
         matrixmultiply::sgemm(
-            cols.frames, p, cols.c1 - c0, 1.0,
-            self.pf.as_ptr(), p as isize, 1,
-            self.posedirs.as_ptr().add(c0), ld as isize, 1,
-            1.0, cols.base.0.add(c0), ld as isize, 1,
+            cols.frames,
+            p,
+            cols.c1 - c0,
+            1.0,
+            self.pf.as_ptr(),
+            p as isize,
+            1,
+            self.posedirs.as_ptr().add(c0),
+            ld as isize,
+            1,
+            1.0,
+            cols.base.0.add(c0),
+            ld as isize,
+            1,
         );
     }
 }
@@ -203,7 +227,16 @@ impl<'a> Correctives<'a> {
 /// `out` must point to `frames × v3` floats, and no other thread may touch these columns.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-unsafe fn axpy_columns(pf: &[f32], p: usize, posedirs: &[f32], v3: usize, c0: usize, cols: usize, frames: usize, out: *mut f32) {
+unsafe fn axpy_columns(
+    pf: &[f32],
+    p: usize,
+    posedirs: &[f32],
+    v3: usize,
+    c0: usize,
+    cols: usize,
+    frames: usize,
+    out: *mut f32,
+) {
     for pi in 0..p {
         let row = &posedirs[pi * v3 + c0..pi * v3 + c0 + cols];
         for b in 0..frames {
@@ -222,7 +255,16 @@ unsafe fn axpy_columns(pf: &[f32], p: usize, posedirs: &[f32], v3: usize, c0: us
 /// # Safety
 /// As `axpy_columns`.
 #[allow(clippy::too_many_arguments)]
-unsafe fn axpy_dispatch(pf: &[f32], p: usize, posedirs: &[f32], v3: usize, c0: usize, cols: usize, frames: usize, out: *mut f32) {
+unsafe fn axpy_dispatch(
+    pf: &[f32],
+    p: usize,
+    posedirs: &[f32],
+    v3: usize,
+    c0: usize,
+    cols: usize,
+    frames: usize,
+    out: *mut f32,
+) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
         return axpy_columns_avx2(pf, p, posedirs, v3, c0, cols, frames, out);
@@ -233,6 +275,15 @@ unsafe fn axpy_dispatch(pf: &[f32], p: usize, posedirs: &[f32], v3: usize, c0: u
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn axpy_columns_avx2(pf: &[f32], p: usize, posedirs: &[f32], v3: usize, c0: usize, cols: usize, frames: usize, out: *mut f32) {
+unsafe fn axpy_columns_avx2(
+    pf: &[f32],
+    p: usize,
+    posedirs: &[f32],
+    v3: usize,
+    c0: usize,
+    cols: usize,
+    frames: usize,
+    out: *mut f32,
+) {
     axpy_columns(pf, p, posedirs, v3, c0, cols, frames, out)
 }

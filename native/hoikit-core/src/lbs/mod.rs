@@ -162,7 +162,7 @@ pub fn forward(
 fn check_input(model: &BodyModel, input: &ForwardInput, nv: usize, nj: usize) -> Result<usize> {
     let (v3, j) = (model.v_template.len(), model.num_joints());
     let bad = |m: String| ModelError::invalid(model.name(), m);
-    if input.rotmats.len() % j != 0 {
+    if !input.rotmats.len().is_multiple_of(j) {
         return Err(bad(format!("{} rotations is not a multiple of {j} joints", input.rotmats.len())));
     }
     let n = input.rotmats.len() / j;
@@ -232,7 +232,11 @@ impl Block<'_> {
 
     fn translation(&self, b: usize) -> [f32; 3] {
         let t = self.input.transl.frame(self.first + b);
-        if t.is_empty() { [0.0; 3] } else { [t[0], t[1], t[2]] }
+        if t.is_empty() {
+            [0.0; 3]
+        } else {
+            [t[0], t[1], t[2]]
+        }
     }
 
     /// frames × P pose features, or None when correctives are off or the model has none.
@@ -269,7 +273,6 @@ impl Block<'_> {
         }
     }
 }
-
 
 /// Forward kinematics. Writes the skinning transforms A_j (3×4 row-major: the world transform G_j
 /// with the rest-pose joint location removed) and the posed joint positions.

@@ -28,7 +28,8 @@ fn synthetic_model(v: usize, j: usize, rng: &mut Rng) -> BodyModel {
         dense[vi * j + a] = w;
         dense[vi * j + (a + 1) % j] += 1.0 - w;
     }
-    let reg: Vec<f32> = (0..j * v).map(|i| if i % v / (v / j).max(1) == i / v { 1.0 / (v / j) as f32 } else { 0.0 }).collect();
+    let reg: Vec<f32> =
+        (0..j * v).map(|i| if i % v / (v / j).max(1) == i / v { 1.0 / (v / j) as f32 } else { 0.0 }).collect();
     BodyModel {
         kind: ModelKind::Generic,
         source: None,
@@ -63,7 +64,9 @@ fn run(model: &BodyModel, plan: &ForwardPlan, rot: &[Mat3], betas: &[f32], trans
 }
 
 fn random_frames(model: &BodyModel, n: usize, rng: &mut Rng) -> (Vec<Mat3>, Vec<f32>, Vec<f32>) {
-    let rot = (0..n * model.num_joints()).map(|_| aa_to_mat([rng.next() * 1.6, rng.next() * 1.6, rng.next() * 1.6])).collect();
+    let rot = (0..n * model.num_joints())
+        .map(|_| aa_to_mat([rng.next() * 1.6, rng.next() * 1.6, rng.next() * 1.6]))
+        .collect();
     (rot, rng.fill(n * 4, 2.0), rng.fill(n * 3, 1.0))
 }
 
@@ -89,11 +92,13 @@ fn batched_frames_match_frames_posed_alone() {
 fn auto_kernel_matches_f32_across_block_and_tile_edges() {
     let mut rng = Rng(11);
     let model = synthetic_model(700, 10, &mut rng);
-    let (f32_plan, auto_plan) = (ForwardPlan::with_kernel(&model, Kernel::F32), ForwardPlan::with_kernel(&model, Kernel::Auto));
+    let (f32_plan, auto_plan) =
+        (ForwardPlan::with_kernel(&model, Kernel::F32), ForwardPlan::with_kernel(&model, Kernel::Auto));
     println!("auto kernel: {}", auto_plan.kernel_name());
     for n in [1, 7, 8, 17, 260] {
         let (rot, betas, transl) = random_frames(&model, n, &mut rng);
-        let d = max_diff(&run(&model, &f32_plan, &rot, &betas, &transl), &run(&model, &auto_plan, &rot, &betas, &transl));
+        let d =
+            max_diff(&run(&model, &f32_plan, &rot, &betas, &transl), &run(&model, &auto_plan, &rot, &betas, &transl));
         assert!(d < 1e-6, "{n} frames: kernels differ by {d} m");
     }
 }
