@@ -11,7 +11,8 @@
    beyond 15°) in any frame. Renders ``markers.png``: the fitted body at three frames with the
    captured markers (red) and the body's fitted marker places (blue), each turned to face the camera.
 2. Joints: the open body fitted to the joint positions of all frames of
-   ``shared/data/bvh/cmu_01_01.bvh`` (``hoikit.fit.fit_joints``), printing the per-joint error.
+   ``shared/data/bvh/cmu_01_01.bvh`` through ``hoikit fit-joints`` (the shipped ``cmu`` skeleton
+   profile), printing the per-joint error.
 Writes ``report.json`` (both parts) next to the PNG.
 """
 from __future__ import annotations
@@ -36,17 +37,8 @@ from hoikit.animation import c3d_points_m  # noqa: E402
 
 C3D = SHARED / "c3d" / "cmu_02_05.c3d"
 BVH = SHARED / "bvh" / "cmu_01_01.bvh"
-BVH_SCALE = 0.056444  # CMU skeleton units → metres
 RENDER_FRAMES = (0, 927, 1853)
 HYPEREXTENSION_LIMIT_DEG = 15.0
-# CMU "MotionBuilder-friendly" skeleton → SMPL-X joints whose centres it shares (the spine's
-# joints sit at other heights in the two skeletons and are left out).
-CMU_BVH_JOINTS = {
-    "Hips": "pelvis", "Head": "head", "Neck1": "neck",
-    **{f"{side}{bvh}": f"{smplx_side}_{smplx}" for side, smplx_side in (("Left", "left"), ("Right", "right"))
-       for bvh, smplx in (("UpLeg", "hip"), ("Leg", "knee"), ("Foot", "ankle"), ("ToeBase", "foot"),
-                          ("Arm", "shoulder"), ("ForeArm", "elbow"), ("Hand", "wrist"))},
-}
 # Limb: (joint, child joint, direction the limb bends towards, in the rest pose's model axes).
 BENDS = {"left_knee": ("left_ankle", (0, 0, -1)), "right_knee": ("right_ankle", (0, 0, -1)),
          "left_elbow": ("left_wrist", (0, 0, 1)), "right_elbow": ("right_wrist", (0, 0, 1))}
@@ -113,21 +105,17 @@ def render_markers(out: Path, model, saved) -> Path:
     return png
 
 
-def fit_bvh_joints() -> dict:
-    from hoikit import fit
-
-    bvh = hoikit.read_bvh(BVH)
-    targets = (bvh.world_positions() * BVH_SCALE).astype(np.float32)  # Y up already
-    model = hoikit.open_body()
-    started = time.perf_counter()
-    result = fit.fit_joints(model, targets, list(bvh.joint_names), CMU_BVH_JOINTS)
-    seconds = time.perf_counter() - started
-    errors = result.errors * 1000
-    return {"file": str(BVH), "frames": int(len(targets)), "seconds": seconds,
-            "mapped": dict(zip(result.names, result.joints)),
-            "error_mm": {"mean": float(np.nanmean(errors)), "median": float(np.nanmedian(errors)),
-                         "max": float(np.nanmax(errors))},
-            "per_joint_mm": result.per_joint, "flipped": flipped_limbs(model, result.poses)}
+def fit_bvh_joints(out: Path) -> dict:
+    result, report_path = out / "cmu_01_01.npz", out / "cmu_01_01_report.json"
+    command = [sys.executable, "-m", "hoikit.cli", "fit-joints", str(BVH), "--skeleton", "cmu",
+               "--out", str(result), "--report", str(report_path)]
+    done = subprocess.run(command, capture_output=True, text=True)
+    if done.returncode:
+        sys.exit(f"fit_real_cmu: hoikit fit-joints failed: {done.stderr.strip()}")
+    report = json.loads(report_path.read_text())
+    poses = np.load(result)["poses"].reshape(-1, 55, 3)  # the skeleton is Y up: model axes
+    report["flipped"] = flipped_limbs(hoikit.open_body(), poses)
+    return report
 
 
 def main(argv=None):
@@ -155,7 +143,7 @@ def main(argv=None):
         print(f"  {joint}: bend {check['min_bend_deg']:.1f}…{check['max_bend_deg']:.1f}°, "
               f"{check['frames_hyperextended']} frames hyperextended beyond {HYPEREXTENSION_LIMIT_DEG:.0f}°")
 
-    joints = fit_bvh_joints()
+    joints = fit_bvh_joints(out)
     print(f"CMU 01_01 joints: {joints['frames']} frames in {joints['seconds']:.1f} s: error mean "
           f"{joints['error_mm']['mean']:.1f} mm, median {joints['error_mm']['median']:.1f} mm")
     for name, s in joints["per_joint_mm"].items():

@@ -139,3 +139,46 @@ def test_fit_body_cmu_capture(shared_data, tmp_path):
     for k, f in enumerate(frames):
         distance = np.linalg.norm(fitted.surface_points(verts[k], body.faces) - captured[f], axis=1)
         assert np.nanmedian(distance) < 0.015, (f, np.nanmedian(distance))
+
+
+# --------------------------------------------------------------------------- fit-joints
+
+CMU_BVH = "bvh/cmu_01_01.bvh"
+
+
+def bvh_rate(shared_data):
+    return hoikit.read_bvh(shared_data / CMU_BVH).rate  # 1 / 0.008333 s
+
+
+def test_fit_joints_cmu_bvh(shared_data, tmp_path):
+    out, report_path = tmp_path / "joints.npz", tmp_path / "joints.json"
+    result = run_cli("fit-joints", shared_data / CMU_BVH, "--stop", 400, "--out", out, "--report", report_path)
+    assert result.returncode == 0, result.stderr
+    report = json.loads(report_path.read_text())
+    assert report["frames"] == 400 and report["skeleton"] == "cmu" and len(report["mapped"]) == 16
+    assert report["error_mm"]["median"] < 5.0 and report["error_mm"]["p95"] < 12.0, report["error_mm"]
+    # Independent check: pose the open body from the AMASS-style result and measure its joints
+    # against the BVH's, scaled as the profile says.
+    seq = hoikit.read_amass(out)
+    assert seq.num_frames == 400 and seq.body_kind == "open" and seq.rate == pytest.approx(bvh_rate(shared_data))
+    body = hoikit.open_body()
+    _, joints = body.forward(seq.full_pose, betas=seq.betas, transl=seq.trans)
+    bvh = hoikit.read_bvh(shared_data / CMU_BVH)
+    targets = bvh.world_positions(0, 400) * report["scale_m"]
+    names = list(bvh.joint_names)
+    errors = np.concatenate([np.linalg.norm(joints[:, body.joint_names.index(j)] - targets[:, names.index(n)], axis=1)
+                             for n, j in report["mapped"].items()]) * 1000
+    assert np.median(errors) == pytest.approx(report["error_mm"]["median"], abs=0.05)
+    assert np.percentile(errors, 95) == pytest.approx(report["error_mm"]["p95"], abs=0.2)
+
+
+def test_fit_joints_bad_input_is_one_line(shared_data, tmp_path):
+    out = tmp_path / "x.npz"
+    assert_one_line_error(run_cli("fit-joints", shared_data / CMU_BVH, "--skeleton", "nope", "--out", out),
+                          "no shipped skeleton profile 'nope'", "cmu")
+    makehuman = shared_data / "bvh/makehuman_default163_pose.bvh"
+    assert_one_line_error(run_cli("fit-joints", makehuman, "--out", out), str(makehuman), "'cmu' skeleton profile")
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"joints": {}}')
+    assert_one_line_error(run_cli("fit-joints", shared_data / CMU_BVH, "--skeleton", bad, "--out", out), str(bad))
+    assert not out.exists()

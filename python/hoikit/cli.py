@@ -164,13 +164,51 @@ def _fit_object(args) -> int:
     return 0
 
 
+def _fit_joints(args) -> int:
+    """hoikit fit-joints: a body to the joint positions of a BVH skeleton."""
+    import time
+
+    import numpy as np
+
+    from . import fit, layouts, load_model, read_bvh, skeletons
+
+    skeleton = skeletons.load(args.skeleton)
+    bvh = read_bvh(args.motion)
+    known = [n for n in bvh.joint_names if n in skeleton.joints]
+    if len(known) < 3:
+        raise ValueError(f"{args.motion}: {len(known)} of its joints are in the '{skeleton.name}' skeleton profile "
+                         f"(need 3 or more; the file has {', '.join(bvh.joint_names[:6])}, ...)")
+    scale = args.scale or skeleton.scale_m
+    targets = (bvh.world_positions(args.start, args.stop) * scale).astype(np.float32)
+    targets = np.ascontiguousarray(layouts.world_to_model(targets, skeleton.up), dtype=np.float32)
+    model = load_model(args.body)
+    started = time.perf_counter()
+    result = fit.fit_joints(model, targets, list(bvh.joint_names), skeleton.joints, fit_shape=not args.keep_shape)
+    seconds = time.perf_counter() - started
+    report = {"source": str(args.motion), "skeleton": skeleton.name, "scale_m": scale, "frames": len(targets),
+              "seconds": seconds, "frames_per_s": len(targets) / seconds if seconds > 0 else None,
+              "mapped": dict(zip(result.names, result.joints)), "unmapped": result.unmapped,
+              "error_mm": fit._stats_mm(result.errors), "per_joint_mm": result.per_joint,
+              "frames_flagged": int(np.count_nonzero(result.flags))}
+    _write_outputs(args, layouts.amass_arrays(result, model, rate=bvh.rate, up=skeleton.up, gender=args.gender),
+                   report)
+    e = report["error_mm"]
+    print(f"fitted {len(targets)} frames ({len(result.names)} joints) in {seconds:.1f} s: joint error median "
+          f"{e['median']:.1f} mm, p95 {e['p95']:.1f} mm, max {e['max']:.1f} mm")
+    return 0
+
+
+def _output_args(parser) -> None:
+    parser.add_argument("--out", required=True, metavar="RESULT.npz")
+    parser.add_argument("--report", metavar="REPORT.json", help="frames, frames/s, errors in mm, flagged frames")
+    parser.add_argument("--start", type=int, default=0, help="first frame (0-based)")
+    parser.add_argument("--stop", type=int, default=None, help="frame to stop before")
+
+
 def _add_fit_verbs(verbs) -> None:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("markers", metavar="MARKERS.c3d")
-    common.add_argument("--out", required=True, metavar="RESULT.npz")
-    common.add_argument("--report", metavar="REPORT.json", help="frames, frames/s, residuals in mm, flagged frames")
-    common.add_argument("--start", type=int, default=0, help="first frame (0-based)")
-    common.add_argument("--stop", type=int, default=None, help="frame to stop before")
+    _output_args(common)
     body = verbs.add_parser("fit", parents=[common], help="fit a body to mocap markers (AMASS-style npz out)")
     body.add_argument("--body", default="open", help="'open' or an SMPL-X .npz")
     body.add_argument("--layout", required=True, help="a shipped layout name (cmu41, plugin_gait39, ...) or a .json")
@@ -178,6 +216,15 @@ def _add_fit_verbs(verbs) -> None:
     body.add_argument("--up", choices=("z", "y"), default="z", help="the capture's up axis (default z)")
     body.add_argument("--gender", default="neutral", help="stored in the result (default neutral)")
     body.set_defaults(run=_fit)
+    joints = verbs.add_parser("fit-joints", help="fit a body to a BVH skeleton's joint positions (AMASS-style npz out)")
+    joints.add_argument("motion", metavar="MOTION.bvh")
+    _output_args(joints)
+    joints.add_argument("--skeleton", default="cmu", help="a shipped skeleton profile (cmu) or a .json (default cmu)")
+    joints.add_argument("--scale", type=float, default=None, help="metres per BVH unit (default: the profile's)")
+    joints.add_argument("--body", default="open", help="'open' or an SMPL-X .npz")
+    joints.add_argument("--keep-shape", action="store_true", help="keep the body's shape (no Stage I bone lengths)")
+    joints.add_argument("--gender", default="neutral", help="stored in the result (default neutral)")
+    joints.set_defaults(run=_fit_joints)
     obj = verbs.add_parser("fit-object", parents=[common], help="fit a rigid object to its markers")
     pick = obj.add_mutually_exclusive_group(required=True)
     pick.add_argument("--subject", help="the object's C3D subject (label prefix)")

@@ -148,6 +148,20 @@ impl Limits {
         lim
     }
 
+    /// Of the two axis-angle vectors of the rotation near |θ| = π (θ and θ − 2π·θ̂), the one
+    /// outside the limits by less. Limits are asymmetric, so judging only the principal vector
+    /// would make the limit cost jump where a rotation crosses π: a joint stuck there (a cold
+    /// start that turned an elbow by 180°) then rejects every step of the solver.
+    pub fn nearest_representation(&self, j: usize, theta: DVec3) -> DVec3 {
+        let t = theta.length();
+        if t < std::f64::consts::FRAC_PI_2 || self.bounds[j].is_none() {
+            return theta;
+        }
+        let other = theta * (1.0 - 2.0 * std::f64::consts::PI / t);
+        let excess = |v: DVec3| self.violations(j, v).map(|(_, e)| e * e).sum::<f64>();
+        if excess(other) < excess(theta) { other } else { theta }
+    }
+
     /// Components outside the limits: (component, excess) with excess = θ' − bound.
     pub fn violations(&self, j: usize, theta: DVec3) -> impl Iterator<Item = (usize, f64)> + '_ {
         let t = self.frame[j].transpose() * theta;
@@ -257,5 +271,26 @@ mod tests {
         assert_eq!(v.len(), 1);
         assert!((v[0].1 + 0.4).abs() < 1e-12);
         assert_eq!(l.violations(0, DVec3::new(3.0, 0.0, 0.0)).count(), 0, "the root is free");
+    }
+
+    /// Crossing |θ| = π flips the principal axis-angle vector; the limit cost must not jump there
+    /// (it did: a cold start's 180° elbow then made the solver reject every step).
+    #[test]
+    fn limit_cost_is_continuous_across_pi() {
+        use crate::geom::log_so3;
+        let (names, parents, rest) = tpose();
+        let l = Limits::new(&names, &parents, &rest);
+        let axis = DVec3::new(-0.31, -0.89, 0.34).normalize();
+        let cost = |angle: f64| {
+            let theta = l.nearest_representation(5, log_so3(&exp_so3(axis * angle)));
+            l.violations(5, theta).map(|(_, e)| e * e).sum::<f64>()
+        };
+        let pi = std::f64::consts::PI;
+        let (below, above) = (cost(pi - 1e-6), cost(pi + 1e-6));
+        assert!(below > 0.1, "a 180° elbow is well outside its limits ({below})");
+        assert!((below - above).abs() < 1e-4, "limit cost jumps across π: {below} vs {above}");
+        // and the principal vector alone would have jumped
+        let raw = |angle: f64| l.violations(5, log_so3(&exp_so3(axis * angle))).map(|(_, e)| e * e).sum::<f64>();
+        assert!((raw(pi - 1e-6) - raw(pi + 1e-6)).abs() > 0.1);
     }
 }

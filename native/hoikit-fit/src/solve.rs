@@ -212,8 +212,9 @@ pub fn add_regularisers(p: &Problem, s: &State, nm: &mut Normal, jac: bool) {
         let stiff = p.limits.prior[j] * w.prior;
         let a = DMat3::from_diagonal(stiff) * ft * jinv;
         add(nm, col, &rows_of(&a), &(stiff * local).to_array());
-        let fj = rows_of(&(ft * jinv));
-        for (c, excess) in p.limits.violations(j, theta) {
+        let limited = p.limits.nearest_representation(j, theta);
+        let fj = if limited == theta { rows_of(&(ft * jinv)) } else { rows_of(&(ft * right_jacobian_inv(limited))) };
+        for (c, excess) in p.limits.violations(j, limited) {
             let row = fj[c].map(|x| x * w.limit);
             add(nm, col, &[row], &[excess * w.limit]);
         }
