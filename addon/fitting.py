@@ -1,5 +1,6 @@
-"""Fitting on an imported C3D marker armature: "Fit body to markers", "Fit object to markers",
-"Save layout from selection", and the sidebar section showing per-marker residuals.
+"""Fitting on imported mocap: "Fit body to markers", "Fit object to markers" and "Save layout
+from selection" on a C3D marker armature, "Fit body to skeleton" on a BVH armature, and the
+sidebar section showing per-marker (per-joint) errors.
 
 The markers are read back from the marker armature's own keys (what the user sees, edits
 included), in its space: Z-up metres, as the C3D importer keys them. All maths happens in the
@@ -13,7 +14,7 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy.props import EnumProperty, FloatProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from . import import_scene, importers, keyframes, models, rig
 from .operators import report_failure
@@ -134,7 +135,91 @@ def store_residuals(obj, frames, labels, residuals_m, stats, flagged):
 
 # ----------------------------------------------------------------------------- body fits
 
-class HOIKIT_OT_fit_body(bpy.types.Operator):
+def load_body_model(context, body, gender):
+    """(model, file) for the body choice: the open body, or SMPL-X from the preferences folder."""
+    if body == 'OPEN':
+        return models.load_model("open"), ""
+    path = models.smplx_file(get_preferences(context).smplx_dir, gender)
+    return models.load_model("smplx", str(path)), str(path)
+
+
+def new_fitted_body(context, model, model_path, name, betas):
+    """Armature + mesh of `model` with the fitted shape (shape keys and rest joints)."""
+    armature, mesh_obj = rig.build_body(context, model, name, len(betas), 0, False)
+    if len(betas):
+        rig.set_shape_key_values(mesh_obj, rig.SHAPE_PREFIX, betas)
+        rig.set_rest_joints(context, armature, model.joint_names, model.joints_rest(betas))
+    for obj in (armature, mesh_obj):
+        for key, value in models.source_props(model, model_path).items():
+            obj[key] = value
+    return armature
+
+
+def key_fitted_motion(armature, model, frames, poses, trans, action_name):
+    timing = importers.Timing(1.0, 1.0, False, 0)
+    motion = importers.body_motion(timing, poses.reshape(len(frames), -1, 3), trans, False)
+    keyframes.key_bone_rotations(armature, frames, model.joint_names, motion.quaternions, action_name)
+    keyframes.key_bone_locations(armature, frames, model.joint_names[:1], motion.root_locations[:, None])
+
+
+class FitJobModal:
+    """A fit on a Rust thread: `prepare` starts `self.job`, then a modal timer polls it (progress
+    in the status bar, Esc cancels) or, headless, `collect` blocks; `finish` bakes the result."""
+
+    def execute(self, context):
+        try:
+            self.prepare(context)
+        except FIT_ERRORS as err:
+            self.report({'ERROR'}, f"Could not fit {context.active_object.name}: {err}")
+            return {'CANCELLED'}
+        if bpy.app.background or context.window is None:
+            return self.collect(context)
+        self.start_modal(context)
+        return {'RUNNING_MODAL'}
+
+    def start_modal(self, context):
+        wm = context.window_manager
+        self.timer = wm.event_timer_add(TIMER_S, window=context.window)
+        wm.progress_begin(0, 1000)
+        wm.modal_handler_add(self)
+
+    def modal(self, context, event):
+        if event.type == 'ESC':
+            self.job.cancel()
+        if event.type != 'TIMER':
+            return {'RUNNING_MODAL'}  # the scene stays as it is while the fit runs
+        done, total = self.job.progress()
+        context.window_manager.progress_update(int(1000 * done / max(total, 1)))
+        context.workspace.status_text_set(f"hoikit: fitting {self.fitting_what()} {done}/{total} (Esc cancels)")
+        if not self.job.done():
+            return {'RUNNING_MODAL'}
+        self.end_modal(context)
+        return self.collect(context)
+
+    def collect(self, context):
+        """The finished job's result, baked; or the reason there is none."""
+        try:
+            result = self.job.result()
+        except importers.hoikit_module("fit").FitCancelled:
+            self.report({'WARNING'}, "Fit cancelled: nothing was created")
+            return {'CANCELLED'}
+        except FIT_ERRORS as err:
+            self.report({'ERROR'}, f"Could not fit {self.armature.name}: {err}")
+            return {'CANCELLED'}
+        return self.finish(context, result)
+
+    def end_modal(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self.timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+
+    def cancel(self, context):
+        self.job.cancel()
+        self.end_modal(context)
+
+
+class HOIKIT_OT_fit_body(FitJobModal, bpy.types.Operator):
     """Fit a new body to the active C3D marker armature with a marker layout (MoSh++-style, Rust).
     The body gets a new action keyed at the markers' frames; residuals per marker are stored on it.
     Runs in the background with a progress bar; Esc cancels and leaves nothing behind"""
@@ -166,16 +251,8 @@ class HOIKIT_OT_fit_body(bpy.types.Operator):
     def invoke(self, context, event):
         return context.window_manager.invoke_props_dialog(self)
 
-    def execute(self, context):
-        try:
-            self.prepare(context)
-        except FIT_ERRORS as err:
-            self.report({'ERROR'}, f"Could not fit {context.active_object.name}: {err}")
-            return {'CANCELLED'}
-        if bpy.app.background or context.window is None:
-            return self.collect(context)
-        self.start_modal(context)
-        return {'RUNNING_MODAL'}
+    def fitting_what(self):
+        return self.picked.subject or "markers"
 
     def prepare(self, context):
         """Read the markers, load model and layout, start the fit on a Rust thread."""
@@ -193,52 +270,7 @@ class HOIKIT_OT_fit_body(bpy.types.Operator):
         self.job = fit.start_fit_body(self.model, self.picked.markers, self.picked.labels, resolved)
 
     def load_model(self, context):
-        if self.body == 'OPEN':
-            return models.load_model("open"), ""
-        path = models.smplx_file(get_preferences(context).smplx_dir, self.gender)
-        return models.load_model("smplx", str(path)), str(path)
-
-    def start_modal(self, context):
-        wm = context.window_manager
-        self.timer = wm.event_timer_add(TIMER_S, window=context.window)
-        wm.progress_begin(0, 1000)
-        wm.modal_handler_add(self)
-
-    def modal(self, context, event):
-        if event.type == 'ESC':
-            self.job.cancel()
-        if event.type != 'TIMER':
-            return {'RUNNING_MODAL'}  # the scene stays as it is while the fit runs
-        done, total = self.job.progress()
-        context.window_manager.progress_update(int(1000 * done / max(total, 1)))
-        context.workspace.status_text_set(f"hoikit: fitting {self.picked.subject or 'markers'} "
-                                          f"{done}/{total} (Esc cancels)")
-        if not self.job.done():
-            return {'RUNNING_MODAL'}
-        self.end_modal(context)
-        return self.collect(context)
-
-    def collect(self, context):
-        """The finished job's result, baked; or the reason there is none."""
-        try:
-            result = self.job.result()
-        except importers.hoikit_module("fit").FitCancelled:
-            self.report({'WARNING'}, "Fit cancelled: nothing was created")
-            return {'CANCELLED'}
-        except FIT_ERRORS as err:
-            self.report({'ERROR'}, f"Could not fit {self.armature.name}: {err}")
-            return {'CANCELLED'}
-        return self.finish(context, result)
-
-    def end_modal(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self.timer)
-        wm.progress_end()
-        context.workspace.status_text_set(None)
-
-    def cancel(self, context):
-        self.job.cancel()
-        self.end_modal(context)
+        return load_body_model(context, self.body, self.gender)
 
     def finish(self, context, result):
         layouts = importers.hoikit_module("layouts")
@@ -259,25 +291,120 @@ class HOIKIT_OT_fit_body(bpy.types.Operator):
         arrays = layouts.amass_arrays(result, model, rate=marker_rate(context, markers))
         betas = arrays["betas"][:model.num_betas]
         name = f"{markers.name}_{self.picked.subject or 'body'}_fit"
-        armature, mesh_obj = rig.build_body(context, model, name, len(betas), 0, False)
-        if len(betas):
-            rig.set_shape_key_values(mesh_obj, rig.SHAPE_PREFIX, betas)
-            rig.set_rest_joints(context, armature, model.joint_names, model.joints_rest(betas))
-        for obj in (armature, mesh_obj):
-            for key, value in models.source_props(model, self.model_path).items():
-                obj[key] = value
+        armature = new_fitted_body(context, model, self.model_path, name, betas)
         armature.rotation_euler = importers.Z_UP_OBJECT_ROTATION  # AMASS convention: Z-up world
         attach_result(armature, markers)
-        timing = importers.Timing(1.0, 1.0, False, 0)
-        motion = importers.body_motion(timing, arrays["poses"].reshape(len(self.frames), -1, 3), arrays["trans"], False)
-        keyframes.key_bone_rotations(armature, self.frames, model.joint_names, motion.quaternions, f"{name}Action")
-        keyframes.key_bone_locations(armature, self.frames, model.joint_names[:1], motion.root_locations[:, None])
+        key_fitted_motion(armature, model, self.frames, arrays["poses"], arrays["trans"], f"{name}Action")
         report = layouts.body_fit_report(result, self.picked, self.marker_layout, model, rate=marker_rate(context, markers),
                                          seconds=result.timings.get("stage1_s", 0) + result.timings.get("stage2_s", 0),
                                          source=markers.name)
         store_residuals(armature, self.frames, self.picked.labels, result.residuals,
                         report["residual_mm"]["per_marker"], report["frames_flagged"]["count"])
         return armature, report
+
+
+# ------------------------------------------------------------------------- skeleton fits
+
+def is_skeleton_armature(obj):
+    return (obj is not None and obj.type == 'ARMATURE' and models.PROP_KIND not in obj
+            and str(obj.get(import_scene.PROP_SOURCE_FILE, "")).lower().endswith(".bvh"))
+
+
+def skeleton_items(self, context):
+    names = importers.hoikit_module("skeletons").shipped() if _hoikit_ok() else []
+    return _items("skeletons", [(n, n, f"Shipped skeleton profile {n}") for n in names]
+                  + [('FILE', "File…", "A skeleton profile .json file")])
+
+
+def skeleton_key_frames(armature):
+    """Frames of the keys on the root joint's rotation (the BVH importer keys every joint)."""
+    root = armature.data.bones[0].name
+    path = keyframes.pose_bone_path(root, "rotation_quaternion")
+    curve = next((fc for fc in action_fcurves(armature) if fc.data_path == path), None)
+    if curve is None:
+        raise ValueError(f"{armature.name}: its root joint {root} has no rotation keys (import a BVH file first)")
+    return _keys(curve)[0]
+
+
+class HOIKIT_OT_fit_skeleton(FitJobModal, bpy.types.Operator):
+    """Fit a new body to the joints of the active BVH armature (read from the file it was imported
+    from) with a skeleton profile mapping its joints to the body's. The body follows the armature
+    and is keyed at its key frames; per-joint errors are stored on it. Esc cancels"""
+    bl_idname = "hoikit.fit_skeleton"
+    bl_label = "Fit body to skeleton"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    skeleton: EnumProperty(name="Skeleton", items=skeleton_items)
+    skeleton_file: StringProperty(name="Skeleton file", subtype='FILE_PATH')
+    body: EnumProperty(name="Body", items=importers.BODY_SOURCES, default='OPEN')
+    gender: EnumProperty(name="Gender", items=[(g, g.title(), f"SMPLX_{g}.npz") for g in models.SMPLX_GENDERS],
+                         default='NEUTRAL')
+    keep_shape: BoolProperty(name="Keep shape", description="Keep the body's proportions (no bone-length fit)")
+
+    @classmethod
+    def poll(cls, context):
+        return is_skeleton_armature(context.active_object)
+
+    def draw(self, context):
+        layout = self.layout
+        layout.prop(self, "skeleton")
+        if self.skeleton == 'FILE':
+            layout.prop(self, "skeleton_file")
+        layout.prop(self, "body")
+        if self.body == 'SMPLX':
+            layout.prop(self, "gender")
+        layout.prop(self, "keep_shape")
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def fitting_what(self):
+        return self.armature.name
+
+    def prepare(self, context):
+        """Read the BVH file's joints at the armature's key times and start the fit."""
+        fit, layouts, motion = (importers.hoikit_module(m) for m in ("fit", "layouts", "motion"))
+        self.armature = context.active_object
+        path = bpy.path.abspath(self.skeleton_file) if self.skeleton == 'FILE' else self.skeleton
+        self.profile = importers.hoikit_module("skeletons").load(path)
+        bvh = importers.hoikit_module("bvh").read_bvh(self.armature[import_scene.PROP_SOURCE_FILE])
+        self.frames = skeleton_key_frames(self.armature)
+        targets = bvh.world_positions() * self.profile.scale_m
+        if len(self.frames) != len(targets):  # imported resampled: sample the joints the same way
+            key_rate = context.scene.render.fps / context.scene.render.fps_base
+            targets = motion.resample_linear(targets, bvh.rate, key_rate)[:len(self.frames)]
+            self.frames = self.frames[:len(targets)]
+        self.model, self.model_path = load_body_model(context, self.body, self.gender)
+        self.job = fit.start_fit_joints(self.model, layouts.world_to_model(targets, self.profile.up),
+                                        list(bvh.joint_names), self.profile.joints, fit_shape=not self.keep_shape)
+
+    def finish(self, context, result):
+        try:
+            with import_scene.rollback_on_error(context):
+                armature = self.create_body(context, result)
+        except Exception as err:  # rolled back
+            return report_failure(self, f"Could not build the fitted body on {self.armature.name}", err)
+        rig.select_only(context, armature)
+        errors = result.errors[np.isfinite(result.errors)] * 1000.0
+        self.report({'INFO'}, f"Fitted {armature.name}: {len(self.frames)} frames, {len(result.names)} joints, "
+                              f"error median {np.median(errors):.1f} mm, max {errors.max():.1f} mm")
+        return {'FINISHED'}
+
+    def create_body(self, context, result):
+        model, skeleton = self.model, self.armature
+        arrays = importers.hoikit_module("layouts").amass_arrays(result, model, rate=1.0, up="y")
+        name = f"{skeleton.name}_fit"
+        armature = new_fitted_body(context, model, self.model_path, name, arrays["betas"][:model.num_betas])
+        # The BVH armature is the file's joints × its import scale, in Blender axes; the body is
+        # in metres, model axes: scale it, and turn it for Z-up profiles (model → file axes).
+        k = float(skeleton.get(importers.PROP_BVH_SCALE, 1.0)) / self.profile.scale_m
+        armature.scale = (k, k, k)
+        armature.rotation_euler = (np.pi / 2, 0.0, 0.0) if self.profile.up == "z" else (0.0, 0.0, 0.0)
+        attach_result(armature, skeleton)
+        key_fitted_motion(armature, model, self.frames, arrays["poses"], arrays["trans"], f"{name}Action")
+        store_residuals(armature, self.frames, result.names, result.errors, result.joint_stats(),
+                        int(np.count_nonzero(result.flags)))
+        return armature
 
 
 # --------------------------------------------------------------------------- object fits
@@ -516,6 +643,7 @@ class HOIKIT_PT_fitting(bpy.types.Panel):
         obj = context.active_object
         col = layout.column(align=True)
         col.operator("hoikit.fit_body", icon='ARMATURE_DATA')
+        col.operator("hoikit.fit_skeleton", icon='BONE_DATA')
         col.operator("hoikit.fit_object", icon='EMPTY_ARROWS')
         col.operator("hoikit.save_layout", icon='EXPORT')
         if obj is None:
@@ -546,7 +674,7 @@ def draw_residuals(layout, result):
             row.label(text=text)
 
 
-CLASSES = (HOIKIT_OT_fit_body, HOIKIT_OT_fit_object, HOIKIT_OT_save_layout, HOIKIT_PT_fitting)
+CLASSES = (HOIKIT_OT_fit_body, HOIKIT_OT_fit_skeleton, HOIKIT_OT_fit_object, HOIKIT_OT_save_layout, HOIKIT_PT_fitting)
 
 
 def register():

@@ -220,6 +220,8 @@ class PreparedSkeleton:
         return len(self.quaternions)
 
 
+PROP_BVH_SCALE = "hoikit_bvh_scale"  # Blender units per file unit, as imported
+
 UP_AXES_RIG = (
     ('Y', "Y up", "The file is Y-up (the BVH convention): shown Z-up as (x, −z, y)"),
     ('Z', "Z up", "The file is Z-up: the armature object is rotated −90° about X"),
@@ -266,6 +268,7 @@ class HOIKIT_OT_import_bvh(MotionImport, bpy.types.Operator):
         keyframes.key_bone_rotations(obj, frames, prepared.names, prepared.quaternions)
         keyframes.key_bone_locations(obj, frames, [prepared.names[j] for j in prepared.moving], prepared.locations)
         import_scene.set_source(obj, path, prepared.timing.source_rate)
+        obj[PROP_BVH_SCALE] = float(self.scale)  # "Fit body to skeleton" places the body with it
         return obj, f"Imported {len(prepared.names)} joints × {prepared.num_keys} frames from {path.name}"
 
 

@@ -222,3 +222,67 @@ def test_panel_lists_residuals_worst_first(addon, scene, shared_data):
     ids = [c3d.labels.index(label) for label in obj["hoikit_fit_labels"]]
     expected = rigid.fit_rigid(c3d_points_m(c3d)[:, ids], outlier_distance=0.02).residuals[9] * 1000
     np.testing.assert_allclose(np.asarray(obj["hoikit_residual_mm"]), expected, atol=1e-3)
+
+
+# ------------------------------------------------------------------------ skeleton fits
+
+CMU_BVH = "bvh/cmu_01_01.bvh"
+CMU_SCALE = 0.056444  # metres per CMU skeleton unit (the shipped cmu profile)
+# BVH joint → body joint, where both skeletons put the joint centre within a few millimetres.
+CHECKED = {"LeftLeg": "left_knee", "RightFoot": "right_ankle", "Head": "head", "LeftHand": "left_wrist"}
+
+
+def bone_world(armature, names):
+    matrix = np.asarray(armature.matrix_world, dtype=np.float64)
+    heads = np.array([armature.pose.bones[n].head[:] for n in names], dtype=np.float64)
+    return heads @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def joint_gaps_vs_fit_errors(skeleton, body, frames):
+    """Per checked joint and frame: (world distance between the BVH joint and the body joint,
+    the fit's own error for it as stored on the body), both in the skeleton's units."""
+    labels = list(body["hoikit_fit_labels"])
+    gaps, errors = [], []
+    for frame in frames:
+        bpy.context.scene.frame_set(frame)
+        bpy.context.view_layer.update()
+        gaps.append(np.linalg.norm(bone_world(skeleton, list(CHECKED)) - bone_world(body, list(CHECKED.values())), axis=1))
+        errors.append([body["hoikit_residual_mm"][labels.index(n)] / 1000.0 for n in CHECKED])
+    return np.array(gaps), np.array(errors)
+
+
+@pytest.mark.parametrize("scale, up", [(CMU_SCALE, "y"), (1.0, "z")])
+def test_fit_body_to_bvh_skeleton(addon, scene, shared_data, tmp_path, scale, up):
+    pytest.importorskip("hoikit.fit")
+    assert bpy.ops.hoikit.import_bvh(filepath=str(shared_data / CMU_BVH), scale=scale,
+                                     up_axis=up.upper()) == {'FINISHED'}
+    skeleton = bpy.context.active_object
+    skeleton.location = (0.3, 0.2, 0.0)  # the body must follow the skeleton's object
+    before = key_counts(addon, skeleton)
+    options = {}
+    if up == "z":  # the same file, declared Z-up both at import and in the profile
+        profile = json.loads((addon.fitting.importers.hoikit_module("skeletons")._SHIPPED / "cmu.json").read_text())
+        (tmp_path / "cmu_z.json").write_text(json.dumps({**profile, "up": "z"}))
+        options = {"skeleton": 'FILE', "skeleton_file": str(tmp_path / "cmu_z.json")}
+    assert bpy.ops.hoikit.fit_skeleton(**options) == {'FINISHED'}
+    body = bpy.context.active_object
+    assert body.parent == skeleton and body["hoikit_fit_of"] == skeleton.name
+    assert key_counts(addon, skeleton) == before  # the user's animation is untouched
+    stats = body["hoikit_residual_stats_mm"]
+    assert len(stats) == 16 and np.median([v[0] for v in stats.values()]) < 6.0
+    # In the scene: the body's joints are as far from the BVH joints as the fit says (so the body
+    # is placed, scaled and keyed right), and that is close.
+    gaps, errors = joint_gaps_vs_fit_errors(skeleton, body, (1, 900, 2700))
+    gaps *= CMU_SCALE / scale  # skeleton units → metres
+    np.testing.assert_allclose(gaps, errors, atol=5e-4)
+    assert np.median(gaps) < 0.006
+
+
+def test_fit_skeleton_bad_profile_reports_and_creates_nothing(addon, scene, shared_data, tmp_path):
+    assert bpy.ops.hoikit.import_bvh(filepath=str(shared_data / CMU_BVH), scale=CMU_SCALE) == {'FINISHED'}
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"joints": {"Nothing": "pelvis"}}')
+    before = datablock_counts()
+    with pytest.raises(RuntimeError, match="only 0 targets are mapped|0 of"):
+        bpy.ops.hoikit.fit_skeleton(skeleton='FILE', skeleton_file=str(bad))
+    assert datablock_counts() == before

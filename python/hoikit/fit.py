@@ -83,6 +83,10 @@ class JointFit:
     stage1: dict | None
     timings: dict = field(default_factory=dict)
 
+    def joint_stats(self) -> dict:
+        """Per mapped target: median, 95th percentile, max and mean error in mm."""
+        return {n: _stats_mm(self.errors[:, k]) for k, n in enumerate(self.names)}
+
 
 class FitJob:
     """A fit running on a Rust thread (for Blender's modal operators): poll ``progress()``,
