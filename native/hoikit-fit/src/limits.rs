@@ -159,7 +159,11 @@ impl Limits {
         }
         let other = theta * (1.0 - 2.0 * std::f64::consts::PI / t);
         let excess = |v: DVec3| self.violations(j, v).map(|(_, e)| e * e).sum::<f64>();
-        if excess(other) < excess(theta) { other } else { theta }
+        if excess(other) < excess(theta) {
+            other
+        } else {
+            theta
+        }
     }
 
     /// Components outside the limits: (component, excess) with excess = θ' − bound.
