@@ -286,3 +286,94 @@ def test_fit_skeleton_bad_profile_reports_and_creates_nothing(addon, scene, shar
     with pytest.raises(RuntimeError, match="only 0 targets are mapped|0 of"):
         bpy.ops.hoikit.fit_skeleton(skeleton='FILE', skeleton_file=str(bad))
     assert datablock_counts() == before
+
+
+# ------------------------------------------------------- the modal loop (no window headless)
+
+class FakeWindowManager:
+    def __init__(self):
+        self.progress, self.timers, self.ended = [], 0, False
+
+    def event_timer_add(self, step, window=None):
+        self.timers += 1
+        return "timer"
+
+    def event_timer_remove(self, timer):
+        self.timers -= 1
+
+    def progress_begin(self, lo, hi):
+        pass
+
+    def progress_update(self, value):
+        self.progress.append(value)
+
+    def progress_end(self):
+        self.ended = True
+
+    def modal_handler_add(self, op):
+        pass
+
+
+class FakeWorkspace:
+    def __init__(self):
+        self.status = []
+
+    def status_text_set(self, text):
+        self.status.append(text)
+
+
+def modal_run(addon, shared_data, events):
+    """Drive FitJobModal's modal() as Blender's event loop would, on a real skeleton-fit job:
+    `events` first, then timer ticks until the operator leaves the modal state."""
+    import types
+
+    import hoikit
+    from hoikit import fit
+
+    class Probe(addon.fitting.FitJobModal):
+        reports, finished = [], []
+
+        def report(self, kind, text):
+            self.reports.append((kind, text))
+
+        def fitting_what(self):
+            return "probe"
+
+        def finish(self, context, result):
+            self.finished.append(result)
+            return {'FINISHED'}
+
+    bvh = hoikit.read_bvh(shared_data / CMU_BVH)
+    targets = (bvh.world_positions(0, 600) * CMU_SCALE).astype(np.float32)
+    op = Probe()
+    op.armature = types.SimpleNamespace(name="skeleton")
+    op.job = fit.start_fit_joints(hoikit.open_body(), targets, list(bvh.joint_names),
+                                  addon.fitting.importers.hoikit_module("skeletons").load("cmu").joints)
+    context = types.SimpleNamespace(window_manager=FakeWindowManager(), workspace=FakeWorkspace(), window="win")
+    op.start_modal(context)
+    for kind in events:
+        assert op.modal(context, types.SimpleNamespace(type=kind)) == {'RUNNING_MODAL'}
+    for _ in range(2000):
+        state = op.modal(context, types.SimpleNamespace(type='TIMER'))
+        if state != {'RUNNING_MODAL'}:
+            return op, context, state
+        __import__("time").sleep(0.005)
+    raise AssertionError("the fit never finished")
+
+
+def test_modal_fit_reports_progress_and_finishes(addon, scene, shared_data):
+    pytest.importorskip("hoikit.fit")
+    op, context, state = modal_run(addon, shared_data, ['MOUSEMOVE'])
+    wm = context.window_manager
+    assert state == {'FINISHED'} and len(op.finished) == 1 and op.finished[0].poses.shape == (600, 55, 3)
+    assert wm.progress == sorted(wm.progress) and wm.progress[-1] == 1000  # monotonic, to the end
+    assert wm.timers == 0 and wm.ended and context.workspace.status[-1] is None  # status bar restored
+    assert all("fitting probe" in s for s in context.workspace.status[:-1])
+
+
+def test_modal_fit_escape_cancels_and_builds_nothing(addon, scene, shared_data):
+    pytest.importorskip("hoikit.fit")
+    op, context, state = modal_run(addon, shared_data, ['ESC'])
+    assert state == {'CANCELLED'} and op.finished == []
+    assert op.reports == [({'WARNING'}, "Fit cancelled: nothing was created")]
+    assert context.window_manager.timers == 0 and context.window_manager.ended

@@ -196,6 +196,8 @@ fn fit(
     let mut betas = opts.betas.clone();
     let spec = rig_spec(&body, opts, &targets, &betas)?;
     let limits = Limits::new(&model.joint_names, &body.parents, &body.joints(&betas));
+    // Stage II's frames count from the start, so the progress a watcher sees never goes back.
+    progress.add_total(obs.frames);
     let t0 = Instant::now();
     let (mut seeds, mut report) = (vec![], None);
     let mut placements = match targets {

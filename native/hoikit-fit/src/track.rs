@@ -325,7 +325,8 @@ impl Tracker<'_> {
 }
 
 /// Stage II over all frames. `seeds` initialise cold starts (Stage I's poses; the rest pose is
-/// always tried as well).
+/// always tried as well). Advances `progress` by one per frame; the caller counts the frames into
+/// its total up front.
 pub fn track(
     rig: &Rig,
     limits: &Limits,
@@ -340,7 +341,6 @@ pub fn track(
     let mut all_seeds = seeds.to_vec();
     all_seeds.push(State::rest(rig.num_joints(), rig.num_expr));
     let tracker = Tracker { rig, limits, obs, seeds: &all_seeds, core: core_targets(rig), opts };
-    progress.add_total(obs.frames);
     let threads = rayon::current_num_threads().max(1);
     let size = obs.frames.div_ceil(2 * threads).clamp(64, opts.chunk_frames.max(1));
     let chunks: Vec<usize> = (0..obs.frames).step_by(size).collect();
