@@ -341,3 +341,56 @@ def test_cli_bad_file_is_one_line(tmp_path, content):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and path.name in lines[0], result.stderr
     assert result.stdout == ""
+
+
+# --------------------------------------------------------------------------------------------
+# The legacy .pkl form of the official MANO download (chumpy arrays, scipy sparse J_regressor,
+# Python 2 strings), written by hoikit.legacy_pickle without chumpy or scipy.
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_legacy_mano_pkl_reads_as_its_npz(tmp_path, side):
+    from hoikit import legacy_pickle
+    from hoikit.testbody import build_test_mano, write_test_mano
+
+    arrays = build_test_mano(side, seed=3)
+    pkl = legacy_pickle.write_mano_pkl(tmp_path / f"MANO_{side.upper()}.pkl", arrays)
+    assert b"chumpy.reordering\nSelect" in pkl.read_bytes() and b"scipy.sparse.csc\ncsc_matrix" in pkl.read_bytes()
+    from_pkl = hoikit.load_model(pkl, kind="mano")
+    from_npz = hoikit.load_model(write_test_mano(tmp_path / f"MANO_{side.upper()}.npz", side=side, seed=3))
+    assert from_pkl.kind == "mano" and from_pkl.has_hand_pca(side) and not from_pkl.has_hand_pca(
+        "left" if side == "right" else "right")
+    for name in ("v_template", "shapedirs", "posedirs", "weights", "j_regressor", "faces", "parents"):
+        np.testing.assert_array_equal(getattr(from_pkl, name), getattr(from_npz, name), err_msg=name)
+    np.testing.assert_array_equal(np.asarray(from_pkl.j_regressor), arrays["J_regressor"].astype(np.float32))
+    rng = np.random.default_rng(0)
+    pose = rng.normal(0, 0.4, (5, 16, 3))
+    betas = rng.normal(0, 1, (5, 10))
+    np.testing.assert_array_equal(from_pkl.forward(pose, betas=betas)[0], from_npz.forward(pose, betas=betas)[0])
+
+
+def _legacy_dict(tmp_path, name, obj):
+    from hoikit import legacy_pickle
+
+    path = tmp_path / name
+    path.write_bytes(legacy_pickle.dumps(obj))
+    return path
+
+
+def test_legacy_pkl_bad_input(tmp_path):
+    from hoikit import legacy_pickle
+    from hoikit.testbody import build_test_mano
+
+    arrays = build_test_mano("right")
+    good = legacy_pickle.write_mano_pkl(tmp_path / "MANO_RIGHT.pkl", arrays).read_bytes()
+    truncated = tmp_path / "MANO_TRUNCATED.pkl"
+    truncated.write_bytes(good[: len(good) // 2])
+    assert_model_error(truncated, "truncated")
+    computed = legacy_pickle._Stand("chumpy.ch_ops", "add", {"a": 1, "b": 2})
+    assert_model_error(_legacy_dict(tmp_path, "MANO_OPS.pkl", {**arrays, "v_template": computed}),
+                       "chumpy.ch_ops.add", "not allowed")
+    bad_select = legacy_pickle.chumpy_select(arrays["shapedirs"])
+    bad_select.state["idxs"] = bad_select.state["idxs"] + 1  # one past the end
+    assert_model_error(_legacy_dict(tmp_path, "MANO_SELECT.pkl", {**arrays, "shapedirs": bad_select}), "Select")
+    assert_model_error(_legacy_dict(tmp_path, "MANO_LIST.pkl", [1, 2, 3]), "not a model dict")
+    no_x = legacy_pickle._Stand("chumpy.ch", "Ch", {"_itr": None})
+    assert_model_error(_legacy_dict(tmp_path, "MANO_NOX.pkl", {**arrays, "weights": no_x}), "'x'")

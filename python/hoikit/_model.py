@@ -38,13 +38,11 @@ def open_body() -> "Model":
 
 
 def load_model(path, kind: str | None = None) -> "Model":
-    """Load an SMPL-X / MANO / hoikit ``.npz`` model, or ``"open"`` for the open body."""
+    """Load an SMPL-X / MANO / hoikit ``.npz`` model, a legacy MANO/SMPL-X ``.pkl`` (chumpy), or
+    ``"open"`` for the open body."""
     if str(path) == "open":
         return open_body()
-    p = Path(path)
-    if p.suffix.lower() == ".pkl":
-        raise ModelError(f"{p}: .pkl models are not supported yet; use the official .npz download")
-    return Model(_native.NativeModel.load(str(p), kind or "any"))
+    return Model(_native.NativeModel.load(str(Path(path)), kind or "any"))
 
 
 class Model:

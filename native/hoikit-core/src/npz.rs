@@ -1,8 +1,11 @@
-//! Loaders for body models in `.npz` form: official SMPL-X (v1.0 and v1.1 layouts, every dtype
-//! variant of official-models.md §7.1), MANO converted to `.npz`, and files written by hoikit.
+//! Loaders for body models: official SMPL-X `.npz` (v1.0 and v1.1 layouts, every dtype variant
+//! of official-models.md §7.1), MANO converted to `.npz`, files written by hoikit, and the legacy
+//! `.pkl` form of the official MANO/SMPL downloads (Python 2 pickles of chumpy arrays and a scipy
+//! sparse `J_regressor`, read by the safe pickle VM without chumpy or scipy).
 //! Every failure names the file and the key.
 use crate::error::{ModelError, Result};
 use crate::model::*;
+use crate::pickle::{ArrayData, NdArray, Value};
 use npyz::npz::NpzArchive;
 use npyz::{DType, NpyFile, Order, TypeChar};
 use std::io::{BufReader, Read};
@@ -16,31 +19,51 @@ struct Array {
 
 struct Archive<'p> {
     path: &'p Path,
-    zip: NpzArchive<BufReader<std::fs::File>>,
+    source: Source,
+}
+
+enum Source {
+    Npz(NpzArchive<BufReader<std::fs::File>>),
+    /// A legacy `.pkl` model: its top-level dict.
+    Pickle(Vec<(String, Value)>),
 }
 
 impl<'p> Archive<'p> {
     fn open(path: &'p Path) -> Result<Self> {
-        let meta = std::fs::metadata(path).map_err(|e| ModelError::io(path, e))?;
-        if meta.len() == 0 {
-            return Err(ModelError::invalid(path, "the file is empty"));
-        }
-        let zip = NpzArchive::open(path)
-            .map_err(|e| ModelError::invalid(path, format!("not a valid .npz (zip) archive: {e}")))?;
-        Ok(Archive { path, zip })
+        let mut head = [0u8; 2];
+        let mut file = std::fs::File::open(path).map_err(|e| ModelError::io(path, e))?;
+        let n = file.read(&mut head).map_err(|e| ModelError::io(path, e))?;
+        let source = match &head[..n] {
+            [] => return Err(ModelError::invalid(path, "the file is empty")),
+            [0x80, _] => Source::Pickle(read_pickle(path)?),
+            _ => Source::Npz(
+                NpzArchive::open(path)
+                    .map_err(|e| ModelError::invalid(path, format!("not a valid .npz (zip) archive or model pickle: {e}")))?,
+            ),
+        };
+        Ok(Archive { path, source })
     }
 
     fn has(&self, key: &str) -> bool {
-        self.zip.array_names().any(|n| n == key)
+        match &self.source {
+            Source::Npz(zip) => zip.array_names().any(|n| n == key),
+            Source::Pickle(items) => items.iter().any(|(k, _)| k == key),
+        }
     }
 
     fn get(&mut self, key: &str) -> Result<Option<Array>> {
         let path = self.path;
         let err = |e: String| ModelError::invalid(path, format!("key '{key}': {e}"));
-        let Some(npy) = self.zip.by_name(key).map_err(|e| err(e.to_string()))? else {
-            return Ok(None);
-        };
-        read_array(npy).map(Some).map_err(err)
+        match &mut self.source {
+            Source::Npz(zip) => {
+                let Some(npy) = zip.by_name(key).map_err(|e| err(e.to_string()))? else { return Ok(None) };
+                read_array(npy).map(Some).map_err(err)
+            }
+            Source::Pickle(items) => match items.iter().find(|(k, _)| k == key) {
+                None => Ok(None),
+                Some((_, v)) => pickle_array(v).map(Some).map_err(err),
+            },
+        }
     }
 
     fn require(&mut self, key: &str) -> Result<Array> {
@@ -48,7 +71,11 @@ impl<'p> Archive<'p> {
     }
 
     fn string(&mut self, key: &str) -> Option<Vec<String>> {
-        let npy = self.zip.by_name(key).ok()??;
+        let zip = match &mut self.source {
+            Source::Npz(zip) => zip,
+            Source::Pickle(items) => return items.iter().find(|(k, _)| k == key).and_then(|(_, v)| pickle_strings(v)),
+        };
+        let npy = zip.by_name(key).ok()??;
         match npy.dtype() {
             DType::Plain(t) if t.type_char() == TypeChar::UnicodeStr || t.type_char() == TypeChar::ByteStr => {
                 if t.type_char() == TypeChar::UnicodeStr {
@@ -59,6 +86,31 @@ impl<'p> Archive<'p> {
             }
             _ => None,
         }
+    }
+}
+
+/// The top-level dict of a model pickle, with its string keys (Python 2 `str` keys read as latin-1).
+fn read_pickle(path: &Path) -> Result<Vec<(String, Value)>> {
+    let bytes = std::fs::read(path).map_err(|e| ModelError::io(path, e))?;
+    let value = crate::pickle::load(&bytes).map_err(|e| ModelError::invalid(path, e))?;
+    let Value::Dict(items) = value else {
+        return Err(ModelError::invalid(path, format!("the pickle holds a {}, not a model dict", value.type_name())));
+    };
+    Ok(items.into_iter().filter_map(|(k, v)| k.as_str().map(|k| (k.to_string(), v))).collect())
+}
+
+fn pickle_array(v: &Value) -> std::result::Result<Array, String> {
+    let a = v.as_array().ok_or_else(|| format!("is a {}, not an array", v.type_name()))?;
+    let data = a.to_f64().ok_or("is not numeric data")?;
+    Ok(Array { shape: a.shape.clone(), data })
+}
+
+fn pickle_strings(v: &Value) -> Option<Vec<String>> {
+    match v {
+        Value::Str(s) => Some(vec![s.clone()]),
+        Value::List(items) | Value::Tuple(items) => items.iter().map(|i| i.as_str().map(str::to_string)).collect(),
+        Value::Array(NdArray { data: ArrayData::Str(s), .. }) => Some(s.clone()),
+        _ => None,
     }
 }
 

@@ -323,6 +323,34 @@ enum Callable {
     OrderedDict,
     CodecsEncode,
     BytesType,
+    SetType,
+    /// `copy_reg._reconstructor(cls, base, state)`: old-style object creation.
+    Reconstructor,
+    /// Classes whose instances are plain state (NEWOBJ + BUILD), read as the data they hold.
+    Class(StateClass),
+}
+
+/// Objects of the legacy SMPL/MANO `.pkl` files (official-models.md §7.1): chumpy arrays and
+/// scipy sparse matrices. Only their state is kept; no code of theirs is involved.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum StateClass {
+    /// `chumpy.ch.Ch`: a leaf holding its value in `x`.
+    ChumpyCh,
+    /// `chumpy.reordering.Select`: `a.ravel()[idxs]` reshaped to `preferred_shape`.
+    ChumpySelect,
+    Csc,
+    Csr,
+}
+
+impl std::fmt::Display for StateClass {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            StateClass::ChumpyCh => "chumpy Ch",
+            StateClass::ChumpySelect => "chumpy Select",
+            StateClass::Csc => "scipy csc_matrix",
+            StateClass::Csr => "scipy csr_matrix",
+        })
+    }
 }
 
 const ALLOWED_GLOBALS: &[(&str, &str, Callable)] = &[
@@ -340,6 +368,16 @@ const ALLOWED_GLOBALS: &[(&str, &str, Callable)] = &[
     ("__builtin__", "bytes", Callable::BytesType),
     ("builtins", "bytearray", Callable::BytesType),
     ("__builtin__", "bytearray", Callable::BytesType),
+    ("builtins", "set", Callable::SetType),
+    ("__builtin__", "set", Callable::SetType),
+    ("copy_reg", "_reconstructor", Callable::Reconstructor),
+    ("copyreg", "_reconstructor", Callable::Reconstructor),
+    ("chumpy.ch", "Ch", Callable::Class(StateClass::ChumpyCh)),
+    ("chumpy.reordering", "Select", Callable::Class(StateClass::ChumpySelect)),
+    ("scipy.sparse.csc", "csc_matrix", Callable::Class(StateClass::Csc)),
+    ("scipy.sparse._csc", "csc_matrix", Callable::Class(StateClass::Csc)),
+    ("scipy.sparse.csr", "csr_matrix", Callable::Class(StateClass::Csr)),
+    ("scipy.sparse._csr", "csr_matrix", Callable::Class(StateClass::Csr)),
 ];
 
 type Id = usize;
@@ -379,6 +417,8 @@ enum Obj<'a> {
     EmptyArray,
     Array(RawArray<'a>),
     ObjectArray { shape: Vec<usize>, items: Vec<Id> },
+    /// An instance of an allow-listed state class; `state` is set by BUILD.
+    Instance { class: StateClass, state: Option<Id> },
 }
 
 /// Arena objects a pickle may create; far above any data file's needs.
@@ -748,6 +788,16 @@ impl<'a> Vm<'a> {
                 Some(&b) => Ok(Obj::Bytes(self.raw(b)?)),
             },
             Callable::NdArrayType => Err("numpy.ndarray called directly".into()),
+            Callable::SetType => match a.first().map(|&i| &self.arena[i]) {
+                None => Ok(Obj::List(vec![])),
+                Some(Obj::List(items) | Obj::Tuple(items)) => Ok(Obj::List(items.clone())),
+                Some(_) => Err("set() of something that is not a list".into()),
+            },
+            Callable::Reconstructor => match self.arena[arg(0)?] {
+                Obj::Global(Callable::Class(class)) => Ok(Obj::Instance { class, state: None }),
+                _ => Err("copy_reg._reconstructor of a class that is not allowed".into()),
+            },
+            Callable::Class(class) => Ok(Obj::Instance { class, state: None }),
         }
     }
 
@@ -793,6 +843,7 @@ impl<'a> Vm<'a> {
             Obj::Dtype(d) => Obj::Dtype(self.dtype_state(*d, state)?),
             Obj::EmptyArray => self.array_state(state)?,
             Obj::Dict(_) if matches!(self.arena[state], Obj::None) => return Ok(()),
+            Obj::Instance { class, .. } => Obj::Instance { class: *class, state: Some(state) },
             _ => return Err("BUILD on an object that takes no state".into()),
         };
         self.arena[target] = built;
@@ -866,8 +917,74 @@ impl<'a> Vm<'a> {
             Obj::Global(g) => return Err(format!("the pickle returns the global {g:?} itself, not data")),
             Obj::Dtype(_) => return Err("a bare numpy dtype is not data".into()),
             Obj::EmptyArray => return Err("an array was never given its data (BUILD missing)".into()),
+            Obj::Instance { class, state } => {
+                let state = state.ok_or_else(|| format!("a {class} object was never given its state"))?;
+                Value::Array(self.instance(*class, state, depth, budget)?)
+            }
         })
     }
+
+    /// The array a chumpy object or scipy sparse matrix holds.
+    fn instance(&self, class: StateClass, state: Id, depth: usize, budget: &mut usize) -> VmResult<NdArray> {
+        let field = |key: &str, budget: &mut usize| -> VmResult<Value> {
+            let Obj::Dict(items) = &self.arena[state] else { return Err(format!("{class} state is not a dict")) };
+            let (_, v) = items
+                .iter()
+                .find(|(k, _)| matches!(&self.arena[*k], Obj::Str(s) if s == key))
+                .ok_or_else(|| format!("{class} state has no '{key}'"))?;
+            self.value(*v, depth + 1, budget)
+        };
+        let numbers = |v: Value, what: &str| -> VmResult<Vec<f64>> {
+            let n = match &v {
+                Value::Array(a) => a.to_f64(),
+                Value::Tuple(items) | Value::List(items) => items.iter().map(Value::as_f64).collect(),
+                other => other.as_f64().map(|x| vec![x]),
+            };
+            n.ok_or_else(|| format!("{class} '{what}' is not numeric"))
+        };
+        let ints = |v: Value, what: &str| -> VmResult<Vec<usize>> {
+            numbers(v, what)?.into_iter().map(|x| if x >= 0.0 && x.fract() == 0.0 { Ok(x as usize) } else { Err(format!("{class} '{what}' holds {x}")) }).collect()
+        };
+        match class {
+            StateClass::ChumpyCh => match field("x", budget)? {
+                Value::Array(a) => Ok(a),
+                other => Ok(NdArray { shape: vec![], data: ArrayData::F64(vec![other.as_f64().ok_or("chumpy 'x' is not numeric")?]) }),
+            },
+            StateClass::ChumpySelect => {
+                let a = numbers(field("a", budget)?, "a")?;
+                let idxs = ints(field("idxs", budget)?, "idxs")?;
+                let shape = ints(field("preferred_shape", budget)?, "preferred_shape")?;
+                if shape.iter().product::<usize>() != idxs.len() || idxs.iter().any(|&i| i >= a.len()) {
+                    return Err(format!("chumpy Select of {} indices into {} values as shape {shape:?}", idxs.len(), a.len()));
+                }
+                Ok(NdArray { shape, data: ArrayData::F64(idxs.iter().map(|&i| a[i]).collect()) })
+            }
+            StateClass::Csc | StateClass::Csr => {
+                let shape = ints(field("_shape", budget)?, "_shape")?;
+                let (data, indices, indptr) = (numbers(field("data", budget)?, "data")?, ints(field("indices", budget)?, "indices")?, ints(field("indptr", budget)?, "indptr")?);
+                sparse_to_dense(class == StateClass::Csc, &shape, &data, &indices, &indptr)
+            }
+        }
+    }
+}
+
+/// A scipy CSC (by columns) or CSR (by rows) matrix as a dense C-order array.
+fn sparse_to_dense(by_columns: bool, shape: &[usize], data: &[f64], indices: &[usize], indptr: &[usize]) -> VmResult<NdArray> {
+    let [rows, cols] = shape else { return Err(format!("sparse matrix of shape {shape:?}")) };
+    let (outer, inner) = if by_columns { (*cols, *rows) } else { (*rows, *cols) };
+    let n = rows.checked_mul(*cols).filter(|&n| n <= 1 << 28).ok_or("sparse matrix too large to make dense")?;
+    let ok = indptr.len() == outer + 1 && indptr.windows(2).all(|w| w[0] <= w[1]) && indptr[outer] <= data.len().min(indices.len());
+    if !ok || indices.iter().any(|&i| i >= inner) {
+        return Err("sparse matrix with inconsistent indices".into());
+    }
+    let mut dense = vec![0.0; n];
+    for o in 0..outer {
+        for k in indptr[o]..indptr[o + 1] {
+            let (r, c) = if by_columns { (indices[k], o) } else { (o, indices[k]) };
+            dense[r * cols + c] += data[k];
+        }
+    }
+    Ok(NdArray { shape: vec![*rows, *cols], data: ArrayData::F64(dense) })
 }
 
 fn resolve(module: &str, name: &str) -> VmResult<Callable> {
@@ -875,7 +992,7 @@ fn resolve(module: &str, name: &str) -> VmResult<Callable> {
         .iter()
         .find(|(m, n, _)| *m == module && *n == name)
         .map(|&(_, _, c)| c)
-        .ok_or_else(|| format!("global '{module}.{name}' is not allowed: only numpy arrays and plain containers are read, a data file never runs code"))
+        .ok_or_else(|| format!("global '{module}.{name}' is not allowed: only numpy arrays, plain containers and the chumpy leaves and scipy sparse matrices of model files are read (a data file never runs code)"))
 }
 
 // ------------------------------------------------------------------------------------ .npz
