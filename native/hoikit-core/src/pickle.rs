@@ -1134,6 +1134,18 @@ mod tests {
     }
 
     #[test]
+    fn sparse_matrices_become_dense_by_columns_and_by_rows() {
+        // [[1 0 2], [0 3 0]]
+        let csc = sparse_to_dense(true, &[2, 3], &[1.0, 3.0, 2.0], &[0, 1, 0], &[0, 1, 2, 3]).unwrap();
+        let csr = sparse_to_dense(false, &[2, 3], &[1.0, 2.0, 3.0], &[0, 2, 1], &[0, 2, 3]).unwrap();
+        let want = NdArray { shape: vec![2, 3], data: ArrayData::F64(vec![1.0, 0.0, 2.0, 0.0, 3.0, 0.0]) };
+        assert_eq!(csc, want);
+        assert_eq!(csr, want);
+        assert!(sparse_to_dense(true, &[2, 3], &[1.0], &[5], &[0, 1, 1, 1]).is_err(), "row index out of range");
+        assert!(sparse_to_dense(false, &[2, 3], &[1.0], &[0], &[0, 2, 1]).is_err(), "indptr past the data");
+    }
+
+    #[test]
     fn refuses_disallowed_globals() {
         let p = b"\x80\x02cos\nsystem\nX\x04\x00\x00\x00echo\x85R.";
         let e = load(p).unwrap_err();
