@@ -4,7 +4,8 @@
 Run by hand (not by CI):  .venv/bin/python scripts/bench_lbs.py [--threads 2] [--model FILE]
 Without --model it writes the full-size synthetic SMPL-X body (10,475 vertices, 486 correctives).
 Targets: >= 3,000 frames/s batched on 2 cores and >= 8x the numpy implementation.
-HOIKIT_LBS_KERNEL=f32 measures the plain f32 corrective kernel instead of AMX bf16x3.
+HOIKIT_LBS_KERNEL=f32 measures the plain f32 corrective kernel instead of AMX bf16x3 (=sgemm the
+portable one).
 Run after scripts/setup.sh (its build is optimised; the release wheel adds thin LTO).
 """
 from __future__ import annotations

@@ -19,12 +19,13 @@ def load_with_kernel(path, kernel):
         return hoikit.load_model(path)
 
 
-# Every forward test runs with the fastest kernel and with plain f32.
-@pytest.fixture(scope="module", params=["auto", "f32"])
+# Every forward test runs with the fastest kernel, with the best plain-f32 one and with the
+# portable f32 SGEMM.
+@pytest.fixture(scope="module", params=["auto", "f32", "sgemm"])
 def body(request, test_body_path):
     model = load_with_kernel(test_body_path, request.param)
-    if request.param == "f32":
-        assert model.lbs_kernel == "f32"
+    if request.param != "auto":
+        assert model.lbs_kernel in ({"f32-avx512", "f32-sgemm"} if request.param == "f32" else {"f32-sgemm"})
     return model, ref.ReferenceModel(test_body_path)
 
 

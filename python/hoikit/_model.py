@@ -62,8 +62,8 @@ class Model:
     num_betas = property(lambda s: s._m.num_betas)
     num_expression = property(lambda s: s._m.num_expression)
     num_pose_correctives = property(lambda s: s._m.num_pose_correctives)
-    #: "amx-bf16x3" or "f32": the pose-corrective kernel of batched forward calls
-    #: (HOIKIT_LBS_KERNEL=f32, set before the model loads, forces f32).
+    #: "amx-bf16x3", "f32-avx512" or "f32-sgemm": the pose-corrective kernel of batched forward
+    #: calls (HOIKIT_LBS_KERNEL=f32 or =sgemm, set before the model loads, forces f32).
     lbs_kernel = property(lambda s: s._m.lbs_kernel)
     joint_names = property(lambda s: s._m.joint_names)
     parents = property(lambda s: s._m.parents)

@@ -177,7 +177,7 @@ impl PyModel {
     fn num_pose_correctives(&self) -> usize {
         self.inner.num_pose_correctives()
     }
-    /// The pose-corrective kernel batched forward calls use ("amx-bf16x3" or "f32").
+    /// The pose-corrective kernel batched forward calls use ("amx-bf16x3", "f32-avx512", "f32-sgemm").
     #[getter]
     fn lbs_kernel(&self) -> &'static str {
         self.plan().kernel_name()

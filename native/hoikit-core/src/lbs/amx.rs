@@ -185,6 +185,7 @@ pub unsafe fn add_columns(
     load_tile_config();
     let full_tiles = a.frames / ROWS;
     let a_tiles = |row_tile: usize| a.data.as_ptr().add(row_tile * a.k_steps * 2 * TILE);
+    let mut sum = Sums([0.0; 2 * ROWS * PAIR]);
     let mut row_tile = 0;
     while row_tile < a.frames.div_ceil(ROWS) {
         let rows = ROWS.min(a.frames - row_tile * ROWS);
@@ -200,11 +201,11 @@ pub unsafe fn add_columns(
                 } else {
                     std::ptr::null()
                 };
-                tile_quad(a_tiles(row_tile), a_tiles(row_tile + 1), b_tiles, a.k_steps, c, ldc, next);
-            } else if rows == ROWS {
-                tile_pair(a_tiles(row_tile), b_tiles, a.k_steps, c, ldc);
+                tile_quad(a_tiles(row_tile), a_tiles(row_tile + 1), b_tiles, a.k_steps, &mut sum, next);
+                add_rows(&sum, 2 * ROWS, c, ldc);
             } else {
-                partial_tile_pair(a_tiles(row_tile), b_tiles, a.k_steps, c, ldc, rows);
+                tile_pair(a_tiles(row_tile), b_tiles, a.k_steps, &mut sum);
+                add_rows(&sum, rows, c, ldc); // a last tile of fewer frames adds only its rows
             }
         }
         row_tile += if two { 2 } else { 1 };
@@ -222,40 +223,28 @@ unsafe fn prefetch_tiles(p: *const u16) {
     }
 }
 
-/// A last row tile with fewer than 16 frames goes through a 16-row scratch block so the tile
-/// loads and stores never leave the output buffer.
-unsafe fn partial_tile_pair(a: *const u16, b: *const u16, k_steps: usize, c: *mut f32, ldc: usize, rows: usize) {
-    let mut scratch = [0f32; ROWS * PAIR];
-    for r in 0..rows {
-        std::ptr::copy_nonoverlapping(c.add(r * ldc), scratch.as_mut_ptr().add(r * PAIR), PAIR);
-    }
-    tile_pair(a, b, k_steps, scratch.as_mut_ptr(), PAIR);
-    for r in 0..rows {
-        std::ptr::copy_nonoverlapping(scratch.as_ptr().add(r * PAIR), c.add(r * ldc), PAIR);
+/// Products of up to 2 × 2 tiles (32 frames × 32 columns), summed from zero in aligned memory
+/// and then added to the output: the output rows are rarely 64-byte aligned (slow tile stores),
+/// and accumulating onto vertex positions (~1 m) would round every product at that magnitude.
+#[repr(C, align(64))]
+struct Sums([f32; 2 * ROWS * PAIR]);
+
+unsafe fn add_rows(sum: &Sums, rows: usize, c: *mut f32, ldc: usize) {
+    for (r, row) in sum.0.chunks_exact(PAIR).take(rows).enumerate() {
+        std::slice::from_raw_parts_mut(c.add(r * ldc), PAIR).iter_mut().zip(row).for_each(|(o, x)| *o += x);
     }
 }
 
-/// C (32 × 32 floats at `c`, row stride `ldc`) += A·B over all K steps, bf16x3: two row tiles
+
+/// sum (32 × 32) = A·B over all K steps, bf16x3: two row tiles
 /// (`a0`, `a1`) × two column tiles. Tile loads, not the products, bound AMX here (~3 times a
 /// product's time each), so this 2 × 2 blocking loads 10 tiles per 12 products instead of 6 per
 /// 6. tmm0–3: C; tmm4/5: A of the two row tiles (hi, then lo); tmm6/7: B of the two column
 /// tiles (hi, lo, then hi again).
 #[inline(always)]
-unsafe fn tile_quad(
-    a0: *const u16,
-    a1: *const u16,
-    b: *const u16,
-    k_steps: usize,
-    c: *mut f32,
-    ldc: usize,
-    next_b: *const u16,
-) {
-    let (c_stride, tile_stride) = (ldc * 4, 64usize);
-    let c2 = c.add(ROWS * ldc);
-    asm!("tileloadd tmm0, [{c} + {s}*1]", "tileloadd tmm1, [{c1} + {s}*1]",
-        "tileloadd tmm2, [{c2} + {s}*1]", "tileloadd tmm3, [{c3} + {s}*1]",
-        c = in(reg) c, c1 = in(reg) c.add(16), c2 = in(reg) c2, c3 = in(reg) c2.add(16), s = in(reg) c_stride,
-        options(nostack, readonly));
+unsafe fn tile_quad(a0: *const u16, a1: *const u16, b: *const u16, k_steps: usize, sum: &mut Sums, next_b: *const u16) {
+    let tile_stride = 64usize;
+    asm!("tilezero tmm0", "tilezero tmm1", "tilezero tmm2", "tilezero tmm3", options(nostack, nomem));
     for step in 0..k_steps {
         let (p0, p1, bp) = (a0.add(step * 2 * TILE), a1.add(step * 2 * TILE), b.add(step * 4 * TILE));
         if !next_b.is_null() {
@@ -290,19 +279,19 @@ unsafe fn tile_quad(
             options(nostack, readonly),
         );
     }
+    let t = sum.0.as_mut_ptr();
     asm!("tilestored [{c} + {s}*1], tmm0", "tilestored [{c1} + {s}*1], tmm1",
         "tilestored [{c2} + {s}*1], tmm2", "tilestored [{c3} + {s}*1], tmm3",
-        c = in(reg) c, c1 = in(reg) c.add(16), c2 = in(reg) c2, c3 = in(reg) c2.add(16), s = in(reg) c_stride,
-        options(nostack));
+        c = in(reg) t, c1 = in(reg) t.add(16), c2 = in(reg) t.add(ROWS * PAIR), c3 = in(reg) t.add(ROWS * PAIR + 16),
+        s = in(reg) PAIR * 4, options(nostack));
 }
 
-/// C (16 × 32 floats at `c`, row stride `ldc`) += A·B over all K steps, bf16x3.
+/// sum (first 16 × 32) = A·B over all K steps, bf16x3.
 /// tmm0/1: C halves; tmm2/3: A hi/lo; tmm4/5: B hi halves; tmm6/7: B lo halves.
 #[inline(always)]
-unsafe fn tile_pair(a: *const u16, b: *const u16, k_steps: usize, c: *mut f32, ldc: usize) {
-    let (c_stride, tile_stride) = (ldc * 4, 64usize);
-    asm!("tileloadd tmm0, [{c} + {s}*1]", "tileloadd tmm1, [{c1} + {s}*1]",
-        c = in(reg) c, c1 = in(reg) c.add(16), s = in(reg) c_stride, options(nostack, readonly));
+unsafe fn tile_pair(a: *const u16, b: *const u16, k_steps: usize, sum: &mut Sums) {
+    let tile_stride = 64usize;
+    asm!("tilezero tmm0", "tilezero tmm1", options(nostack, nomem));
     for step in 0..k_steps {
         let (ap, bp) = (a.add(step * 2 * TILE), b.add(step * 4 * TILE));
         asm!(
@@ -325,6 +314,7 @@ unsafe fn tile_pair(a: *const u16, b: *const u16, k_steps: usize, c: *mut f32, l
             options(nostack, readonly),
         );
     }
+    let t = sum.0.as_mut_ptr();
     asm!("tilestored [{c} + {s}*1], tmm0", "tilestored [{c1} + {s}*1], tmm1",
-        c = in(reg) c, c1 = in(reg) c.add(16), s = in(reg) c_stride, options(nostack));
+        c = in(reg) t, c1 = in(reg) t.add(16), s = in(reg) PAIR * 4, options(nostack));
 }

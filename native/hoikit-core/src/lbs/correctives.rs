@@ -1,13 +1,16 @@
 //! Pose correctives for a block of frames: `verts[frames, cols] += pf · posedirs[:, cols]`.
 //!
-//! Three kernels, chosen per block: fewer than 8 frames stream posedirs once (axpy rows, bound
-//! by memory bandwidth); otherwise AMX bf16x3 tiles when the CPU has them (see `amx`), else an
-//! f32 SGEMM (matrixmultiply, AVX2/FMA by runtime dispatch).
+//! Kernels, chosen per block: fewer than 8 frames stream posedirs once (axpy rows, bound by
+//! memory bandwidth); otherwise AMX bf16x3 tiles when the CPU has them (see `amx`), else an
+//! AVX-512 f32 GEMM on packed panels (`avx512`), else an f32 SGEMM (matrixmultiply, AVX2/FMA by
+//! runtime dispatch).
 use crate::model::BodyModel;
 use std::sync::OnceLock;
 
 #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
 use super::amx;
+#[cfg(target_arch = "x86_64")]
+use super::avx512;
 
 /// Which corrective kernel batched calls may use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -15,15 +18,19 @@ pub enum Kernel {
     /// AMX bf16x3 where the CPU and OS allow it (relative error ~1e-6 of the corrective sum),
     /// else f32.
     Auto,
-    /// Plain f32 everywhere.
+    /// Plain f32 everywhere (AVX-512 panels where the CPU has them).
     F32,
+    /// Plain f32 through matrixmultiply only: the portable path, kept selectable for comparison.
+    Sgemm,
 }
 
 impl Kernel {
-    /// `HOIKIT_LBS_KERNEL=f32` selects plain f32; anything else (or unset) is `Auto`.
+    /// `HOIKIT_LBS_KERNEL=f32` selects plain f32, `=sgemm` the portable f32 path; anything else
+    /// (or unset) is `Auto`.
     pub fn from_env() -> Self {
         match std::env::var("HOIKIT_LBS_KERNEL").as_deref() {
             Ok("f32") => Kernel::F32,
+            Ok("sgemm") => Kernel::Sgemm,
             _ => Kernel::Auto,
         }
     }
@@ -32,9 +39,20 @@ impl Kernel {
 pub fn kernel_name(kernel: Kernel) -> &'static str {
     if uses_amx(kernel) {
         "amx-bf16x3"
+    } else if uses_avx512(kernel) {
+        "f32-avx512"
     } else {
-        "f32"
+        "f32-sgemm"
     }
+}
+
+fn uses_avx512(kernel: Kernel) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if kernel != Kernel::Sgemm {
+        return avx512::available();
+    }
+    let _ = kernel;
+    false
 }
 
 fn uses_amx(kernel: Kernel) -> bool {
@@ -46,12 +64,15 @@ fn uses_amx(kernel: Kernel) -> bool {
     false
 }
 
-/// posedirs in AMX layout, built on first batched use (64 MB for SMPL-X, ~0.05 s).
+/// posedirs in the layout of the kernel in use, built on first batched use (64 MB for SMPL-X,
+/// ~0.05 s).
 #[derive(Default)]
 pub struct PackedCache {
     #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
     amx: OnceLock<amx::PackedPosedirs>,
-    #[cfg(not(all(target_arch = "x86_64", target_os = "linux")))]
+    #[cfg(target_arch = "x86_64")]
+    avx512: OnceLock<avx512::PackedPanels>,
+    #[cfg(not(target_arch = "x86_64"))]
     _none: OnceLock<()>,
 }
 
@@ -61,6 +82,7 @@ const SMALL_BATCH: usize = 8;
 /// chunk keeps one task's posedirs (~190 KB) and outputs in L2; the SGEMM one feeds
 /// matrixmultiply wide enough panels.
 const AMX_CHUNK: usize = 96;
+const AVX512_CHUNK: usize = 192;
 const F32_CHUNK: usize = 2016;
 
 /// A raw pointer that may cross threads: each task writes a disjoint column range.
@@ -133,6 +155,8 @@ enum Mode {
     Sgemm,
     #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
     Amx(amx::PackedFeatures),
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
 }
 
 pub struct Correctives<'a> {
@@ -142,6 +166,8 @@ pub struct Correctives<'a> {
     posedirs: &'a [f32],
     #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
     packed: Option<&'a amx::PackedPosedirs>,
+    #[cfg(target_arch = "x86_64")]
+    panels: Option<&'a avx512::PackedPanels>,
 }
 
 impl<'a> Correctives<'a> {
@@ -154,16 +180,23 @@ impl<'a> Correctives<'a> {
             posedirs: &model.posedirs,
             #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
             packed: None,
+            #[cfg(target_arch = "x86_64")]
+            panels: None,
         };
         let Some(pf) = pf else { return c };
         c.mode = if frames < SMALL_BATCH { Mode::Axpy } else { Mode::Sgemm };
+        let v3 = model.v_template.len();
         #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
         if frames >= SMALL_BATCH && uses_amx(plan.kernel) {
-            let v3 = model.v_template.len();
             c.packed = Some(plan.packed.amx.get_or_init(|| amx::PackedPosedirs::new(&model.posedirs, p, v3)));
             c.mode = Mode::Amx(amx::PackedFeatures::new(&pf, frames, p));
         }
-        let _ = plan;
+        #[cfg(target_arch = "x86_64")]
+        if frames >= SMALL_BATCH && matches!(c.mode, Mode::Sgemm) && uses_avx512(plan.kernel) {
+            c.panels = Some(plan.packed.avx512.get_or_init(|| avx512::PackedPanels::new(&model.posedirs, p, v3)));
+            c.mode = Mode::Avx512;
+        }
+        let _ = (plan, v3);
         c.pf = pf;
         c
     }
@@ -172,6 +205,8 @@ impl<'a> Correctives<'a> {
         match self.mode {
             #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
             Mode::Amx(_) => AMX_CHUNK,
+            #[cfg(target_arch = "x86_64")]
+            Mode::Avx512 => AVX512_CHUNK,
             _ => F32_CHUNK,
         }
     }
@@ -187,6 +222,12 @@ impl<'a> Correctives<'a> {
             Mode::Amx(features) => unsafe {
                 let packed = self.packed.expect("packed posedirs");
                 let done = amx::add_columns(features, packed, cols.base.0, cols.stride, r.start, r.end);
+                self.axpy(cols, done, r.end);
+            },
+            #[cfg(target_arch = "x86_64")]
+            Mode::Avx512 => unsafe {
+                let panels = self.panels.expect("packed panels");
+                let done = avx512::add_columns(&self.pf, cols.frames, panels, cols.base.0, cols.stride, r.start, r.end);
                 self.axpy(cols, done, r.end);
             },
         }
@@ -221,7 +262,9 @@ impl<'a> Correctives<'a> {
 }
 
 /// out[b, c0..c0+cols] += Σ_p pf[b, p] · posedirs[p, c0..c0+cols], row by row so each posedirs
-/// row segment is read once from memory and reused from L1 for every frame.
+/// row segment is read once from memory and reused from L1 for every frame. The sum starts from
+/// zero and is added to `out` once: `out` holds vertex positions (~1 m), and adding each of the
+/// 486 small terms to them would round every one at that magnitude.
 ///
 /// # Safety
 /// `out` must point to `frames × v3` floats, and no other thread may touch these columns.
@@ -237,15 +280,19 @@ unsafe fn axpy_columns(
     frames: usize,
     out: *mut f32,
 ) {
+    let mut sum = vec![0f32; frames * cols];
     for pi in 0..p {
         let row = &posedirs[pi * v3 + c0..pi * v3 + c0 + cols];
-        for b in 0..frames {
+        for (b, acc) in sum.chunks_exact_mut(cols).enumerate() {
             let w = pf[b * p + pi];
             if w != 0.0 {
-                let dst = std::slice::from_raw_parts_mut(out.add(b * v3 + c0), cols);
-                dst.iter_mut().zip(row).for_each(|(d, x)| *d += w * x);
+                acc.iter_mut().zip(row).for_each(|(d, x)| *d += w * x);
             }
         }
+    }
+    for (b, acc) in sum.chunks_exact(cols).enumerate() {
+        let dst = std::slice::from_raw_parts_mut(out.add(b * v3 + c0), cols);
+        dst.iter_mut().zip(acc).for_each(|(d, x)| *d += x);
     }
 }
 

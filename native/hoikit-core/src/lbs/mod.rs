@@ -11,6 +11,8 @@ use rayon::prelude::*;
 
 #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
 mod amx;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
 mod correctives;
 
 pub use correctives::Kernel;
@@ -95,7 +97,7 @@ impl ForwardPlan {
         }
     }
 
-    /// The corrective kernel batched calls use ("amx-bf16x3" or "f32").
+    /// The corrective kernel batched calls use ("amx-bf16x3", "f32-avx512" or "f32-sgemm").
     pub fn kernel_name(&self) -> &'static str {
         correctives::kernel_name(self.kernel)
     }

@@ -89,17 +89,19 @@ fn batched_frames_match_frames_posed_alone() {
 }
 
 #[test]
-fn auto_kernel_matches_f32_across_block_and_tile_edges() {
+fn every_kernel_matches_the_portable_sgemm_across_block_and_tile_edges() {
     let mut rng = Rng(11);
     let model = synthetic_model(700, 10, &mut rng);
-    let (f32_plan, auto_plan) =
-        (ForwardPlan::with_kernel(&model, Kernel::F32), ForwardPlan::with_kernel(&model, Kernel::Auto));
-    println!("auto kernel: {}", auto_plan.kernel_name());
-    for n in [1, 7, 8, 17, 260] {
-        let (rot, betas, transl) = random_frames(&model, n, &mut rng);
-        let d =
-            max_diff(&run(&model, &f32_plan, &rot, &betas, &transl), &run(&model, &auto_plan, &rot, &betas, &transl));
-        assert!(d < 1e-6, "{n} frames: kernels differ by {d} m");
+    let reference = ForwardPlan::with_kernel(&model, Kernel::Sgemm);
+    assert_eq!(reference.kernel_name(), "f32-sgemm");
+    for kernel in [Kernel::Auto, Kernel::F32] {
+        let plan = ForwardPlan::with_kernel(&model, kernel);
+        println!("{kernel:?}: {}", plan.kernel_name());
+        for n in [1, 7, 8, 9, 17, 260] {
+            let (rot, betas, transl) = random_frames(&model, n, &mut rng);
+            let d = max_diff(&run(&model, &reference, &rot, &betas, &transl), &run(&model, &plan, &rot, &betas, &transl));
+            assert!(d < 1e-6, "{kernel:?}, {n} frames: kernels differ by {d} m");
+        }
     }
 }
 
@@ -118,6 +120,33 @@ fn plan_for_another_model_is_an_error() {
     let (mut v, mut jo) = (vec![0f32; 2 * 900], vec![0f32; 2 * 12]);
     let err = forward(&a, &ForwardPlan::new(&b), &input, &mut v, &mut jo).unwrap_err();
     assert!(err.to_string().contains("another model"), "{err}");
+}
+
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn avx512_panels_match_f64_products() {
+    if !avx512::available() {
+        eprintln!("skipped: this CPU has no AVX-512 (the portable SGEMM is used)");
+        return;
+    }
+    let mut rng = Rng(9);
+    for (frames, k, n) in [(8, 486, 1000), (13, 63, 500), (3, 9, 100), (20, 33, 47)] {
+        let (pf, p) = (rng.fill(frames * k, 4.0), rng.fill(k * n, 0.05));
+        let mut out = rng.fill(frames * n, 1.0);
+        let init = out.clone();
+        let panels = avx512::PackedPanels::new(&p, k, n);
+        // SAFETY: AVX-512 is available and `out` is frames × n, used by this thread only.
+        let done = unsafe { avx512::add_columns(&pf, frames, &panels, out.as_mut_ptr(), n, 0, n) };
+        assert_eq!(done, n / 48 * 48);
+        for f in 0..frames {
+            for c in 0..n {
+                let sum: f64 = (0..k).map(|i| pf[f * k + i] as f64 * p[i * n + c] as f64).sum();
+                let got = out[f * n + c] as f64 - init[f * n + c] as f64;
+                let want = if c < done { sum } else { 0.0 }; // unpacked columns are left alone
+                assert!((got - want).abs() < 2e-5, "{frames}×{k}×{n} at ({f},{c}): {got} vs {want}");
+            }
+        }
+    }
 }
 
 #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
