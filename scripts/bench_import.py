@@ -10,7 +10,6 @@ per bone per frame, blender-notes §1.1) on a second body, in the same run. The 
 extrapolated linearly to the full length, which flatters it: `keyframe_insert` is super-linear.
 """
 import argparse
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -18,23 +17,12 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from source_addon import enable_source_addon
+
 REPO = Path(__file__).resolve().parents[1]
-ADDON = "hoikit_bench_addon"  # the add-on from the source tree (`hoikit` is the Python package)
+ADDON = "hoikit_bench_addon"  # the add-on from the source tree, under a name of its own
 RATE = 120.0
 TARGET_SECONDS = 2.0
-
-
-def enable_addon():
-    import addon_utils
-
-    root = Path(tempfile.mkdtemp(prefix="hoikit_bench_"))
-    (root / ADDON).symlink_to(REPO / "addon", target_is_directory=True)
-    sys.path.insert(0, str(root))
-    try:
-        import hoikit  # noqa: F401
-    except ImportError:
-        sys.path.insert(0, str(REPO / "python"))
-    return addon_utils.enable(ADDON, default_set=True, handle_error=lambda err: sys.exit(f"bench: {err}"))
 
 
 def write_sequence(path, frames):
@@ -80,7 +68,7 @@ def main():
     parser.add_argument("--frames", type=int, default=10_000)
     parser.add_argument("--baseline-frames", type=int, default=500)
     args = parser.parse_args()
-    enable_addon()
+    enable_source_addon(ADDON, "bench")
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "long_smplx.npz"
         poses, trans = write_sequence(path, args.frames)

@@ -9,8 +9,6 @@ two frames with Workbench (`frame_XXXX.png`; Workbench works without a GPU, EEVE
 """
 import argparse
 import math
-import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -18,8 +16,10 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
+from source_addon import enable_source_addon
+
 REPO = Path(__file__).resolve().parents[1]
-ADDON = "hoikit_demo_addon"  # the add-on from the source tree (`hoikit` is the Python package)
+ADDON = "hoikit_demo_addon"  # the add-on from the source tree, under a name of its own
 FPS = 24
 # Key poses: {frame: {joint: axis-angle in model axes (x left, y up, z forward)}}.
 # Every bone's rest frame equals the model frame, so these are local SMPL-X rotations. The open
@@ -41,20 +41,6 @@ KEY_POSES = {
 RENDER_FRAMES = (12, 36)
 SKIN = (0.80, 0.56, 0.45, 1.0)
 BACKGROUND = (0.92, 0.93, 0.95)
-
-
-def enable_addon():
-    """Enable addon/ under a package name of its own; returns the add-on module."""
-    import addon_utils
-
-    root = Path(tempfile.mkdtemp(prefix="hoikit_demo_"))
-    (root / ADDON).symlink_to(REPO / "addon", target_is_directory=True)
-    sys.path.insert(0, str(root))
-    try:
-        import hoikit  # noqa: F401
-    except ImportError:
-        sys.path.insert(0, str(REPO / "python"))
-    return addon_utils.enable(ADDON, default_set=True, handle_error=lambda err: sys.exit(f"demo: {err}"))
 
 
 def key_demo_motion(addon, armature, joint_names):
@@ -141,7 +127,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
 
-    addon = enable_addon()
+    addon = enable_source_addon(ADDON, "demo")
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.hoikit.add_body(source='OPEN')
     armature = bpy.context.active_object

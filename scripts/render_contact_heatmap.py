@@ -11,8 +11,6 @@ heatmap colour attribute; Workbench colour type "Attribute"). Placing the bottle
 arithmetic here, not add-on code.
 """
 import argparse
-import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -20,26 +18,15 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
+from source_addon import enable_source_addon
+
 REPO = Path(__file__).resolve().parents[1]
-ADDON = "hoikit_heatmap_addon"  # the add-on from the source tree (`hoikit` is the Python package)
+ADDON = "hoikit_heatmap_addon"  # the add-on from the source tree, under a name of its own
 BOTTLE = REPO.parent / "shared" / "data" / "meshes" / "ycb_006_mustard_bottle.obj"
 FINGERS = ("index", "middle", "ring", "pinky")
 CURL = (0.9, 1.1, 0.8)  # flexion of finger joints 1, 2, 3 (radians)
 FRAMES = 8
 BACKGROUND = (0.92, 0.93, 0.95)
-
-
-def enable_addon():
-    import addon_utils
-
-    root = Path(tempfile.mkdtemp(prefix="hoikit_heatmap_"))
-    (root / ADDON).symlink_to(REPO / "addon", target_is_directory=True)
-    sys.path.insert(0, str(root))
-    try:
-        import hoikit  # noqa: F401
-    except ImportError:
-        sys.path.insert(0, str(REPO / "python"))
-    return addon_utils.enable(ADDON, default_set=True, handle_error=lambda err: sys.exit(f"render: {err}"))
 
 
 def hand_frame(model):
@@ -149,7 +136,7 @@ def main(argv=None):
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    enable_addon()
+    enable_source_addon(ADDON, "render")
     import hoikit
 
     bpy.ops.wm.read_homefile(use_empty=True)
