@@ -233,10 +233,11 @@ impl<'a> Correctives<'a> {
         }
     }
 
-    /// Exact f32 row updates for columns c0..c1 (the small-batch kernel, and AMX's last columns).
+    /// Exact f32 row updates for columns c0..c1 (the small-batch kernel, and the last columns of
+    /// the packed kernels).
     unsafe fn axpy(&self, cols: &Columns, c0: usize, c1: usize) {
         if c0 < c1 {
-            axpy_dispatch(&self.pf, self.p, self.posedirs, cols.stride, c0, c1 - c0, cols.frames, cols.base.0);
+            axpy_dispatch(self, cols, c0..c1);
         }
     }
 
@@ -261,37 +262,28 @@ impl<'a> Correctives<'a> {
     }
 }
 
-/// out[b, c0..c0+cols] += Σ_p pf[b, p] · posedirs[p, c0..c0+cols], row by row so each posedirs
-/// row segment is read once from memory and reused from L1 for every frame. The sum starts from
-/// zero and is added to `out` once: `out` holds vertex positions (~1 m), and adding each of the
-/// 486 small terms to them would round every one at that magnitude.
+/// cols[b, range] += Σ_p pf[b, p] · posedirs[p, range], row by row so each posedirs row segment
+/// is read once from memory and reused from L1 for every frame. The sum starts from zero and is
+/// added to the output once: it holds vertex positions (~1 m), and adding each of the 486 small
+/// terms to them would round every one at that magnitude.
 ///
 /// # Safety
-/// `out` must point to `frames × v3` floats, and no other thread may touch these columns.
-#[allow(clippy::too_many_arguments)]
+/// `cols` owns its columns (see `Columns::new`), and `range` lies inside them.
 #[inline(always)]
-unsafe fn axpy_columns(
-    pf: &[f32],
-    p: usize,
-    posedirs: &[f32],
-    v3: usize,
-    c0: usize,
-    cols: usize,
-    frames: usize,
-    out: *mut f32,
-) {
-    let mut sum = vec![0f32; frames * cols];
+unsafe fn axpy_columns(c: &Correctives, cols: &Columns, range: std::ops::Range<usize>) {
+    let (p, v3, width) = (c.p, cols.stride, range.len());
+    let mut sum = vec![0f32; cols.frames * width];
     for pi in 0..p {
-        let row = &posedirs[pi * v3 + c0..pi * v3 + c0 + cols];
-        for (b, acc) in sum.chunks_exact_mut(cols).enumerate() {
-            let w = pf[b * p + pi];
+        let row = &c.posedirs[pi * v3 + range.start..][..width];
+        for (b, acc) in sum.chunks_exact_mut(width).enumerate() {
+            let w = c.pf[b * p + pi];
             if w != 0.0 {
                 acc.iter_mut().zip(row).for_each(|(d, x)| *d += w * x);
             }
         }
     }
-    for (b, acc) in sum.chunks_exact(cols).enumerate() {
-        let dst = std::slice::from_raw_parts_mut(out.add(b * v3 + c0), cols);
+    for (b, acc) in sum.chunks_exact(width).enumerate() {
+        let dst = std::slice::from_raw_parts_mut(cols.base.0.add(b * v3 + range.start), width);
         dst.iter_mut().zip(acc).for_each(|(d, x)| *d += x);
     }
 }
@@ -301,36 +293,16 @@ unsafe fn axpy_columns(
 ///
 /// # Safety
 /// As `axpy_columns`.
-#[allow(clippy::too_many_arguments)]
-unsafe fn axpy_dispatch(
-    pf: &[f32],
-    p: usize,
-    posedirs: &[f32],
-    v3: usize,
-    c0: usize,
-    cols: usize,
-    frames: usize,
-    out: *mut f32,
-) {
+unsafe fn axpy_dispatch(c: &Correctives, cols: &Columns, range: std::ops::Range<usize>) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-        return axpy_columns_avx2(pf, p, posedirs, v3, c0, cols, frames, out);
+        return axpy_columns_avx2(c, cols, range);
     }
-    axpy_columns(pf, p, posedirs, v3, c0, cols, frames, out)
+    axpy_columns(c, cols, range)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn axpy_columns_avx2(
-    pf: &[f32],
-    p: usize,
-    posedirs: &[f32],
-    v3: usize,
-    c0: usize,
-    cols: usize,
-    frames: usize,
-    out: *mut f32,
-) {
-    axpy_columns(pf, p, posedirs, v3, c0, cols, frames, out)
+unsafe fn axpy_columns_avx2(c: &Correctives, cols: &Columns, range: std::ops::Range<usize>) {
+    axpy_columns(c, cols, range)
 }
