@@ -135,14 +135,6 @@ def store_residuals(obj, frames, labels, residuals_m, stats, flagged):
 
 # ----------------------------------------------------------------------------- body fits
 
-def load_body_model(context, body, gender):
-    """(model, file) for the body choice: the open body, or SMPL-X from the preferences folder."""
-    if body == 'OPEN':
-        return models.load_model("open"), ""
-    path = models.smplx_file(get_preferences(context).smplx_dir, gender)
-    return models.load_model("smplx", str(path)), str(path)
-
-
 def new_fitted_body(context, model, model_path, name, betas):
     """Armature + mesh of `model` with the fitted shape (shape keys and rest joints)."""
     armature, mesh_obj = rig.build_body(context, model, name, len(betas), 0, False)
@@ -163,8 +155,27 @@ def key_fitted_motion(armature, model, frames, poses, trans, action_name):
 
 
 class FitJobModal:
-    """A fit on a Rust thread: `prepare` starts `self.job`, then a modal timer polls it (progress
-    in the status bar, Esc cancels) or, headless, `collect` blocks; `finish` bakes the result."""
+    """A body fit on a Rust thread: `prepare` starts `self.job`, then a modal timer polls it
+    (progress in the status bar, Esc cancels) or, headless, `collect` blocks; `finish` bakes the
+    result. Also the body choice both body fits offer."""
+
+    body: EnumProperty(name="Body", items=importers.BODY_SOURCES, default='OPEN')
+    gender: EnumProperty(name="Gender", items=models.SMPLX_GENDER_ITEMS, default='NEUTRAL')
+
+    def draw_body(self, layout):
+        layout.prop(self, "body")
+        if self.body == 'SMPLX':
+            layout.prop(self, "gender")
+
+    def load_model(self, context):
+        """(model, file): the open body, or SMPL-X from the preferences folder."""
+        if self.body == 'OPEN':
+            return models.load_model("open"), ""
+        path = models.smplx_file(get_preferences(context).smplx_dir, self.gender)
+        return models.load_model("smplx", str(path)), str(path)
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
 
     def execute(self, context):
         try:
@@ -230,9 +241,6 @@ class HOIKIT_OT_fit_body(FitJobModal, bpy.types.Operator):
     layout_name: EnumProperty(name="Layout", items=layout_items)
     layout_file: StringProperty(name="Layout file", subtype='FILE_PATH')
     subject: EnumProperty(name="Subject", items=subject_items)
-    body: EnumProperty(name="Body", items=importers.BODY_SOURCES, default='OPEN')
-    gender: EnumProperty(name="Gender", items=[(g, g.title(), f"SMPLX_{g}.npz") for g in models.SMPLX_GENDERS],
-                         default='NEUTRAL')
 
     @classmethod
     def poll(cls, context):
@@ -244,12 +252,7 @@ class HOIKIT_OT_fit_body(FitJobModal, bpy.types.Operator):
         if self.layout_name == 'FILE':
             layout.prop(self, "layout_file")
         layout.prop(self, "subject")
-        layout.prop(self, "body")
-        if self.body == 'SMPLX':
-            layout.prop(self, "gender")
-
-    def invoke(self, context, event):
-        return context.window_manager.invoke_props_dialog(self)
+        self.draw_body(layout)
 
     def fitting_what(self):
         return self.picked.subject or "markers"
@@ -268,9 +271,6 @@ class HOIKIT_OT_fit_body(FitJobModal, bpy.types.Operator):
                                            source=self.armature.name)
         resolved = self.marker_layout.resolve(self.model, self.picked.marker_indices)
         self.job = fit.start_fit_body(self.model, self.picked.markers, self.picked.labels, resolved)
-
-    def load_model(self, context):
-        return load_body_model(context, self.body, self.gender)
 
     def finish(self, context, result):
         layouts = importers.hoikit_module("layouts")
@@ -336,9 +336,6 @@ class HOIKIT_OT_fit_skeleton(FitJobModal, bpy.types.Operator):
 
     skeleton: EnumProperty(name="Skeleton", items=skeleton_items)
     skeleton_file: StringProperty(name="Skeleton file", subtype='FILE_PATH')
-    body: EnumProperty(name="Body", items=importers.BODY_SOURCES, default='OPEN')
-    gender: EnumProperty(name="Gender", items=[(g, g.title(), f"SMPLX_{g}.npz") for g in models.SMPLX_GENDERS],
-                         default='NEUTRAL')
     keep_shape: BoolProperty(name="Keep shape", description="Keep the body's proportions (no bone-length fit)")
 
     @classmethod
@@ -350,13 +347,8 @@ class HOIKIT_OT_fit_skeleton(FitJobModal, bpy.types.Operator):
         layout.prop(self, "skeleton")
         if self.skeleton == 'FILE':
             layout.prop(self, "skeleton_file")
-        layout.prop(self, "body")
-        if self.body == 'SMPLX':
-            layout.prop(self, "gender")
+        self.draw_body(layout)
         layout.prop(self, "keep_shape")
-
-    def invoke(self, context, event):
-        return context.window_manager.invoke_props_dialog(self)
 
     def fitting_what(self):
         return self.armature.name
@@ -374,7 +366,7 @@ class HOIKIT_OT_fit_skeleton(FitJobModal, bpy.types.Operator):
             key_rate = context.scene.render.fps / context.scene.render.fps_base
             targets = motion.resample_linear(targets, bvh.rate, key_rate)[:len(self.frames)]
             self.frames = self.frames[:len(targets)]
-        self.model, self.model_path = load_body_model(context, self.body, self.gender)
+        self.model, self.model_path = self.load_model(context)
         self.job = fit.start_fit_joints(self.model, layouts.world_to_model(targets, self.profile.up),
                                         list(bvh.joint_names), self.profile.joints, fit_shape=not self.keep_shape)
 

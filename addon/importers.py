@@ -43,8 +43,8 @@ BODY_SOURCES = (
     ('OPEN', "Open body", "CC0 MakeHuman-based body with the SMPL-X skeleton; no licence needed"),
     ('SMPLX', "SMPL-X", "SMPL-X model from the folder set in the preferences"),
 )
-GENDERS = [('FILE', "From file", "The gender stored in the motion file (neutral when it has none)")] + [
-    (g, g.title(), f"SMPLX_{g}.npz") for g in models.SMPLX_GENDERS]
+GENDERS = [('FILE', "From file", "The gender stored in the motion file (neutral when it has none)")] + \
+    models.SMPLX_GENDER_ITEMS
 
 
 def hoikit_module(name):

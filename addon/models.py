@@ -4,6 +4,7 @@ from pathlib import Path
 import bpy
 
 SMPLX_GENDERS = ("NEUTRAL", "MALE", "FEMALE")
+SMPLX_GENDER_ITEMS = [(g, g.title(), f"SMPLX_{g}.npz") for g in SMPLX_GENDERS]  # for EnumProperty
 PROP_KIND = "hoikit_kind"
 PROP_PATH = "hoikit_path"
 PROP_GENDER = "hoikit_gender"

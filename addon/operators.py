@@ -28,7 +28,7 @@ class HOIKIT_OT_add_body(bpy.types.Operator):
     )
     gender: EnumProperty(
         name="Gender",
-        items=[(g, g.title(), f"SMPLX_{g}.npz") for g in models.SMPLX_GENDERS],
+        items=models.SMPLX_GENDER_ITEMS,
         default='NEUTRAL',
     )
     filepath: StringProperty(
