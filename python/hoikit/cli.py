@@ -188,7 +188,7 @@ def _fit_joints(args) -> int:
     report = {"source": str(args.motion), "skeleton": skeleton.name, "scale_m": scale, "frames": len(targets),
               "seconds": seconds, "frames_per_s": len(targets) / seconds if seconds > 0 else None,
               "mapped": dict(zip(result.names, result.joints)), "unmapped": result.unmapped,
-              "error_mm": fit._stats_mm(result.errors), "per_joint_mm": result.per_joint,
+              "error_mm": result.error_stats(), "per_joint_mm": result.per_joint,
               "frames_flagged": int(np.count_nonzero(result.flags))}
     _write_outputs(args, layouts.amass_arrays(result, model, rate=bvh.rate, up=skeleton.up, gender=args.gender),
                    report)

@@ -83,6 +83,10 @@ class JointFit:
     stage1: dict | None
     timings: dict = field(default_factory=dict)
 
+    def error_stats(self) -> dict:
+        """Median, 95th percentile, max and mean error in mm over all mapped targets."""
+        return _stats_mm(self.errors)
+
     def joint_stats(self) -> dict:
         """Per mapped target: median, 95th percentile, max and mean error in mm."""
         return {n: _stats_mm(self.errors[:, k]) for k, n in enumerate(self.names)}
