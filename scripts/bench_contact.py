@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-MUSTARD = REPO.parent / "shared" / "data" / "meshes" / "ycb_006_mustard_bottle.obj"
+MUSTARD = REPO / "tests" / "data" / "meshes" / "ycb_006_mustard_bottle.obj"
 EPS = 0.0045
 TARGET_MS = 2.0
 

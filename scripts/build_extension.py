@@ -28,7 +28,6 @@ WHEEL_DIR = DIST / "wheels"
 STAGING = DIST / "staging" / "hoikit"
 MANIFEST = REPO / "blender_manifest.toml"
 ASSETS = REPO / "python" / "hoikit" / "data" / "body_model"
-SHARED_ASSETS = REPO.parent / "shared" / "data" / "body_model"
 ASSET_FILES = ("makehuman_base.obj", "rig.default.json", "weights.default.json", "LICENSE-CC0.md")
 # What the wheel / the zip are made of: an output newer than all of these is fresh.
 WHEEL_SOURCES = ("native", "python/hoikit", "pyproject.toml", "Cargo.toml", "Cargo.lock")
@@ -86,15 +85,10 @@ def blender_ext_paths():
 
 
 def ensure_assets():
-    """The open-body assets must be in the package so the wheel carries them."""
-    if all((ASSETS / name).is_file() for name in ASSET_FILES):
-        return
-    if not SHARED_ASSETS.is_dir():
-        sys.exit(f"open-body assets missing in {ASSETS} and no {SHARED_ASSETS} to copy them from")
-    log(f"copying open-body assets from {SHARED_ASSETS}")
-    ASSETS.mkdir(parents=True, exist_ok=True)
-    for name in ASSET_FILES:
-        shutil.copyfile(SHARED_ASSETS / name, ASSETS / name)
+    """The open-body assets are committed in the package; the wheel must carry them."""
+    missing = [name for name in ASSET_FILES if not (ASSETS / name).is_file()]
+    if missing:
+        sys.exit(f"open-body assets missing in {ASSETS}: {', '.join(missing)} (restore them with git checkout)")
 
 
 def build_wheel(use_zig: bool) -> Path:

@@ -1,14 +1,9 @@
 #!/usr/bin/env bash
-# Builds the native module into the repo's .venv (editable install of the `hoikit` package) and
-# copies the CC0 open-body assets next to it. Safe to run repeatedly and concurrently with cargo.
+# Builds the native module into the repo's .venv (editable install of the `hoikit` package; the
+# CC0 open-body assets are committed in python/hoikit/data). Safe to run repeatedly and
+# concurrently with cargo.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-assets=../shared/data/body_model
-dest=python/hoikit/data/body_model
-mkdir -p "$dest"
-for f in makehuman_base.obj rig.default.json weights.default.json LICENSE-CC0.md; do
-  cmp -s "$assets/$f" "$dest/$f" 2>/dev/null || cp "$assets/$f" "$dest/$f"
-done
 export PATH="$PWD/.venv/bin:$PATH"
 # A lock so helpers and scripts running this at once don't race on the installed module.
 mkdir -p target

@@ -3,7 +3,7 @@
 
     .venv/bin/python scripts/fit_real_cmu.py [--out out/fit_real_cmu] [--no-render]
 
-1. Markers: the open body fitted to all 1,854 frames of ``shared/data/c3d/cmu_02_05.c3d`` with
+1. Markers: the open body fitted to all 1,854 frames of ``tests/data/c3d/cmu_02_05.c3d`` with
    the shipped CMU 41 layout, through ``hoikit fit`` (so the command line is what is checked).
    Prints the residual median / p95 / max (targets: median ≤ 15 mm, p95 ≤ 30 mm), the worst
    markers, frames flagged, the speed, and a flipped-limb check: for knees and elbows, the bend
@@ -11,7 +11,7 @@
    beyond 15°) in any frame. Renders ``markers.png``: the fitted body at three frames with the
    captured markers (red) and the body's fitted marker places (blue), each turned to face the camera.
 2. Joints: the open body fitted to the joint positions of all frames of
-   ``shared/data/bvh/cmu_01_01.bvh`` through ``hoikit fit-joints`` (the shipped ``cmu`` skeleton
+   ``tests/data/bvh/cmu_01_01.bvh`` through ``hoikit fit-joints`` (the shipped ``cmu`` skeleton
    profile), printing the per-joint error.
 Writes ``report.json`` (both parts) next to the PNG.
 """
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared" / "data"
+DATA = REPO / "tests" / "data"
 sys.path.insert(0, str(REPO / "python"))
 sys.path.insert(0, str(REPO / "scripts"))
 
@@ -35,8 +35,8 @@ import hoikit  # noqa: E402
 from hoikit import layouts, rotations  # noqa: E402
 from hoikit.animation import c3d_points_m  # noqa: E402
 
-C3D = SHARED / "c3d" / "cmu_02_05.c3d"
-BVH = SHARED / "bvh" / "cmu_01_01.bvh"
+C3D = DATA / "c3d" / "cmu_02_05.c3d"
+BVH = DATA / "bvh" / "cmu_01_01.bvh"
 RENDER_FRAMES = (0, 927, 1853)
 HYPEREXTENSION_LIMIT_DEG = 15.0
 # Limb: (joint, child joint, direction the limb bends towards, in the rest pose's model axes).

@@ -109,7 +109,7 @@ class Placement:
     """Where along its segment a marker set puts the markers that labs place asymmetrically
     (fractions from the proximal joint, per side), and the marker set's own names.
 
-    The fractions follow the placements seen in each set's real captures (shared/data: CMU 02_05
+    The fractions follow the placements seen in each set's real captures (tests/data: CMU 02_05
     and the pyCGM Plug-in Gait trial: the distances between markers, relative to segment
     lengths); Stage I of the body fit refines every marker's place per subject anyway.
     """

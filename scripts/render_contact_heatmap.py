@@ -22,7 +22,7 @@ from source_addon import enable_source_addon
 
 REPO = Path(__file__).resolve().parents[1]
 ADDON = "hoikit_heatmap_addon"  # the add-on from the source tree, under a name of its own
-BOTTLE = REPO.parent / "shared" / "data" / "meshes" / "ycb_006_mustard_bottle.obj"
+BOTTLE = REPO / "tests" / "data" / "meshes" / "ycb_006_mustard_bottle.obj"
 FINGERS = ("index", "middle", "ring", "pinky")
 CURL = (0.9, 1.1, 0.8)  # flexion of finger joints 1, 2, 3 (radians)
 FRAMES = 8

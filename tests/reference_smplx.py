@@ -1,8 +1,8 @@
 """Independent float64 numpy implementation of the smplx / MANO forward pass.
 
-Written from the published description (docs in shared/reference/official-models.md §7.2, §1.4),
-not from the official code. It reads the ``.npz`` itself and never uses hoikit, so that the tests
-compare two independent implementations.
+Written from the published description (the SMPL-X/MANO papers and the documented model-file
+layout: LBS with pose correctives, PCA hands), not from the official code. It reads the ``.npz``
+itself and never uses hoikit, so that the tests compare two independent implementations.
 """
 from __future__ import annotations
 

@@ -32,21 +32,21 @@ def marker_world(armature, labels):
     return heads @ matrix[:3, :3].T + matrix[:3, 3]
 
 
-def test_markers_read_back_from_the_armature_keys(addon, scene, shared_data):
+def test_markers_read_back_from_the_armature_keys(addon, scene, data_dir):
     import hoikit
     from hoikit.animation import c3d_points_m
 
-    markers = import_markers(shared_data / BOX)
+    markers = import_markers(data_dir / BOX)
     frames, labels, subjects, positions = addon.fitting.marker_samples(markers)
-    c3d = hoikit.read_c3d(shared_data / BOX)
+    c3d = hoikit.read_c3d(data_dir / BOX)
     np.testing.assert_array_equal(frames, np.arange(1, 581))
     assert labels == c3d.labels and subjects == c3d.subjects
     np.testing.assert_allclose(positions, c3d_points_m(c3d), atol=1e-6, equal_nan=True)
 
 
-def test_fit_body_to_cmu_markers(addon, scene, shared_data):
+def test_fit_body_to_cmu_markers(addon, scene, data_dir):
     pytest.importorskip("hoikit.fit")
-    markers = import_markers(shared_data / CMU)
+    markers = import_markers(data_dir / CMU)
     markers.location = (0.5, -0.25, 0.0)  # the body must follow the markers' object
     before = key_counts(addon, markers)
     assert bpy.ops.hoikit.fit_body(layout_name="cmu41") == {'FINISHED'}
@@ -71,9 +71,9 @@ def test_fit_body_to_cmu_markers(addon, scene, shared_data):
         assert now.shape == (41,) and np.nanmedian(now[now >= 0]) < 20.0
 
 
-def test_cancelled_or_failed_body_fit_leaves_nothing(scene, shared_data, tmp_path, monkeypatch):
+def test_cancelled_or_failed_body_fit_leaves_nothing(scene, data_dir, tmp_path, monkeypatch):
     fit = pytest.importorskip("hoikit.fit")
-    markers = import_markers(shared_data / CMU)
+    markers = import_markers(data_dir / CMU)
     counts = datablock_counts()
     original = fit.start_fit_body
 
@@ -104,12 +104,12 @@ def rigid_world(obj, reference):
     (BOX, {"source": 'SUBJECT', "subject": "boite"}, 8),
     (ART_TOOLS, {"source": 'ART', "art_body": "TOOL1"}, 3),
 ])
-def test_fit_object_to_markers(addon, scene, shared_data, path, options, count):
+def test_fit_object_to_markers(addon, scene, data_dir, path, options, count):
     import hoikit
     from hoikit import rigid
     from hoikit.animation import c3d_points_m
 
-    markers = import_markers(shared_data / path)
+    markers = import_markers(data_dir / path)
     markers.rotation_euler = (0.0, 0.0, 0.7)
     before = key_counts(addon, markers)
     assert bpy.ops.hoikit.fit_object(**options) == {'FINISHED'}
@@ -117,7 +117,7 @@ def test_fit_object_to_markers(addon, scene, shared_data, path, options, count):
     assert obj.type == 'EMPTY' and obj.parent == markers and key_counts(addon, markers) == before
     labels = list(obj["hoikit_fit_labels"])
     assert len(labels) == count
-    c3d = hoikit.read_c3d(shared_data / path)
+    c3d = hoikit.read_c3d(data_dir / path)
     ids = [c3d.labels.index(label) for label in labels]
     reference = rigid.fit_rigid(c3d_points_m(c3d)[:, ids], axes=(0, 1, 2) if count == 3 else None).reference
     for frame in (1, 250, 500):
@@ -127,8 +127,8 @@ def test_fit_object_to_markers(addon, scene, shared_data, path, options, count):
     assert max(v[1] for v in obj["hoikit_residual_stats_mm"].values()) < 2.0
 
 
-def test_fit_object_bad_selection_is_reported(scene, shared_data):
-    import_markers(shared_data / BOX)
+def test_fit_object_bad_selection_is_reported(scene, data_dir):
+    import_markers(data_dir / BOX)
     counts = datablock_counts()
     with pytest.raises(RuntimeError, match="no subject 'nobody'"):
         bpy.ops.hoikit.fit_object(source='SUBJECT', subject="nobody")
@@ -153,11 +153,11 @@ def test_save_layout_from_vertex_groups(scene, tmp_path):
     layout.check(hoikit.open_body())
 
 
-def test_save_layout_from_selection_order(scene, shared_data, tmp_path):
+def test_save_layout_from_selection_order(scene, data_dir, tmp_path):
     import bmesh
     import hoikit.layouts
 
-    markers = import_markers(shared_data / BOX)
+    markers = import_markers(data_dir / BOX)
     _, mesh_obj = add_body(source='OPEN')
     bpy.context.view_layer.objects.active = mesh_obj
     bpy.ops.object.mode_set(mode='EDIT')
@@ -175,8 +175,8 @@ def test_save_layout_from_selection_order(scene, shared_data, tmp_path):
     assert [(m.label, m.vertex) for m in layout.markers] == list(zip(labels, (10, 20, 30)))
 
 
-def test_fit_object_from_selected_bones(scene, shared_data):
-    markers = import_markers(shared_data / BOX)
+def test_fit_object_from_selected_bones(scene, data_dir):
+    markers = import_markers(data_dir / BOX)
     chosen = ["gauche_ext", "droite_int", "avant_droit", "arriere_gauche"]
     for bone in markers.pose.bones:
         # PoseBone.select is new in 4.4/5.0; before that selection lives on the Bone.
@@ -200,8 +200,8 @@ class StubLayout:
         self.texts.append(text)
 
 
-def test_panel_lists_residuals_worst_first(addon, scene, shared_data):
-    import_markers(shared_data / BOX)
+def test_panel_lists_residuals_worst_first(addon, scene, data_dir):
+    import_markers(data_dir / BOX)
     assert bpy.ops.hoikit.fit_object(source='SUBJECT', subject="boite") == {'FINISHED'}
     obj = bpy.context.active_object
     scene.frame_set(10)
@@ -218,7 +218,7 @@ def test_panel_lists_residuals_worst_first(addon, scene, shared_data):
     from hoikit import rigid
     from hoikit.animation import c3d_points_m
 
-    c3d = hoikit.read_c3d(shared_data / BOX)
+    c3d = hoikit.read_c3d(data_dir / BOX)
     ids = [c3d.labels.index(label) for label in obj["hoikit_fit_labels"]]
     expected = rigid.fit_rigid(c3d_points_m(c3d)[:, ids], outlier_distance=0.02).residuals[9] * 1000
     np.testing.assert_allclose(np.asarray(obj["hoikit_residual_mm"]), expected, atol=1e-3)
@@ -252,9 +252,9 @@ def joint_gaps_vs_fit_errors(skeleton, body, frames):
 
 
 @pytest.mark.parametrize("scale, up", [(CMU_SCALE, "y"), (1.0, "z")])
-def test_fit_body_to_bvh_skeleton(addon, scene, shared_data, tmp_path, scale, up):
+def test_fit_body_to_bvh_skeleton(addon, scene, data_dir, tmp_path, scale, up):
     pytest.importorskip("hoikit.fit")
-    assert bpy.ops.hoikit.import_bvh(filepath=str(shared_data / CMU_BVH), scale=scale,
+    assert bpy.ops.hoikit.import_bvh(filepath=str(data_dir / CMU_BVH), scale=scale,
                                      up_axis=up.upper()) == {'FINISHED'}
     skeleton = bpy.context.active_object
     skeleton.location = (0.3, 0.2, 0.0)  # the body must follow the skeleton's object
@@ -278,8 +278,8 @@ def test_fit_body_to_bvh_skeleton(addon, scene, shared_data, tmp_path, scale, up
     assert np.median(gaps) < 0.006
 
 
-def test_fit_skeleton_bad_profile_reports_and_creates_nothing(addon, scene, shared_data, tmp_path):
-    assert bpy.ops.hoikit.import_bvh(filepath=str(shared_data / CMU_BVH), scale=CMU_SCALE) == {'FINISHED'}
+def test_fit_skeleton_bad_profile_reports_and_creates_nothing(addon, scene, data_dir, tmp_path):
+    assert bpy.ops.hoikit.import_bvh(filepath=str(data_dir / CMU_BVH), scale=CMU_SCALE) == {'FINISHED'}
     bad = tmp_path / "bad.json"
     bad.write_text('{"joints": {"Nothing": "pelvis"}}')
     before = datablock_counts()
@@ -322,7 +322,7 @@ class FakeWorkspace:
         self.status.append(text)
 
 
-def modal_run(addon, shared_data, events):
+def modal_run(addon, data_dir, events):
     """Drive FitJobModal's modal() as Blender's event loop would, on a real skeleton-fit job:
     `events` first, then timer ticks until the operator leaves the modal state."""
     import types
@@ -343,7 +343,7 @@ def modal_run(addon, shared_data, events):
             self.finished.append(result)
             return {'FINISHED'}
 
-    bvh = hoikit.read_bvh(shared_data / CMU_BVH)
+    bvh = hoikit.read_bvh(data_dir / CMU_BVH)
     targets = (bvh.world_positions(0, 600) * CMU_SCALE).astype(np.float32)
     op = Probe()
     op.armature = types.SimpleNamespace(name="skeleton")
@@ -361,9 +361,9 @@ def modal_run(addon, shared_data, events):
     raise AssertionError("the fit never finished")
 
 
-def test_modal_fit_reports_progress_and_finishes(addon, scene, shared_data):
+def test_modal_fit_reports_progress_and_finishes(addon, scene, data_dir):
     pytest.importorskip("hoikit.fit")
-    op, context, state = modal_run(addon, shared_data, ['MOUSEMOVE'])
+    op, context, state = modal_run(addon, data_dir, ['MOUSEMOVE'])
     wm = context.window_manager
     assert state == {'FINISHED'} and len(op.finished) == 1 and op.finished[0].poses.shape == (600, 55, 3)
     assert wm.progress == sorted(wm.progress) and wm.progress[-1] == 1000  # monotonic, to the end
@@ -371,9 +371,9 @@ def test_modal_fit_reports_progress_and_finishes(addon, scene, shared_data):
     assert all("fitting probe" in s for s in context.workspace.status[:-1])
 
 
-def test_modal_fit_escape_cancels_and_builds_nothing(addon, scene, shared_data):
+def test_modal_fit_escape_cancels_and_builds_nothing(addon, scene, data_dir):
     pytest.importorskip("hoikit.fit")
-    op, context, state = modal_run(addon, shared_data, ['ESC'])
+    op, context, state = modal_run(addon, data_dir, ['ESC'])
     assert state == {'CANCELLED'} and op.finished == []
     assert op.reports == [({'WARNING'}, "Fit cancelled: nothing was created")]
     assert context.window_manager.timers == 0 and context.window_manager.ended

@@ -60,11 +60,11 @@ def imported(operator, path, **options):
 
 # ------------------------------------------------------------------------------- C3D
 
-def test_c3d_markers_in_metres(scene, shared_data):
+def test_c3d_markers_in_metres(scene, data_dir):
     import hoikit.c3d
 
-    c3d = hoikit.c3d.read_c3d(shared_data / CMU_C3D)
-    obj = imported(bpy.ops.hoikit.import_c3d, shared_data / CMU_C3D)
+    c3d = hoikit.c3d.read_c3d(data_dir / CMU_C3D)
+    obj = imported(bpy.ops.hoikit.import_c3d, data_dir / CMU_C3D)
     assert obj.type == 'ARMATURE' and len(obj.data.bones) == 41
     assert [b.name for b in obj.data.bones] == c3d.labels
     assert obj.data.show_names
@@ -84,15 +84,15 @@ def test_c3d_markers_in_metres(scene, shared_data):
     assert tuple(obj.pose.bones["RSHN"].scale) == (1, 1, 1)
 
 
-def test_c3d_missing_samples_are_hidden_not_zero(scene, shared_data):
+def test_c3d_missing_samples_are_hidden_not_zero(scene, data_dir):
     import hoikit.c3d
 
-    c3d = hoikit.c3d.read_c3d(shared_data / SAMPLE02_C3D)
+    c3d = hoikit.c3d.read_c3d(data_dir / SAMPLE02_C3D)
     valid = ~np.isnan(c3d.points()[..., 0])
     marker = c3d.labels[0]  # RFT1: missing in frames 0-9 and 71-88 of the file
     missing = np.flatnonzero(~valid[:, 0])
     assert 0 in missing and 50 not in missing
-    obj = imported(bpy.ops.hoikit.import_c3d, shared_data / SAMPLE02_C3D)
+    obj = imported(bpy.ops.hoikit.import_c3d, data_dir / SAMPLE02_C3D)
     location_frames = key_frames(obj, f'pose.bones["{marker}"].location')
     np.testing.assert_array_equal(location_frames, 1 + np.flatnonzero(valid[:, 0]))
     for index in range(c3d.num_frames):
@@ -104,22 +104,22 @@ def test_c3d_missing_samples_are_hidden_not_zero(scene, shared_data):
     np.testing.assert_allclose(world_heads(obj, [marker])[0], expected, atol=POSITION_TOLERANCE)
 
 
-def test_c3d_events_become_timeline_markers(scene, shared_data):
+def test_c3d_events_become_timeline_markers(scene, data_dir):
     import hoikit.c3d
 
-    events = hoikit.c3d.read_c3d(shared_data / SAMPLE02_C3D).events  # 50 Hz, first frame 1
-    imported(bpy.ops.hoikit.import_c3d, shared_data / SAMPLE02_C3D, frame_start=10)
+    events = hoikit.c3d.read_c3d(data_dir / SAMPLE02_C3D).events  # 50 Hz, first frame 1
+    imported(bpy.ops.hoikit.import_c3d, data_dir / SAMPLE02_C3D, frame_start=10)
     markers = sorted((m.frame, m.name) for m in scene.timeline_markers)
     expected = sorted((10 + round(e["time"] * 50), e["label"]) for e in events)
     assert markers == expected and len(markers) == 9
 
 
-def test_c3d_y_up_in_metres(scene, shared_data):
+def test_c3d_y_up_in_metres(scene, data_dir):
     import hoikit.c3d
 
-    c3d = hoikit.c3d.read_c3d(shared_data / NEXGEN_C3D)
+    c3d = hoikit.c3d.read_c3d(data_dir / NEXGEN_C3D)
     assert c3d.units == "m"
-    obj = imported(bpy.ops.hoikit.import_c3d, shared_data / NEXGEN_C3D, up_axis='Y')
+    obj = imported(bpy.ops.hoikit.import_c3d, data_dir / NEXGEN_C3D, up_axis='Y')
     assert (scene.render.fps, scene.render.fps_base) == (128, 1.0)
     index = c3d.num_frames // 2
     scene.frame_set(1 + index)
@@ -128,12 +128,12 @@ def test_c3d_y_up_in_metres(scene, shared_data):
     assert 1.3 < world_heads(obj, c3d.labels)[:, 2].max() < 2.0
 
 
-def test_c3d_resampled_to_scene_rate(scene, shared_data):
+def test_c3d_resampled_to_scene_rate(scene, data_dir):
     import hoikit.c3d
 
-    c3d = hoikit.c3d.read_c3d(shared_data / CMU_C3D)
+    c3d = hoikit.c3d.read_c3d(data_dir / CMU_C3D)
     scene.render.fps, scene.render.fps_base = 24, 1.0
-    obj = imported(bpy.ops.hoikit.import_c3d, shared_data / CMU_C3D, fps_mode='RESAMPLE')
+    obj = imported(bpy.ops.hoikit.import_c3d, data_dir / CMU_C3D, fps_mode='RESAMPLE')
     assert (scene.render.fps, scene.render.fps_base) == (24, 1.0)
     assert obj["hoikit_source_rate"] == 120.0
     for frame in (1, 2, 100, 370):  # 120 Hz → 24 fps: scene frame k is source frame 5k
@@ -146,16 +146,16 @@ def test_c3d_resampled_to_scene_rate(scene, shared_data):
         np.testing.assert_array_equal(scales, seen.astype(float))
 
 
-def test_c3d_subject_prefixes_are_kept(scene, shared_data):
-    obj = imported(bpy.ops.hoikit.import_c3d, shared_data / "c3d/ezc3d_vicon_nexus_box_prop.c3d")
+def test_c3d_subject_prefixes_are_kept(scene, data_dir):
+    obj = imported(bpy.ops.hoikit.import_c3d, data_dir / "c3d/ezc3d_vicon_nexus_box_prop.c3d")
     assert list(obj["hoikit_subjects"]) == ["Daphnee", "boite"]
     subjects = {bone.get("hoikit_subject") for bone in obj.pose.bones}
     assert subjects == {"Daphnee", "boite"}
     assert obj.pose.bones["gauche_ext"]["hoikit_subject"] == "boite"
 
 
-def test_truncated_c3d_reports_error_and_leaves_scene_unchanged(scene, shared_data, tmp_path):
-    data = (shared_data / CMU_C3D).read_bytes()
+def test_truncated_c3d_reports_error_and_leaves_scene_unchanged(scene, data_dir, tmp_path):
+    data = (data_dir / CMU_C3D).read_bytes()
     truncated = tmp_path / "truncated.c3d"
     truncated.write_bytes(data[: len(data) // 2])
     before = datablock_counts()
@@ -171,11 +171,11 @@ def test_truncated_c3d_reports_error_and_leaves_scene_unchanged(scene, shared_da
 
 @pytest.mark.parametrize("file, scale", [(CMU_BVH, CMU_BVH_SCALE), (MAKEHUMAN_BVH, 0.1)],
                          ids=["cmu", "makehuman-6-channel-joints"])
-def test_bvh_world_joints_match_reader(scene, shared_data, file, scale):
+def test_bvh_world_joints_match_reader(scene, data_dir, file, scale):
     import hoikit.bvh
 
-    bvh = hoikit.bvh.read_bvh(shared_data / file)
-    obj = imported(bpy.ops.hoikit.import_bvh, shared_data / file, scale=scale)
+    bvh = hoikit.bvh.read_bvh(data_dir / file)
+    obj = imported(bpy.ops.hoikit.import_bvh, data_dir / file, scale=scale)
     assert [b.name for b in obj.data.bones] == bvh.joint_names
     assert obj["hoikit_source_rate"] == pytest.approx(bvh.rate)
     for index in sorted({0, bvh.num_frames // 2, bvh.num_frames - 1}):
@@ -184,12 +184,12 @@ def test_bvh_world_joints_match_reader(scene, shared_data, file, scale):
         np.testing.assert_allclose(world_heads(obj, bvh.joint_names), expected, atol=POSITION_TOLERANCE)
 
 
-def test_bvh_resampled_to_scene_rate(scene, shared_data):
+def test_bvh_resampled_to_scene_rate(scene, data_dir):
     import hoikit.bvh
 
-    bvh = hoikit.bvh.read_bvh(shared_data / CMU_BVH)
+    bvh = hoikit.bvh.read_bvh(data_dir / CMU_BVH)
     scene.render.fps = 30
-    obj = imported(bpy.ops.hoikit.import_bvh, shared_data / CMU_BVH, scale=CMU_BVH_SCALE, fps_mode='RESAMPLE')
+    obj = imported(bpy.ops.hoikit.import_bvh, data_dir / CMU_BVH, scale=CMU_BVH_SCALE, fps_mode='RESAMPLE')
     assert scene.render.fps == 30 and scene.frame_end == 1 + (bvh.num_frames - 1) // 4
     for frame in (1, 2, 300, 688):  # 120 Hz → 30 fps: scene frame k is source frame 4k (to 4e-6 s)
         scene.frame_set(frame)
@@ -198,8 +198,8 @@ def test_bvh_resampled_to_scene_rate(scene, shared_data):
         np.testing.assert_allclose(world_heads(obj, bvh.joint_names), expected, atol=1e-4)
 
 
-def test_bvh_sets_scene_rate(scene, shared_data):
-    imported(bpy.ops.hoikit.import_bvh, shared_data / CMU_BVH)  # Frame Time .0083333
+def test_bvh_sets_scene_rate(scene, data_dir):
+    imported(bpy.ops.hoikit.import_bvh, data_dir / CMU_BVH)  # Frame Time .0083333
     assert (scene.render.fps, scene.render.fps_base) == (120, 1.0)
     assert scene.frame_end == 2752
 
@@ -460,7 +460,7 @@ def test_amass_file_without_poses_reports_error(scene, tmp_path):
     assert datablock_counts() == before
 
 
-def test_failure_while_creating_rolls_back_everything(addon, scene, shared_data, monkeypatch):
+def test_failure_while_creating_rolls_back_everything(addon, scene, data_dir, monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("simulated failure")
 
@@ -468,7 +468,7 @@ def test_failure_while_creating_rolls_back_everything(addon, scene, shared_data,
     scene.render.fps, scene.frame_end = 30, 77
     before = datablock_counts()
     with pytest.raises(RuntimeError, match="simulated failure"):
-        bpy.ops.hoikit.import_c3d(filepath=str(shared_data / SAMPLE02_C3D))
+        bpy.ops.hoikit.import_c3d(filepath=str(data_dir / SAMPLE02_C3D))
     assert datablock_counts() == before
     assert (scene.render.fps, scene.frame_start, scene.frame_end) == (30, 1, 77)
     assert bpy.context.mode == 'OBJECT'

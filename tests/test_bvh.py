@@ -36,12 +36,12 @@ def two_joints(tmp_path, channels, values, name="tiny.bvh"):
     return path
 
 
-def bvh_path(shared_data, name):
-    return shared_data / "bvh" / name
+def bvh_path(data_dir, name):
+    return data_dir / "bvh" / name
 
 
-def test_cmu_counts_and_frame_time(shared_data):
-    b = read_bvh(bvh_path(shared_data, CMU))
+def test_cmu_counts_and_frame_time(data_dir):
+    b = read_bvh(bvh_path(data_dir, CMU))
     assert (len(b.joint_names), b.num_frames, b.motion.shape) == (31, 2752, (2752, 96))
     assert b.frame_time == 0.0083333 and b.rate == pytest.approx(120.0, rel=1e-4)
     assert b.channels[0] == ["Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation"]
@@ -51,8 +51,8 @@ def test_cmu_counts_and_frame_time(shared_data):
     assert len(b.end_sites) == 7 and b.positions == "replace"
 
 
-def test_makehuman_counts_and_delta_positions(shared_data):
-    b = read_bvh(bvh_path(shared_data, MAKEHUMAN))
+def test_makehuman_counts_and_delta_positions(data_dir):
+    b = read_bvh(bvh_path(data_dir, MAKEHUMAN))
     assert (len(b.joint_names), b.num_frames, b.motion.shape) == (163, 1, (1, 891))
     assert b.frame_time == 0.041667 and len(b.end_sites) == 49
     six = [j for j, c in enumerate(b.channels) if len(c) == 6]
@@ -66,8 +66,8 @@ def test_makehuman_counts_and_delta_positions(shared_data):
 
 
 @pytest.mark.parametrize("name, positions", [(CMU, "replace"), (MAKEHUMAN, "add"), (MAKEHUMAN, "replace")])
-def test_world_positions_match_numpy_reference(shared_data, name, positions):
-    path = bvh_path(shared_data, name)
+def test_world_positions_match_numpy_reference(data_dir, name, positions):
+    path = bvh_path(data_dir, name)
     b = read_bvh(path, positions)
     want = ref.world_positions(ref.parse(path), positions)
     frames = sorted({0, 1, len(want) // 2, len(want) - 1} & set(range(len(want))))
@@ -79,16 +79,16 @@ def test_world_positions_match_numpy_reference(shared_data, name, positions):
     np.testing.assert_allclose(b.world_positions(), want, rtol=0, atol=1e-9 * np.abs(want).max())
 
 
-def test_local_rotations_match_numpy_reference(shared_data):
-    path = bvh_path(shared_data, CMU)
+def test_local_rotations_match_numpy_reference(data_dir):
+    path = bvh_path(data_dir, CMU)
     rots, _ = ref.local_transforms(ref.parse(path), "replace")
     got = read_bvh(path).local_rotations(100, 110)
     assert got.shape == (10, 31, 3, 3) and got.dtype == np.float32
     np.testing.assert_allclose(got, np.stack(rots, axis=1)[100:110], atol=1e-6)
 
 
-def test_frame_ranges_follow_python_slices(shared_data):
-    b = read_bvh(bvh_path(shared_data, CMU))
+def test_frame_ranges_follow_python_slices(data_dir):
+    b = read_bvh(bvh_path(data_dir, CMU))
     whole = b.world_positions()
     np.testing.assert_array_equal(b.world_positions(-3), whole[-3:])
     np.testing.assert_array_equal(b.world_positions(5, 2), whole[5:5])
@@ -119,8 +119,8 @@ def test_root_position_channels_replace_the_offset(tmp_path):
     np.testing.assert_array_equal(read_bvh(path).world_positions()[0], [[1, 2, 3], [2, 2, 3]])
 
 
-def test_inspect(shared_data):
-    path = bvh_path(shared_data, CMU)
+def test_inspect(data_dir):
+    path = bvh_path(data_dir, CMU)
     info = inspect(path)
     assert info["kind"] == "bvh" and info["frames"] == 2752 and info["units"] is None and info["subjects"] == []
     assert info["labels"][0] == "Hips" and info["rate"] == pytest.approx(120.0, rel=1e-4)

@@ -1,4 +1,4 @@
-"""The C3D reader against the reference values of shared/data/README.md, an independent numpy
+"""The C3D reader against the reference values of tests/data/README.md, an independent numpy
 decode, and damaged copies of the real files (which must raise hoikit.ModelError, never crash)."""
 import json
 import random
@@ -33,8 +33,8 @@ BOX_8 = "gauche_ext gauche_int droite_int droite_ext avant_gauche avant_droit ar
 
 
 @pytest.fixture(scope="module")
-def c3d_dir(shared_data):
-    return shared_data / "c3d"
+def c3d_dir(data_dir):
+    return data_dir / "c3d"
 
 
 def bbox(xyz):

@@ -80,9 +80,9 @@ def body(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def cup(shared_data):
+def cup(data_dir):
     path, node = CUP
-    return load_mesh(shared_data / "meshes" / path, node=node)
+    return load_mesh(data_dir / "meshes" / path, node=node)
 
 
 def fingertip(body):
@@ -255,7 +255,7 @@ def test_contact_frames_follow_the_lift_and_count_rule(tmp_path, body, cup):
     assert strict.grasps == [] and strict.grasp_start is None
 
 
-def test_take_file_round_trip_and_mesh_reference(tmp_path, body, cup, shared_data):
+def test_take_file_round_trip_and_mesh_reference(tmp_path, body, cup, data_dir):
     cv, cf = cup
     f = 3
     rng = np.random.default_rng(1)
@@ -263,7 +263,7 @@ def test_take_file_round_trip_and_mesh_reference(tmp_path, body, cup, shared_dat
     common = dict(model="open", poses=rng.normal(0, 0.1, (f, 55, 3)), trans=rng.normal(0, 0.1, (f, 3)),
                   object_rotations=rots, object_translations=rng.normal(0, 0.1, (f, 3)), framerate=120.0,
                   betas=np.arange(4) / 10, expression=np.ones((f, 2)), up_axis="z")
-    path = contact.write_take(tmp_path / "a.npz", object_mesh=shared_data / "meshes" / CUP[0], object_node=CUP[1], **common)
+    path = contact.write_take(tmp_path / "a.npz", object_mesh=data_dir / "meshes" / CUP[0], object_node=CUP[1], **common)
     take = contact.read_take(path)
     assert (take.format, take.model, take.num_frames, take.num_joints, take.up_axis) == ("hoikit", "open", 3, 55, "z")
     np.testing.assert_allclose(take.object_vertices, cv)

@@ -32,13 +32,13 @@ def assert_one_line_error(result, *fragments):
 
 # --------------------------------------------------------------------------- fit-object
 
-def test_fit_object_box(shared_data, tmp_path):
+def test_fit_object_box(data_dir, tmp_path):
     out, report_path = tmp_path / "box.npz", tmp_path / "box.json"
-    result = run_cli("fit-object", shared_data / BOX, "--subject", "boite", "--out", out, "--report", report_path)
+    result = run_cli("fit-object", data_dir / BOX, "--subject", "boite", "--out", out, "--report", report_path)
     assert result.returncode == 0, result.stderr
     report = json.loads(report_path.read_text())
     saved = np.load(out)
-    c3d = hoikit.read_c3d(shared_data / BOX)
+    c3d = hoikit.read_c3d(data_dir / BOX)
     ids, _ = rigid.select_markers(c3d.labels, c3d.subjects, subject="boite")
     expected = rigid.fit_rigid(c3d_points_m(c3d)[:, ids], outlier_distance=0.02)
     np.testing.assert_allclose(saved["rotations"], expected.rotations, atol=1e-6)
@@ -53,20 +53,20 @@ def test_fit_object_box(shared_data, tmp_path):
                                np.nanmedian(expected.residuals) * 1000, rtol=1e-5)
 
 
-def test_fit_object_art_tool_and_its_choice(shared_data, tmp_path):
+def test_fit_object_art_tool_and_its_choice(data_dir, tmp_path):
     out = tmp_path / "tool.npz"
-    assert_one_line_error(run_cli("fit-object", shared_data / ART_TOOLS, "--subject", "Tools", "--out", out),
+    assert_one_line_error(run_cli("fit-object", data_dir / ART_TOOLS, "--subject", "Tools", "--out", out),
                           "2 ART bodies (TOOL1, TOOL2)", "--art-body")
-    result = run_cli("fit-object", shared_data / ART_TOOLS, "--art-body", "TOOL2", "--out", out)
+    result = run_cli("fit-object", data_dir / ART_TOOLS, "--art-body", "TOOL2", "--out", out)
     assert result.returncode == 0, result.stderr
     saved = np.load(out)
     np.testing.assert_allclose(saved["reference"], [[0, 0, 0], [0, 0.02, 0], [0, 0, 0.02]], atol=2e-4)
     assert np.nanmax(saved["rms"]) < 0.002
 
 
-def test_fit_object_on_a_mesh_with_a_correspondence(shared_data, tmp_path):
+def test_fit_object_on_a_mesh_with_a_correspondence(data_dir, tmp_path):
     """The box's own marker constellation as a mesh: the mesh fit must give the same motion."""
-    c3d = hoikit.read_c3d(shared_data / BOX)
+    c3d = hoikit.read_c3d(data_dir / BOX)
     ids, _ = rigid.select_markers(c3d.labels, c3d.subjects, subject="boite")
     constellation = rigid.fit_rigid(c3d_points_m(c3d)[:, ids])
     mesh = tmp_path / "box.obj"
@@ -76,23 +76,23 @@ def test_fit_object_on_a_mesh_with_a_correspondence(shared_data, tmp_path):
     markers = [{"label": c3d.labels[ids[m]], "vertex": k} for k, m in enumerate(order)]
     correspondence = layouts.new("box", ("mesh", 8), markers, default_offset_m=0.0).save(tmp_path / "box.json")
     out = tmp_path / "fit.npz"
-    result = run_cli("fit-object", shared_data / BOX, "--subject", "boite", "--mesh", mesh,
+    result = run_cli("fit-object", data_dir / BOX, "--subject", "boite", "--mesh", mesh,
                      "--correspondence", correspondence, "--out", out)
     assert result.returncode == 0, result.stderr
     saved = np.load(out)
     np.testing.assert_allclose(saved["rotations"], constellation.rotations, atol=1e-4)
     np.testing.assert_allclose(saved["translations"], constellation.translations, atol=1e-4)
-    assert_one_line_error(run_cli("fit-object", shared_data / BOX, "--subject", "boite", "--mesh", mesh,
+    assert_one_line_error(run_cli("fit-object", data_dir / BOX, "--subject", "boite", "--mesh", mesh,
                                   "--out", out), "--mesh and --correspondence go together")
 
 
-def test_fit_object_bad_input_is_one_line(shared_data, tmp_path):
+def test_fit_object_bad_input_is_one_line(data_dir, tmp_path):
     out = tmp_path / "x.npz"
-    assert_one_line_error(run_cli("fit-object", shared_data / BOX, "--subject", "nobody", "--out", out),
+    assert_one_line_error(run_cli("fit-object", data_dir / BOX, "--subject", "nobody", "--out", out),
                           "no subject 'nobody'")
-    assert_one_line_error(run_cli("fit-object", shared_data / BOX, "--names", "gauche_ext,droite_ext",
+    assert_one_line_error(run_cli("fit-object", data_dir / BOX, "--names", "gauche_ext,droite_ext",
                                   "--out", out), "at least 3 markers, 2 selected")
-    assert_one_line_error(run_cli("fit-object", shared_data / BOX, "--subject", "boite", "--start", "9999",
+    assert_one_line_error(run_cli("fit-object", data_dir / BOX, "--subject", "boite", "--start", "9999",
                                   "--out", out), "no frame shows all 8 markers")
     assert_one_line_error(run_cli("fit-object", tmp_path / "missing.c3d", "--subject", "boite", "--out", out),
                           "missing.c3d")
@@ -101,21 +101,21 @@ def test_fit_object_bad_input_is_one_line(shared_data, tmp_path):
 
 # ---------------------------------------------------------------------------------- fit
 
-def test_fit_body_bad_input_is_one_line(shared_data, tmp_path):
+def test_fit_body_bad_input_is_one_line(data_dir, tmp_path):
     out = tmp_path / "x.npz"
-    assert_one_line_error(run_cli("fit", shared_data / CMU, "--layout", "nope", "--out", out), "nope: no such layout")
-    assert_one_line_error(run_cli("fit", shared_data / CMU, "--layout", "testbody_dense", "--out", out),
+    assert_one_line_error(run_cli("fit", data_dir / CMU, "--layout", "nope", "--out", out), "nope: no such layout")
+    assert_one_line_error(run_cli("fit", data_dir / CMU, "--layout", "testbody_dense", "--out", out),
                           "testbody_dense.json: the layout is for a smplx model with 10475 vertices; this model has 13380")
-    assert_one_line_error(run_cli("fit", shared_data / BOX, "--layout", "cmu41", "--subject", "boite", "--out", out),
+    assert_one_line_error(run_cli("fit", data_dir / BOX, "--layout", "cmu41", "--subject", "boite", "--out", out),
                           "no label matches the layout 'cmu41'")
     assert not out.exists()
 
 
-def test_fit_body_cmu_capture(shared_data, tmp_path):
+def test_fit_body_cmu_capture(data_dir, tmp_path):
     """Acceptance: the open body on all 1,854 frames of CMU 02_05 with the CMU 41 layout."""
     pytest.importorskip("hoikit.fit")
     out, report_path = tmp_path / "cmu.npz", tmp_path / "cmu.json"
-    result = run_cli("fit", shared_data / CMU, "--body", "open", "--layout", "cmu41", "--out", out,
+    result = run_cli("fit", data_dir / CMU, "--body", "open", "--layout", "cmu41", "--out", out,
                      "--report", report_path)
     assert result.returncode == 0, result.stderr
     report = json.loads(report_path.read_text())
@@ -132,7 +132,7 @@ def test_fit_body_cmu_capture(shared_data, tmp_path):
     fitted = layouts.from_placement(saved["hoikit_marker_labels"], saved["hoikit_marker_vertex"],
                                     saved["hoikit_marker_face"], saved["hoikit_marker_barycentric"],
                                     saved["hoikit_marker_offset"], body)
-    c3d = hoikit.read_c3d(shared_data / CMU)
+    c3d = hoikit.read_c3d(data_dir / CMU)
     captured = c3d_points_m(c3d)[:, [c3d.labels.index(label) for label in fitted.labels]]
     frames = [0, 927, 1853]
     verts, _ = body.forward(sequence.full_pose[frames], betas=sequence.betas, transl=sequence.trans[frames])
@@ -146,13 +146,13 @@ def test_fit_body_cmu_capture(shared_data, tmp_path):
 CMU_BVH = "bvh/cmu_01_01.bvh"
 
 
-def bvh_rate(shared_data):
-    return hoikit.read_bvh(shared_data / CMU_BVH).rate  # 1 / 0.008333 s
+def bvh_rate(data_dir):
+    return hoikit.read_bvh(data_dir / CMU_BVH).rate  # 1 / 0.008333 s
 
 
-def test_fit_joints_cmu_bvh(shared_data, tmp_path):
+def test_fit_joints_cmu_bvh(data_dir, tmp_path):
     out, report_path = tmp_path / "joints.npz", tmp_path / "joints.json"
-    result = run_cli("fit-joints", shared_data / CMU_BVH, "--stop", 400, "--out", out, "--report", report_path)
+    result = run_cli("fit-joints", data_dir / CMU_BVH, "--stop", 400, "--out", out, "--report", report_path)
     assert result.returncode == 0, result.stderr
     report = json.loads(report_path.read_text())
     assert report["frames"] == 400 and report["skeleton"] == "cmu" and len(report["mapped"]) == 16
@@ -160,10 +160,10 @@ def test_fit_joints_cmu_bvh(shared_data, tmp_path):
     # Independent check: pose the open body from the AMASS-style result and measure its joints
     # against the BVH's, scaled as the profile says.
     seq = hoikit.read_amass(out)
-    assert seq.num_frames == 400 and seq.body_kind == "open" and seq.rate == pytest.approx(bvh_rate(shared_data))
+    assert seq.num_frames == 400 and seq.body_kind == "open" and seq.rate == pytest.approx(bvh_rate(data_dir))
     body = hoikit.open_body()
     _, joints = body.forward(seq.full_pose, betas=seq.betas, transl=seq.trans)
-    bvh = hoikit.read_bvh(shared_data / CMU_BVH)
+    bvh = hoikit.read_bvh(data_dir / CMU_BVH)
     targets = bvh.world_positions(0, 400) * report["scale_m"]
     names = list(bvh.joint_names)
     errors = np.concatenate([np.linalg.norm(joints[:, body.joint_names.index(j)] - targets[:, names.index(n)], axis=1)
@@ -172,13 +172,13 @@ def test_fit_joints_cmu_bvh(shared_data, tmp_path):
     assert np.percentile(errors, 95) == pytest.approx(report["error_mm"]["p95"], abs=0.2)
 
 
-def test_fit_joints_bad_input_is_one_line(shared_data, tmp_path):
+def test_fit_joints_bad_input_is_one_line(data_dir, tmp_path):
     out = tmp_path / "x.npz"
-    assert_one_line_error(run_cli("fit-joints", shared_data / CMU_BVH, "--skeleton", "nope", "--out", out),
+    assert_one_line_error(run_cli("fit-joints", data_dir / CMU_BVH, "--skeleton", "nope", "--out", out),
                           "no shipped skeleton profile 'nope'", "cmu")
-    makehuman = shared_data / "bvh/makehuman_default163_pose.bvh"
+    makehuman = data_dir / "bvh/makehuman_default163_pose.bvh"
     assert_one_line_error(run_cli("fit-joints", makehuman, "--out", out), str(makehuman), "'cmu' skeleton profile")
     bad = tmp_path / "bad.json"
     bad.write_text('{"joints": {}}')
-    assert_one_line_error(run_cli("fit-joints", shared_data / CMU_BVH, "--skeleton", bad, "--out", out), str(bad))
+    assert_one_line_error(run_cli("fit-joints", data_dir / CMU_BVH, "--skeleton", bad, "--out", out), str(bad))
     assert not out.exists()

@@ -113,11 +113,11 @@ def test_load_by_name_or_path_and_clear_errors(tmp_path):
 
 # ------------------------------------------------------------------------ shipped layouts
 
-def test_cmu_and_plugin_gait_layouts_match_their_real_captures(shared_data):
-    cmu = hoikit.read_c3d(shared_data / CMU_C3D)
+def test_cmu_and_plugin_gait_layouts_match_their_real_captures(data_dir):
+    cmu = hoikit.read_c3d(data_dir / CMU_C3D)
     match = layouts.load("cmu41").match(cmu.labels)
     assert len(match.capture_indices) == 41 and not match.unknown and not match.missing
-    pig = hoikit.read_c3d(shared_data / PIG_C3D)
+    pig = hoikit.read_c3d(data_dir / PIG_C3D)
     match = layouts.load("plugin_gait39").match(pig.labels)
     assert len(match.capture_indices) == 39 and not match.missing
     assert "PELO" in match.unknown  # Plug-in Gait model outputs are reported, not fitted
@@ -194,8 +194,8 @@ def test_pose_to_world_moves_the_whole_body_into_the_z_up_world():
     np.testing.assert_array_equal(world_pose[:, 1:], pose[:, 1:])
 
 
-def test_body_markers_pick_the_subject_in_layout_order(shared_data):
-    c3d = hoikit.read_c3d(shared_data / CMU_C3D)
+def test_body_markers_pick_the_subject_in_layout_order(data_dir):
+    c3d = hoikit.read_c3d(data_dir / CMU_C3D)
     layout = layouts.load("cmu41")
     positions = c3d_points_m(c3d, 0, 3)
     picked = layouts.body_markers(c3d.labels, c3d.subjects, positions, layout)
@@ -204,7 +204,7 @@ def test_body_markers_pick_the_subject_in_layout_order(shared_data):
     np.testing.assert_allclose(picked.markers[0, layout.labels.index("RBWT")],
                                [-0.158742, 0.999431, -0.532915], atol=1e-6)  # README frame 0, Y up
     assert picked.markers.shape == (3, 41, 3) and rbwt >= 0
-    box = hoikit.read_c3d(shared_data / BOX_C3D)
+    box = hoikit.read_c3d(data_dir / BOX_C3D)
     with pytest.raises(ValueError, match="box.c3d: no label matches the layout 'cmu41'"):
         layouts.body_markers(box.labels, box.subjects, c3d_points_m(box, 0, 2), layout, subject="boite",
                              source="box.c3d")

@@ -1,4 +1,4 @@
-"""hoikit.mesh: loading OBJ/glTF meshes and their statistics, on analytic meshes and the shared data."""
+"""hoikit.mesh: loading OBJ/glTF meshes and their statistics, on analytic meshes and the real meshes in tests/data."""
 import json
 import math
 import shutil
@@ -99,7 +99,7 @@ def test_empty_meshes(tmp_path):
     assert v.shape == (0, 3) and f.shape == (0, 3)
 
 
-YCB = {  # file: (vertices, euler, volume cm³, extents m), from shared/data/README.md
+YCB = {  # file: (vertices, euler, volume cm³, extents m), from tests/data/README.md
     "ycb_006_mustard_bottle.obj": (7866, 2, 611.7, (0.096, 0.058, 0.192)),
     "ycb_035_power_drill.obj": (7866, 2, 580.0, (0.163, 0.123, 0.187)),
     "ycb_011_banana.obj": (7866, 2, 171.4, (0.196, 0.079, 0.038)),
@@ -108,9 +108,9 @@ YCB = {  # file: (vertices, euler, volume cm³, extents m), from shared/data/REA
 
 
 @pytest.mark.parametrize("name", YCB)
-def test_ycb_meshes_match_the_readme(shared_data, name):
+def test_ycb_meshes_match_the_readme(data_dir, name):
     vertices, euler, volume, extents = YCB[name]
-    path = shared_data / "meshes" / name
+    path = data_dir / "meshes" / name
     assert "mtllib" in path.read_text()[:200] and not list(path.parent.glob("*.mtl")), "the .mtl is missing"
     s = inspect(path)
     check_json_ready(s)
@@ -122,8 +122,8 @@ def test_ycb_meshes_match_the_readme(shared_data, name):
     assert v.shape == (vertices, 3) and f.shape == (15728, 3) and f.min() == 0 and f.max() == vertices - 1
 
 
-def test_tea_set_gltf(shared_data):
-    s = inspect(shared_data / TEA_SET)
+def test_tea_set_gltf(data_dir):
+    s = inspect(data_dir / TEA_SET)
     check_json_ready(s)
     assert (s["format"], s["triangles"], len(s["nodes"])) == ("gltf", 40296, 10)
     assert sum(n["triangles"] for n in s["nodes"]) == 40296
@@ -135,8 +135,8 @@ def test_tea_set_gltf(shared_data):
     assert np.subtract(*cup["bbox"][::-1]) == pytest.approx([0.107, 0.067, 0.133], abs=1e-3)
 
 
-def test_gltf_node_selection(shared_data):
-    path = shared_data / TEA_SET
+def test_gltf_node_selection(data_dir):
+    path = data_dir / TEA_SET
     v, f = load_mesh(path, node="cup_small_01")
     s = inspect(path, node="cup_small_01")
     assert (len(v), len(f)) == (s["vertices"], s["triangles"]) == (2328, 4156)
@@ -148,25 +148,25 @@ def test_gltf_node_selection(shared_data):
     with pytest.raises(hoikit.ModelError, match=r"tea_set_01_1k\.gltf: no node named 'cup' \(mesh nodes: tea_set_01_plate"):
         load_mesh(path, node="cup")
     with pytest.raises(hoikit.ModelError, match="OBJ files have no nodes"):
-        inspect(shared_data / "meshes" / "ycb_011_banana.obj", node="x")
+        inspect(data_dir / "meshes" / "ycb_011_banana.obj", node="x")
 
 
-def test_truncated_files_name_the_file(shared_data, tmp_path):
-    src = (shared_data / TEA_SET).read_bytes()
+def test_truncated_files_name_the_file(data_dir, tmp_path):
+    src = (data_dir / TEA_SET).read_bytes()
     cut = tmp_path / "cut.gltf"
     cut.write_bytes(src[: len(src) // 2])
     with pytest.raises(hoikit.ModelError, match=r"cut\.gltf: not a valid glTF file"):
         inspect(cut)
     whole = tmp_path / "whole.gltf"
     whole.write_bytes(src)
-    bin_src = (shared_data / TEA_SET).with_name("tea_set_01.bin").read_bytes()
+    bin_src = (data_dir / TEA_SET).with_name("tea_set_01.bin").read_bytes()
     (tmp_path / "tea_set_01.bin").write_bytes(bin_src[:1000])
     with pytest.raises(hoikit.ModelError, match=r"whole\.gltf: buffer 0 has 1000 bytes, the file declares 941776"):
         load_mesh(whole)
     (tmp_path / "tea_set_01.bin").unlink()
     with pytest.raises(hoikit.ModelError, match=r"whole\.gltf: buffer 0: cannot read .*tea_set_01\.bin"):
         load_mesh(whole)
-    text = (shared_data / "meshes" / "ycb_006_mustard_bottle.obj").read_text()
+    text = (data_dir / "meshes" / "ycb_006_mustard_bottle.obj").read_text()
     obj = tmp_path / "cut.obj"
     obj.write_text(text[: text.index("\nv ", 1000) + 12])  # ends inside a vertex line
     with pytest.raises(hoikit.ModelError, match=r"cut\.obj: line \d+: vertex has 1 coordinates"):
@@ -183,25 +183,25 @@ def test_other_errors(tmp_path):
         load_mesh(stl)
 
 
-def test_buffer_is_found_next_to_the_gltf(shared_data, tmp_path):
+def test_buffer_is_found_next_to_the_gltf(data_dir, tmp_path):
     """Relative to the .gltf, not to the working directory; textures are never read."""
     dest = tmp_path / "copy"
-    shutil.copytree((shared_data / TEA_SET).parent, dest, ignore=shutil.ignore_patterns("textures"))
+    shutil.copytree((data_dir / TEA_SET).parent, dest, ignore=shutil.ignore_patterns("textures"))
     s = inspect(dest / "tea_set_01_1k.gltf")
     assert s["triangles"] == 40296 and s["warnings"] == []
 
 
-def test_glb_matches_gltf(shared_data, tmp_path):
-    doc = json.loads((shared_data / TEA_SET).read_text())
+def test_glb_matches_gltf(data_dir, tmp_path):
+    doc = json.loads((data_dir / TEA_SET).read_text())
     del doc["buffers"][0]["uri"]  # the buffer becomes the GLB binary chunk
     chunk = json.dumps(doc).encode()
     chunk += b" " * (-len(chunk) % 4)
-    binary = (shared_data / TEA_SET).with_name("tea_set_01.bin").read_bytes()
+    binary = (data_dir / TEA_SET).with_name("tea_set_01.bin").read_bytes()
     binary += b"\0" * (-len(binary) % 4)
     total = 12 + 8 + len(chunk) + 8 + len(binary)
     glb = tmp_path / "tea.glb"
     glb.write_bytes(struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<I4s", len(chunk), b"JSON") + chunk
                     + struct.pack("<I4s", len(binary), b"BIN\0") + binary)
-    a, b = inspect(glb), inspect(shared_data / TEA_SET)
+    a, b = inspect(glb), inspect(data_dir / TEA_SET)
     assert a["format"] == "gltf" and a == b
-    assert np.array_equal(load_mesh(glb)[0], load_mesh(shared_data / TEA_SET)[0])
+    assert np.array_equal(load_mesh(glb)[0], load_mesh(data_dir / TEA_SET)[0])

@@ -186,8 +186,8 @@ def acceptance(fit, markers):
     return np.mean(fit.rms[visible] <= RMS_LIMIT_M), visible.sum()
 
 
-def test_box_prop_capture(shared_data):
-    c3d = hoikit.read_c3d(shared_data / BOX)
+def test_box_prop_capture(data_dir):
+    c3d = hoikit.read_c3d(data_dir / BOX)
     ids, axes = rigid.select_markers(c3d.labels, c3d.subjects, subject="boite")
     assert len(ids) == 8 and axes is None
     markers = c3d_points_m(c3d)[:, ids]
@@ -202,8 +202,8 @@ def test_box_prop_capture(shared_data):
 
 
 @pytest.mark.parametrize("tool", ["TOOL1", "TOOL2"])
-def test_art_tools_capture(shared_data, tool):
-    c3d = hoikit.read_c3d(shared_data / ART_TOOLS)
+def test_art_tools_capture(data_dir, tool):
+    c3d = hoikit.read_c3d(data_dir / ART_TOOLS)
     ids, axes = rigid.select_markers(c3d.labels, c3d.subjects, art_body=tool)
     markers = c3d_points_m(c3d)[:, ids]
     fit = rigid.fit_rigid(markers, axes=axes)

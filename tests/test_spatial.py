@@ -108,13 +108,13 @@ def near_surface_points(verts, faces, count, spread, rng):
     return (on + rng.normal(scale=spread, size=on.shape)).astype(np.float32)
 
 
-def meshes(shared_data):
+def meshes(data_dir):
     """(name, vertices, faces, closed) for every acceptance mesh."""
     out = [("sphere", *icosphere(3, 0.05, (0.3, 1.1, -0.2)), True),
            ("box", *box((-0.02, 0.9, -0.03), (0.05, 1.0, 0.04)), True),
            ("thin shell", *thin_shell(), True)]
     for name in YCB:
-        v, f = load_mesh(shared_data / "meshes" / name)
+        v, f = load_mesh(data_dir / "meshes" / name)
         out.append((name, v, f, True))
     return out
 
@@ -123,8 +123,8 @@ def meshes(shared_data):
 
 
 @pytest.fixture(scope="module")
-def all_meshes(shared_data):
-    return meshes(shared_data)
+def all_meshes(data_dir):
+    return meshes(data_dir)
 
 
 @pytest.mark.parametrize("k", range(7), ids=["sphere", "box", "shell"] + [y[4:-4] for y in YCB])
@@ -183,10 +183,10 @@ def test_winding_number_is_one_inside_and_zero_outside_closed_meshes(all_meshes)
         assert set(np.unique(w)) <= {0.0, 1.0}, name
 
 
-def test_winding_number_of_open_meshes_is_the_generalized_one(shared_data):
+def test_winding_number_of_open_meshes_is_the_generalized_one(data_dir):
     verts, faces = icosphere(3, 1.0)
     upper = faces[(verts[faces][:, :, 2] >= -1e-6).all(1)]
-    v2, f2 = load_mesh(shared_data / "meshes" / "ycb_006_mustard_bottle.obj")
+    v2, f2 = load_mesh(data_dir / "meshes" / "ycb_006_mustard_bottle.obj")
     holed = f2[np.arange(len(f2)) % 7 != 0]  # every seventh triangle removed
     rng = np.random.default_rng(2)
     for v, f, scale in ((verts, upper, 1.0), (v2, holed, 0.1)):

@@ -524,8 +524,8 @@ mod tests {
     use super::*;
     use std::path::PathBuf;
 
-    fn shared(name: &str) -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/bvh").join(name)
+    fn test_data(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/bvh").join(name)
     }
 
     fn two_joints(root_channels: &str, values: &str) -> String {
@@ -549,7 +549,7 @@ mod tests {
 
     #[test]
     fn reads_the_cmu_file() {
-        let b = read(&shared("cmu_01_01.bvh")).unwrap();
+        let b = read(&test_data("cmu_01_01.bvh")).unwrap();
         assert_eq!((b.num_joints(), b.num_channels(), b.num_frames), (31, 96, 2752));
         assert_eq!((b.frame_time, b.end_sites.len()), (0.0083333, 7));
         let names: Vec<_> = b.channels[0].iter().map(|c| c.name()).collect();
@@ -562,7 +562,7 @@ mod tests {
 
     #[test]
     fn makehuman_position_channels_are_deltas_to_the_offset() {
-        let b = read(&shared("makehuman_default163_pose.bvh")).unwrap();
+        let b = read(&test_data("makehuman_default163_pose.bvh")).unwrap();
         assert_eq!((b.num_joints(), b.num_channels(), b.num_frames, b.end_sites.len()), (163, 891, 1, 49));
         // 134 joints with 6 channels: the root and 133 others.
         assert_eq!(b.channels.iter().filter(|c| c.len() == 6).count(), 134);
@@ -683,11 +683,11 @@ mod tests {
     /// `BVH_FUZZ_ITERS` runs it longer.
     #[test]
     fn mutated_files_never_panic() {
-        let cmu = std::fs::read_to_string(shared("cmu_01_01.bvh")).unwrap();
+        let cmu = std::fs::read_to_string(test_data("cmu_01_01.bvh")).unwrap();
         let cmu_head: String = cmu.lines().take(196).map(|l| format!("{l}\n")).collect::<String>().replace("Frames: 2752", "Frames: 8");
         let seeds = [
             cmu_head.into_bytes(),
-            std::fs::read(shared("makehuman_default163_pose.bvh")).unwrap(),
+            std::fs::read(test_data("makehuman_default163_pose.bvh")).unwrap(),
             two_joints("6 Xposition Yposition Zposition Zrotation Yrotation Xrotation", "1 2 3 90 0 0").into_bytes(),
         ];
         let iters: usize = std::env::var("BVH_FUZZ_ITERS").ok().and_then(|s| s.parse().ok()).unwrap_or(1500);

@@ -531,8 +531,8 @@ mod tests {
     use super::*;
     use std::path::PathBuf;
 
-    fn shared(rel: &str) -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/meshes").join(rel)
+    fn test_data(rel: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/meshes").join(rel)
     }
     fn temp(name: &str, bytes: &[u8]) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("hoikit-mesh-{}", std::process::id()));
@@ -783,7 +783,7 @@ mod tests {
             ("ycb_037_scissors.obj", 7860, -4, 46.6, [0.204, 0.087, 0.020]),
         ];
         for (file, v, chi, vol, ext) in expected {
-            let r = inspect(&shared(file), None).unwrap();
+            let r = inspect(&test_data(file), None).unwrap();
             let s = &r.stats;
             assert_eq!((r.format, s.vertices, s.triangles, s.euler, s.components), (Format::Obj, v, 15728, Some(chi), 1), "{file}");
             assert!(s.watertight && (s.volume_cm3.unwrap() / vol - 1.0).abs() < 0.01, "{file}: {s:?}");
@@ -795,7 +795,7 @@ mod tests {
 
     #[test]
     fn tea_set_gltf() {
-        let path = shared("tea_set_polyhaven/tea_set_01_1k.gltf");
+        let path = test_data("tea_set_polyhaven/tea_set_01_1k.gltf");
         let f = load(&path, None).unwrap();
         assert_eq!((f.nodes.len(), f.mesh.triangles.len()), (10, 40296));
         for n in &f.nodes {

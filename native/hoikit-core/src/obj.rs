@@ -179,8 +179,9 @@ mod tests {
     fn src() -> &'static Path {
         Path::new("test.obj")
     }
-    fn shared(rel: &str) -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data").join(rel)
+    /// A file of the repository, relative to its root.
+    fn repo_file(rel: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
     }
     fn err(text: &str) -> String {
         parse(text, src()).expect_err("should fail").to_string()
@@ -250,7 +251,7 @@ mod tests {
 
     #[test]
     fn makehuman_base_mesh() {
-        let m = read(&shared("body_model/makehuman_base.obj")).unwrap();
+        let m = read(&repo_file("python/hoikit/data/body_model/makehuman_base.obj")).unwrap();
         assert_eq!((m.num_vertices(), m.num_faces(), m.groups.len()), (19158, 18486, 139));
         assert!(m.faces().all(|f| f.len() == 4));
         let body = m.group_index("body").unwrap();
@@ -262,7 +263,7 @@ mod tests {
 
     #[test]
     fn ycb_mesh_without_its_material_library() {
-        let m = read(&shared("meshes/ycb_006_mustard_bottle.obj")).unwrap();
+        let m = read(&repo_file("tests/data/meshes/ycb_006_mustard_bottle.obj")).unwrap();
         assert_eq!(m.num_vertices(), 7866);
         assert_eq!(m.triangles().len(), 15728);
         assert_eq!(m.groups, [DEFAULT_GROUP]);

@@ -24,7 +24,7 @@ const METRES_PER_UNIT: f64 = 0.1;
 const NUM_JOINTS: usize = SMPLX_JOINT_NAMES.len();
 
 /// Build the open body from the directory holding `makehuman_base.obj`, `rig.default.json` and
-/// `weights.default.json` (e.g. `shared/data/body_model`).
+/// `weights.default.json` (the package's `python/hoikit/data/body_model`).
 pub fn build(assets_dir: &Path) -> Result<BodyModel> {
     let mesh_path = assets_dir.join(MESH_FILE);
     let mesh = obj::read(&mesh_path)?;
@@ -421,7 +421,7 @@ mod tests {
     use std::sync::OnceLock;
 
     fn assets() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/body_model")
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/hoikit/data/body_model")
     }
     fn model() -> &'static BodyModel {
         static M: OnceLock<BodyModel> = OnceLock::new();

@@ -214,7 +214,7 @@ mod tests {
     use std::path::PathBuf;
 
     fn open() -> BodyModel {
-        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/body_model");
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../python/hoikit/data/body_model");
         crate::open_body::build(&dir).unwrap()
     }
 

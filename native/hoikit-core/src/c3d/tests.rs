@@ -1,12 +1,12 @@
 use super::*;
 use std::path::Path;
 
-fn shared(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/c3d").join(name)
+fn test_data(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/c3d").join(name)
 }
 
 fn open(name: &str) -> C3d {
-    C3d::open(&shared(name)).unwrap_or_else(|e| panic!("{e}"))
+    C3d::open(&test_data(name)).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// Test files are written here, in any processor format.
