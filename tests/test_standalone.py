@@ -9,7 +9,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 # `../shared`, `shared/data`, `shared/reference` and the pathlib spellings of them.
-SHARED_REF = re.compile(r"\.\./shared|\bshared/(data|reference)\b|[\"']shared[\"']\s*/|/\s*[\"']shared[\"']")
+SHARED_REF = re.compile(r"\.\./shared|\bshared/(data|reference)\b|[\"']shared[\"']\)?\s*/|/\s*[\"']shared[\"']")
 BODY_ASSETS = REPO / "python" / "hoikit" / "data" / "body_model"
 SHA256 = {  # the same hashes as python/hoikit/data/body_model/README.md
     "makehuman_base.obj": "8e761e6624b8f54536409135d1636da63b32486a90d4897f84e121d144f6fb4c",
