@@ -111,7 +111,8 @@ def _fit(args) -> int:
     seconds = time.perf_counter() - started
     report = layouts.body_fit_report(result, picked, layout, model, rate=c3d.rate, seconds=seconds,
                                      source=args.markers)
-    _write_outputs(args, layouts.amass_arrays(result, model, rate=c3d.rate, up=args.up, gender=args.gender), report)
+    _write_outputs(args, layouts.amass_arrays(result, model, rate=c3d.rate, up=args.up, gender=args.gender,
+                                                     source_start=args.start, source_frames=c3d.num_frames), report)
     overall = report["residual_mm"]["overall"]
     print(f"fitted {report['frames']} frames ({len(picked.labels)} markers) in {seconds:.1f} s: residual median "
           f"{overall['median']:.1f} mm, p95 {overall['p95']:.1f} mm; {report['frames_flagged']['count']} frames flagged")
@@ -190,12 +191,44 @@ def _fit_joints(args) -> int:
               "mapped": dict(zip(result.names, result.joints)), "unmapped": result.unmapped,
               "error_mm": result.error_stats(), "per_joint_mm": result.per_joint,
               "frames_flagged": int(np.count_nonzero(result.flags))}
-    _write_outputs(args, layouts.amass_arrays(result, model, rate=bvh.rate, up=skeleton.up, gender=args.gender),
+    _write_outputs(args, layouts.amass_arrays(result, model, rate=bvh.rate, up=skeleton.up, gender=args.gender,
+                                                          source_start=args.start, source_frames=bvh.num_frames),
                    report)
     e = report["error_mm"]
     print(f"fitted {len(targets)} frames ({len(result.names)} joints) in {seconds:.1f} s: joint error median "
           f"{e['median']:.1f} mm, p95 {e['p95']:.1f} mm, max {e['max']:.1f} mm")
     return 0
+
+
+def _compare(args) -> int:
+    """hoikit compare: a fit against a reference skeleton solve of the same take."""
+    from . import compare, load_model, skeletons
+
+    report = compare.compare(args.fit, args.reference, skeletons.load(args.skeleton), load_model(args.body),
+                             axes=args.axes, scale=args.scale, offset=args.offset, markers=args.markers)
+    if args.report:
+        compare.write_report(report, args.report)
+    print(compare.table(report))
+    return 0
+
+
+def _add_compare_verb(verbs) -> None:
+    c = verbs.add_parser("compare", help="judge a body fit against a reference skeleton (a BVH solve of the same take)",
+                         description="Orientation, local-rotation, segment-direction and hip/shoulder-line angles "
+                         "between a fit (hoikit fit / fit-joints npz) and a reference BVH (docs/compare.md).")
+    c.add_argument("fit", metavar="FIT.npz")
+    c.add_argument("reference", metavar="REFERENCE.bvh")
+    c.add_argument("--report", metavar="REPORT.json")
+    c.add_argument("--markers", metavar="CAPTURE.c3d", help="the capture the fit was made from: hip and shoulder "
+                   "lines against its waist/shoulder markers")
+    c.add_argument("--skeleton", default="cmu", help="the reference's skeleton profile (default cmu)")
+    c.add_argument("--body", default="open", help="the fit's body: 'open' or an SMPL-X .npz (default open)")
+    c.add_argument("--axes", default=None, help="world x,y,z as signed reference axes, e.g. 'z,x,y' (default: the "
+                   "profile's capture_axes for fits of a C3D, else x,y,z)")
+    c.add_argument("--scale", type=float, default=None, help="metres per reference unit (default: the profile's)")
+    c.add_argument("--offset", type=int, default=None, help="reference frame = fit source frame + OFFSET "
+                   "(default: 0, or 1 when the reference has one extra leading frame)")
+    c.set_defaults(run=_compare)
 
 
 def _output_args(parser) -> None:
@@ -296,6 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
     insp.add_argument("--frame", type=int, default=None, help="0-based frame to include (motion files)")
     insp.set_defaults(run=_inspect)
     _add_fit_verbs(verbs)
+    _add_compare_verb(verbs)
     return p
 
 

@@ -273,10 +273,13 @@ def body_markers(labels, subjects, positions_m, layout: Layout, *, subject: str 
                        best, match)
 
 
-def amass_arrays(fit, model, *, rate: float, up: str = "z", gender: str = "neutral") -> dict:
+def amass_arrays(fit, model, *, rate: float, up: str = "z", gender: str = "neutral", source_start: int = 0,
+                 source_frames: int | None = None) -> dict:
     """An AMASS-style npz dict (``poses`` (F, 165), ``trans``, ``betas``, ``mocap_framerate``,
     ``gender``, ``surface_model_type``) of a body fit made in model coordinates, in the capture's
-    world (``up``), so the AMASS importer reads it back onto the same markers."""
+    world (``up``), so the AMASS importer reads it back onto the same markers. ``source_start``
+    and ``source_frames`` (the fit's first frame in its source and the source's frame count) let
+    ``hoikit compare`` line the fit up with another solve of the same take."""
     poses = np.asarray(fit.poses, dtype=np.float32)
     if poses.ndim != 3 or poses.shape[1] != 55:
         raise ValueError(f"an AMASS file holds the 55 SMPL-X joints; this fit has shape {poses.shape}")
@@ -285,7 +288,9 @@ def amass_arrays(fit, model, *, rate: float, up: str = "z", gender: str = "neutr
     poses, trans = pose_to_world(poses, fit.transl, pelvis, up)
     arrays = {"poses": poses.reshape(len(poses), -1), "trans": trans, "betas": betas,
               "mocap_framerate": np.float64(rate), "gender": str(gender), "surface_model_type": "smplx",
-              "hoikit_body": model.kind}
+              "hoikit_body": model.kind, "hoikit_source_start": np.int64(source_start)}
+    if source_frames is not None:
+        arrays["hoikit_source_frames"] = np.int64(source_frames)
     placement = getattr(fit, "placement", None)
     if placement is not None:  # the subject's fitted marker places (Stage I), for checks and renders
         arrays.update({"hoikit_marker_labels": np.array(placement.labels),
