@@ -81,12 +81,12 @@ def parse_axes(text: str) -> np.ndarray:
     """``"z,x,y"`` (world x = BVH z, …; a leading ``-`` flips) → the 3×3 matrix taking BVH
     vectors to the world."""
     parts = [s.strip().lower() for s in str(text).split(",")]
-    if len(parts) != 3 or any(p.lstrip("-") not in ("x", "y", "z") for p in parts) \
-            or len({p.lstrip("-") for p in parts}) != 3:
+    names = [p[1:] if p.startswith("-") else p for p in parts]  # one sign at most: "--x" is malformed
+    if len(parts) != 3 or any(n not in ("x", "y", "z") for n in names) or len(set(names)) != 3:
         raise CompareError(f"axes {text!r}: give three comma-separated signed axes, each once, such as 'z,x,y' or 'x,-z,y'")
     m = np.zeros((3, 3))
-    for row, p in enumerate(parts):
-        m[row, "xyz".index(p.lstrip("-"))] = -1.0 if p.startswith("-") else 1.0
+    for row, (p, n) in enumerate(zip(parts, names)):
+        m[row, "xyz".index(n)] = -1.0 if p.startswith("-") else 1.0
     if np.linalg.det(m) < 0:
         raise CompareError(f"axes {text!r} mirror the skeleton (left becomes right); flip one axis")
     return m
@@ -98,8 +98,9 @@ def fit_skeletal(npz_path, model) -> tuple[Skeletal, dict]:
 
     seq = read_amass(npz_path)
     if seq.body_kind and seq.body_kind != model.kind:
+        hint = "--body open" if seq.body_kind == "open" else f"--body with the {seq.body_kind} model file it was fitted on"
         raise CompareError(f"{npz_path}: the fit was made on the '{seq.body_kind}' body, not on the "
-                           f"'{model.kind}' body given (pass --body {seq.body_kind})")
+                           f"'{model.kind}' body given (pass {hint})")
     if seq.full_pose.shape[1] != model.num_joints:
         raise CompareError(f"{npz_path}: {seq.full_pose.shape[1]} joints per frame, the {model.kind} body has "
                            f"{model.num_joints}")
@@ -127,17 +128,20 @@ def reference_skeletal(bvh, axes: np.ndarray, scale: float, frames: slice) -> Sk
 
 
 def _angle_deg(r) -> np.ndarray:
-    """Rotation angle of (…, 3, 3) matrices, degrees."""
+    """Rotation angle of (…, 3, 3) matrices, degrees: atan2(sin, cos) from the skew part and the
+    trace (arccos of the trace alone loses small angles: float32 rotations would floor at ~0.02°)."""
+    r = np.asarray(r, np.float64)
     cos = (np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0
-    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    skew = np.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1)
+    return np.degrees(np.arctan2(np.linalg.norm(skew, axis=-1) / 2.0, cos))
 
 
 def _between_deg(a, b) -> np.ndarray:
     """Angle between (…, 3) vectors, degrees (NaN where either is zero or missing)."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
     na, nb = np.linalg.norm(a, axis=-1), np.linalg.norm(b, axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = np.einsum("...i,...i->...", a, b) / (na * nb)
-    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    deg = np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.einsum("...i,...i->...", a, b)))
+    return np.where((na > 0) & (nb > 0), deg, np.nan)
 
 
 def _stats(deg) -> dict:
@@ -204,9 +208,10 @@ def marker_axis(labels, points, line: str):
     index = {normalise_label(n): i for i, n in enumerate(labels)}
     for left, right in MARKER_LINES[line]:
         if all(n.lower() in index for n in left + right):
-            mean = lambda names: np.nanmean(points[:, [index[n.lower()] for n in names]], axis=1)  # noqa: E731
-            with np.errstate(invalid="ignore"):
-                return mean(left) - mean(right), list(left + right)
+            # Every marker of the set in a frame, or NaN there: a left-front marker against the
+            # mean of the right-front and right-back ones would turn the axis.
+            mean = lambda names: points[:, [index[n.lower()] for n in names]].mean(axis=1)  # noqa: E731
+            return mean(left) - mean(right), list(left + right)
     return None, None
 
 
@@ -247,13 +252,15 @@ def frame_window(meta: dict, fit_frames: int, ref_frames: int, offset: int | Non
     return slice(first, first + fit_frames), offset
 
 
-def check_joints(fit: Skeletal, ref: Skeletal, skeleton: Skeleton, source) -> None:
+def check_joints(fit_names, ref_names, skeleton: Skeleton, source) -> None:
+    """Every joint the profile names is in the reference (``ref_names``) and in the fit's body."""
+    ref_names, fit_names = list(ref_names), list(fit_names)
     missing = [n for n in list(skeleton.joints) + list(skeleton.orientations) + list(skeleton.local)
-               if n not in ref.names]
+               if n not in ref_names]
     if missing:
         raise CompareError(f"{source}: the reference has no joint {', '.join(sorted(set(missing)))} of the "
-                           f"'{skeleton.name}' skeleton profile (it has {', '.join(ref.names[:8])}, ...)")
-    unknown = [v for v in list(skeleton.joints.values()) + list(skeleton.orientations.values()) if v not in fit.names]
+                           f"'{skeleton.name}' skeleton profile (it has {', '.join(ref_names[:8])}, ...)")
+    unknown = [v for v in list(skeleton.joints.values()) + list(skeleton.orientations.values()) if v not in fit_names]
     if unknown:
         raise CompareError(f"the '{skeleton.name}' profile maps to joints the fit's body lacks: {', '.join(unknown)}")
 
@@ -268,11 +275,15 @@ def compare(fit_path, reference_path, skeleton: Skeleton, model, *, axes: str | 
     bvh = read_bvh(reference_path)
     from_capture = "hoikit_marker_labels" in meta
     axes = axes or (skeleton.capture_axes if from_capture else None) or "x,y,z"
+    turn = parse_axes(axes)
+    scale = skeleton.scale_m if scale is None else float(scale)
+    if not scale > 0:
+        raise CompareError(f"scale {scale:g}: metres per reference unit must be positive")
+    check_joints(fit.names, bvh.joint_names, skeleton, reference_path)
     window, offset = frame_window(meta, len(fit.positions), bvh.num_frames, offset)
-    ref = reference_skeletal(bvh, parse_axes(axes), scale or skeleton.scale_m, window)
-    check_joints(fit, ref, skeleton, reference_path)
+    ref = reference_skeletal(bvh, turn, scale, window)
     report = {"fit": str(fit_path), "reference": str(reference_path), "skeleton": skeleton.name, "axes": axes,
-              "scale_m": scale or skeleton.scale_m, "offset": offset, "frames": len(fit.positions),
+              "scale_m": scale, "offset": offset, "frames": len(fit.positions),
               "reference_frames": [window.start, window.stop],
               "orientation": {f: orientation_entry(fit, ref, f, r) for r, f in skeleton.orientations.items()},
               "local_deg": {"fit": local_entries(fit, FIT_LOCAL), "reference": local_entries(ref, skeleton.local)},
@@ -316,7 +327,8 @@ def table(report: dict) -> str:
                  " / ".join(f"{k} {med(s)}" for k, s in ref_local.items())))
     for seg, s in report["segments_deg"].items():
         rows.append((f"direction {seg}", med(s), s["reference"]))
-    rows.append(("joint distance (mapped joints)", f"{report['joint_distance_mm']['median']:.1f} mm", ""))
+    distance = report["joint_distance_mm"]["median"]
+    rows.append(("joint distance (mapped joints)", "–" if distance is None else f"{distance:.1f} mm", ""))
     width = [max(len(r[i]) for r in rows) for i in range(3)]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, width)).rstrip() for r in rows)
 
