@@ -68,17 +68,28 @@ class Body:
                if any(n == p or (p.endswith("*") and n.startswith(p[:-1])) for p in joints)]
         return self.weights[:, ids].sum(axis=1) >= 0.5
 
-    def cast(self, origin, direction, joints) -> int:
-        """The vertex nearest to where the ray leaves the part's surface (first hit)."""
+    def first_hit(self, origin, direction, joints) -> tuple[int, np.ndarray]:
+        """Where the ray leaves the part's surface (first hit): the face index and the point."""
         mask = self.region(joints)
-        tris = self.faces[mask[self.faces].all(axis=1)]
-        t = ray_hits(origin, unit(direction), self.verts[tris])
+        face_ids = np.flatnonzero(mask[self.faces].all(axis=1))
+        t = ray_hits(origin, unit(direction), self.verts[self.faces[face_ids]])
         if not np.isfinite(t).any():
             raise ValueError(f"ray from {np.round(origin, 3)} along {np.round(direction, 2)} misses {joints}")
         k = int(np.nanargmin(t))
-        hit = origin + t[k] * unit(direction)
-        corners = tris[k]
-        return int(corners[np.argmin(np.linalg.norm(self.verts[corners] - hit, axis=1))])
+        return int(face_ids[k]), origin + t[k] * unit(direction)
+
+    def hit(self, origin, direction, joints) -> tuple[int, np.ndarray]:
+        """The first hit as a face index and barycentric weights."""
+        face, point = self.first_hit(origin, direction, joints)
+        a, b, c = self.verts[self.faces[face]]
+        w = np.linalg.lstsq(np.stack([b - a, c - a], axis=1), point - a, rcond=None)[0]
+        return face, np.array([1.0 - w.sum(), w[0], w[1]])
+
+    def cast(self, origin, direction, joints) -> int:
+        """The vertex nearest to the first hit."""
+        face, point = self.first_hit(origin, direction, joints)
+        corners = self.faces[face]
+        return int(corners[np.argmin(np.linalg.norm(self.verts[corners] - point, axis=1))])
 
 
 def ray_hits(origin, d, tri) -> np.ndarray:
@@ -122,7 +133,12 @@ class Placement:
     waist: tuple = ("ASI", "PSI")
     psis_spread: float = 0.3  # × hip-joint x: PSIS dimples are close to the sacrum
     psis_height: float = 0.17  # above the hip joints, × pelvis-to-neck height
+    asis_height: float = 0.14  # likewise for the front (ASIS) markers
+    c7_height: float = 0.6  # C7: shoulder → neck joint height fraction
+    t10_drop: float = 0.125  # T10 below C7, × body height
     strn_drop: float = 0.08  # STRN below CLAV, × body height
+    strn_below_t10: float | None = None  # instead: STRN this far below T10, × body height
+    clav_height: float = 0.15  # CLAV (jugular notch): shoulder → neck joint height fraction
     back_spot: tuple = (0.45, 0.8)  # the scapula marker: × shoulder x, pelvis → neck fraction
     front_head: tuple = (0.62, 0.08, 0.78)  # direction from the head's centre (left side)
     back_head: tuple = (0.75, 0.0, -0.66)
@@ -134,12 +150,18 @@ PIG = Placement(upa={"L": 0.63, "R": 0.62}, frm={"L": 0.52, "R": 0.36}, thi={"L"
                 tib={"L": 0.28, "R": 0.3}, back_spot=(0.45, 0.7), front_head=(0.45, 0.08, 0.89),
                 back_head=(0.45, 0.0, -0.89))
 # CMU's wrist bars are wide (WRA–WRB is 148 mm in 02_05; 62 mm on the Plug-in Gait one): their
-# ends stand off the skin. The head band runs over the temples and down to the occiput; the
-# back-waist markers sit low.
+# ends stand off the skin. The trunk and head landmarks follow where CMU's markers sit on CMU's
+# own segments: in the segment frames of CMU's skeleton solve of 02_05 (tests/data/bvh), the
+# head band (front − back markers) rises 30.0° towards the front, the belt's front and back
+# waist markers are level (0.0°), STRN sits 7.7° above T10 and CLAV 21.5° below C7 (seen from
+# the side, front minus back). These rules give 30.7°, 0.0°, 8.1° and −21.9° on the open body
+# (the xiphoid at about T9, a spinous process lower than its vertebra, agrees); the earlier
+# guesses (16.7°, 9.6°, 24.1°, −16.2°) tilted the fitted head, pelvis and chest.
 CMU = Placement(upa={"L": 0.61, "R": 0.26}, frm={"L": 0.44, "R": 0.37}, thi={"L": 0.66, "R": 0.5},
                 tib={"L": 0.62, "R": 0.28}, shank="SHN", back="RBAC", waist=("FWT", "BWT"),
-                psis_spread=0.22, psis_height=0.07, strn_drop=0.065, back_spot=(0.6, 0.85),
-                front_head=(0.75, 0.05, 0.66), back_head=(0.6, -0.35, -0.7), wrist_offset=0.02,
+                psis_spread=0.22, asis_height=0.19, psis_height=0.18, strn_below_t10=-0.013,
+                c7_height=0.9, t10_drop=0.12, back_spot=(0.6, 0.85),
+                front_head=(0.75, 0.15, 0.66), back_head=(1.2, -1.1, -0.7), wrist_offset=0.065,
                 metatarsal5=True)
 
 
@@ -165,11 +187,12 @@ def trunk_rules(b: Body, p: Placement):
     """C7 / T10 spinous processes, jugular notch (CLAV), sternum (STRN), the right-scapula
     asymmetry marker, and per side the acromio-clavicular joint (SHO)."""
     shoulder_y, neck_y = b.j("left_shoulder")[1], b.j("neck")[1]
-    c7 = midline(b, shoulder_y + 0.6 * (neck_y - shoulder_y))
-    clav = midline(b, shoulder_y + 0.15 * (neck_y - shoulder_y))
+    c7 = midline(b, shoulder_y + p.c7_height * (neck_y - shoulder_y))
+    clav = midline(b, shoulder_y + p.clav_height * (neck_y - shoulder_y))
     # T10 sits ≈ 12 % of body height below C7 in both sets' captures.
-    strn = midline(b, clav[1] - p.strn_drop * b.height)
-    t10 = midline(b, c7[1] - 0.125 * b.height)
+    t10 = midline(b, c7[1] - p.t10_drop * b.height)
+    strn_y = clav[1] - p.strn_drop * b.height if p.strn_below_t10 is None else t10[1] - p.strn_below_t10 * b.height
+    strn = midline(b, strn_y)
     scapula = midline(b, b.lerp("pelvis", "neck", p.back_spot[1])[1])
     scapula[0] = p.back_spot[0] * b.j("right_shoulder")[0]
     rules = [
@@ -194,7 +217,7 @@ def pelvis_rules(b: Body, p: Placement):
     front, back = p.waist
     for s, side, x in SIDES:
         hip = b.j(f"{side}_hip")
-        asis = np.array([0.85 * hip[0], hip[1] + 0.14 * span, b.j("pelvis")[2]])
+        asis = np.array([0.85 * hip[0], hip[1] + p.asis_height * span, b.j("pelvis")[2]])
         psis = np.array([p.psis_spread * hip[0], hip[1] + p.psis_height * span, b.j("pelvis")[2]])
         region = ["pelvis", "spine1", f"{side}_hip"]
         rules.append((f"{s}{front}", "pelvis", asis, unit([0.25 * x, 0, 1]), region))
@@ -360,12 +383,48 @@ def dense(b: Body):
     return plugin_gait(b) + dense_extra(b) + hand_rules(b) + face_rules(b)
 
 
-def place(b: Body, rules, order=None) -> list[dict]:
+# Landmarks of the rigid segments (layout key `segment`): the body fit may adapt them to the
+# subject but not turn a segment's set as a whole, which would re-define that segment's angle.
+SEGMENTS = {"head": ("LFHD", "RFHD", "LBHD", "RBHD"), "thorax": ("C7", "T10", "CLAV", "STRN"),
+            "pelvis": ("LFWT", "RFWT", "LBWT", "RBWT", "LASI", "RASI", "LPSI", "RPSI")}
+
+
+# Markers that labs place per subject (asymmetric heights on the limbs, the scapula marker; the
+# ends of CMU's wide wrist bars, whose stand-off the skin offset only approximates): no
+# landmark, so the fit slides them freely (layout key `free`).
+FREE = ("UPA", "FRM", "FRA", "THI", "SHN", "TIB")
+FREE_LABELS = ("RBAC", "RBAK")
+FREE_BY_LAYOUT = {}
+
+
+def segment_of(label: str) -> str | None:
+    return next((s for s, labels in SEGMENTS.items() if label in labels), None)
+
+
+def is_free(label: str, layout: str = "") -> bool:
+    return label in FREE_LABELS + FREE_BY_LAYOUT.get(layout, ()) or (len(label) == 4 and label[0] in "LR"
+                                                                      and label[1:] in FREE)
+
+
+def place(b: Body, rules, order=None, exact=False, layout="") -> list[dict]:
+    """Layout markers from rules: at the ray's exact surface point (``exact``: face +
+    barycentrics) or at the vertex nearest to it."""
     markers = []
     for label, part, origin, direction, region, *offset in rules:
-        entry = {"label": label, "vertex": b.cast(np.asarray(origin, float), direction, region), "part": part}
+        origin = np.asarray(origin, float)
+        if exact:
+            face, bary = b.hit(origin, direction, region)
+            bary = np.clip(np.round(bary, 4), 0.0, 1.0)
+            bary[np.argmax(bary)] += 1.0 - bary.sum()
+            entry = {"label": label, "face": face, "barycentric": [float(x) for x in bary], "part": part}
+        else:
+            entry = {"label": label, "vertex": b.cast(origin, direction, region), "part": part}
         if offset:
             entry["offset_m"] = offset[0]
+        if segment_of(label):
+            entry["segment"] = segment_of(label)
+        if is_free(label, layout):
+            entry["free"] = True
         markers.append(entry)
     if order is not None:
         by_label = {m["label"]: m for m in markers}
@@ -377,7 +436,7 @@ def place(b: Body, rules, order=None) -> list[dict]:
 LAYOUTS = {
     "cmu41": ("open", cmu41, CMU_ORDER,
               "The 41-marker CMU motion-capture set (mocap.cs.cmu.edu; the set AMASS uses for CMU) on the "
-              "open body. Suit markers, 9.5 mm off the skin."),
+              "open body. Suit markers, 9.5 mm off the skin.", True),
     "plugin_gait39": ("open", plugin_gait, PIG_ORDER,
                       "Vicon Plug-in Gait full body (39 markers) on the open body. Suit markers, 9.5 mm off the skin."),
     "testbody_dense": ("test-full", dense, None,
@@ -399,10 +458,10 @@ def load_body(kind, tmp):
 
 
 def make(name, tmp) -> tuple:
-    kind, rules, order, description = LAYOUTS[name]
+    kind, rules, order, description, *exact = LAYOUTS[name]
     model = load_body(kind, tmp)
     body = Body(model)
-    layout = layouts.new(name, model, place(body, rules(body), order), description=description)
+    layout = layouts.new(name, model, place(body, rules(body), order, exact=bool(exact), layout=name), description=description)
     return model, layout
 
 

@@ -453,6 +453,11 @@ def test_open_body_fits_a_reshaped_version_of_itself():
     normals = vertex_normals_at(v, model.faces, verts)
     markers = (v[:, verts] + offsets[None, :, None] * normals + rng.normal(0, 1e-3, (frames, len(verts), 3)))
     result = fit_body(model, markers.astype(np.float32), labels, Layout(labels, verts, offsets))
-    assert np.abs(result.betas[:9] - betas[:9]).max() < 0.3, (result.betas[:9], betas[:9])
+    # Single betas trade against each other and the markers' slides (upper arm against forearm);
+    # the body they make is what must come back: its bones and its height.
+    parents = np.asarray(model.parents)[1:22]
+    bones = lambda b: (lambda j: j[1:22] - j[parents])(model.joints_rest(b))  # noqa: E731
+    bone_err = np.linalg.norm(bones(result.betas) - bones(betas), axis=1)
+    assert bone_err.max() < 0.015 and bone_err.mean() < 0.004, (bone_err.max(), bone_err.mean())
     assert abs(model.height(result.betas) - model.height(betas)) < 0.01
     assert np.nanmedian(result.residuals) < 0.003

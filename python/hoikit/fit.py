@@ -131,7 +131,9 @@ def _frames(a, name) -> np.ndarray:
 
 
 def _layout_arrays(layout):
-    """(labels, vertex, offset, face or None, bary or None) from a layout object or spec list."""
+    """(labels, vertex, offset, face or None, bary or None, segment or None, free or None) from a
+    layout object or spec list (segment: index of the marker's rigid segment, −1 none; free: the
+    marker is not a landmark)."""
     if hasattr(layout, "labels") and hasattr(layout, "vertices"):
         labels = [str(x) for x in layout.labels]
         vertex = np.asarray(layout.vertices, np.int64).reshape(-1)
@@ -139,19 +141,22 @@ def _layout_arrays(layout):
         offset = np.zeros(len(labels), np.float32) if offsets is None else np.asarray(offsets, np.float32).reshape(-1)
         face = getattr(layout, "faces", None)
         bary = getattr(layout, "barycentric", getattr(layout, "bary", None))
+        segment, free = getattr(layout, "segments", None), getattr(layout, "free", None)
         face = None if face is None else np.asarray(face, np.int64).reshape(-1)
         bary = None if bary is None else np.asarray(bary, np.float32).reshape(-1, 3)
-        return labels, vertex, offset, face, bary
+        segment = None if segment is None else np.asarray(segment, np.int64).reshape(-1)
+        free = None if free is None else np.asarray(free, bool).reshape(-1)
+        return labels, vertex, offset, face, bary, segment, free
     specs = list(layout)
     labels = [str(s.label) for s in specs]
     vertex = np.array([int(s.vertex) for s in specs], np.int64)
     offset = np.array([float(getattr(s, "offset_m", 0.0)) for s in specs], np.float32)
     faces = [getattr(s, "face", None) for s in specs]
     if not any(f is not None for f in faces):
-        return labels, vertex, offset, None, None
+        return labels, vertex, offset, None, None, None, None
     face = np.array([-1 if f is None else int(f[0]) for f in faces], np.int64)
     bary = np.array([[1.0, 0.0, 0.0] if f is None else list(f[1]) for f in faces], np.float32)
-    return labels, vertex, offset, face, bary
+    return labels, vertex, offset, face, bary, None, None
 
 
 def _match(capture_labels, layout_labels):
@@ -182,7 +187,7 @@ def start_fit_body(model: Model, markers, labels, layout, *, stage1_frames: int 
     labels = [str(x) for x in labels]
     if len(labels) != markers.shape[1]:
         raise ValueError(f"{len(labels)} labels for {markers.shape[1]} marker columns")
-    names, vertex, offset, face, bary = _layout_arrays(layout)
+    names, vertex, offset, face, bary, segment, free = _layout_arrays(layout)
     column, unmatched = _match(labels, names)
     used = np.flatnonzero(column >= 0)
     if len(used) < 3:
@@ -196,7 +201,8 @@ def start_fit_body(model: Model, markers, labels, layout, *, stage1_frames: int 
     native = _native.start_fit_body(
         model._m, obs, [names[i] for i in used], vertex[used].tolist(), offset[used].tolist(),
         None if face is None else face[used].tolist(),
-        None if bary is None else [list(map(float, b)) for b in bary[used]], opts)
+        None if bary is None else [list(map(float, b)) for b in bary[used]], opts,
+        None if segment is None else segment[used].tolist(), None if free is None else free[used].tolist())
     absent = [names[i] for i in np.flatnonzero(column < 0)]
 
     def finish(d):

@@ -35,6 +35,8 @@ class Marker:
     offset_m: float  # along the surface normal (the layout default already applied)
     part: str = ""
     aliases: tuple = ()
+    segment: str = ""  # the rigid segment it is a landmark of ("head", "thorax", "pelvis") or ""
+    free: bool = False  # placed per subject (asymmetric limb markers), not on a landmark
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,8 @@ class ResolvedLayout:
     offsets: np.ndarray  # (M,) float32 metres
     faces: np.ndarray | None  # (M,) int32
     barycentric: np.ndarray | None  # (M, 3) float32
+    segments: np.ndarray | None = None  # (M,) int32 segment index, −1 none
+    free: np.ndarray | None = None  # (M,) bool: free markers (not landmarks)
 
 
 class Layout:
@@ -96,8 +100,8 @@ class Layout:
     @property
     def markers(self) -> list[Marker]:
         return [Marker(label, None if v < 0 else v, None if f < 0 else f, None if f < 0 else tuple(b),
-                       offset, part, tuple(aliases))
-                for label, v, f, b, offset, part, aliases in self._n.entries()]
+                       offset, part, tuple(aliases), segment, free)
+                for label, v, f, b, offset, part, aliases, segment, free in self._n.entries()]
 
     @property
     def labels(self) -> list[str]:
@@ -117,11 +121,13 @@ class Layout:
 
     def specs(self, model, marker_indices=None) -> dict:
         """Arrays for the body fitters: ``vertex`` (M,) int32, ``offset_m`` (M,) float32, ``face``
-        (M,) int32 (−1: a vertex marker), ``barycentric`` (M, 3) float32."""
+        (M,) int32 (−1: a vertex marker), ``barycentric`` (M, 3) float32, ``segment`` (M,) int32
+        (the index of the marker's segment among the layout's, −1: none), ``free`` (M,) bool."""
         self.check(model)
         which = list(range(len(self.markers))) if marker_indices is None else [int(i) for i in marker_indices]
-        vertex, offset, face, bary = self._n.specs(which, np.ascontiguousarray(model.faces, dtype=np.int32))
-        return {"vertex": vertex, "offset_m": offset, "face": face, "barycentric": bary}
+        vertex, offset, face, bary, segment, free = self._n.specs(which, np.ascontiguousarray(model.faces, dtype=np.int32))
+        return {"vertex": vertex, "offset_m": offset, "face": face, "barycentric": bary, "segment": segment,
+                "free": free.astype(bool)}
 
     def resolve(self, model, marker_indices=None) -> "ResolvedLayout":
         """The layout on ``model`` in the form the body fitters take (``hoikit.fit.fit_body``)."""
@@ -129,7 +135,8 @@ class Layout:
         specs = self.specs(model, which)
         has_faces = bool((specs["face"] >= 0).any())
         return ResolvedLayout([self.labels[i] for i in which], specs["vertex"], specs["offset_m"],
-                              specs["face"] if has_faces else None, specs["barycentric"] if has_faces else None)
+                              specs["face"] if has_faces else None, specs["barycentric"] if has_faces else None,
+                              specs["segment"], specs["free"])
 
     def surface_points(self, vertices, faces, marker_indices=None) -> np.ndarray:
         """(M, 3) marker positions on a mesh in the layout's pose (vertex or face point + offset · normal)."""
@@ -159,7 +166,8 @@ def from_dict(data: dict, source: str = "<layout>") -> Layout:
 
 def new(name: str, model, markers, *, default_offset_m: float = SUIT_OFFSET_M, description: str = "") -> Layout:
     """A layout for ``model`` (a Model, or (kind, vertex count)) from marker dicts with ``label``
-    and ``vertex`` (or ``face`` + ``barycentric``), optionally ``offset_m``, ``part``, ``aliases``."""
+    and ``vertex`` (or ``face`` + ``barycentric``), optionally ``offset_m``, ``part``, ``aliases``,
+    ``segment``, ``free``."""
     kind, count = (model.kind, model.num_vertices) if hasattr(model, "num_vertices") else model
     return from_dict({"format": FORMAT, "version": VERSION, "name": name, "description": description,
                       "model": {"kind": kind, "vertices": int(count)}, "default_offset_m": default_offset_m,

@@ -212,7 +212,9 @@ const KEY_BONES: &[(&str, &str, Role)] = &[
     ("lowerleg01", "knee", At), ("lowerleg02", "knee", In),
     ("foot", "ankle", At),
     ("toe1-1", "foot", At), ("toe2-1", "foot", At), ("toe3-1", "foot", At), ("toe4-1", "foot", At), ("toe5-1", "foot", At),
-    ("spine04", "spine1", At), ("spine03", "spine2", At), ("spine02", "spine3", At), ("spine01", "spine3", In),
+    // spine04 (the waist from the iliac crest up) belongs to the pelvis: as spine1 it carried the
+    // waist markers half-way, and fits kinked there (docs/open-body.md, issue 10).
+    ("spine04", "pelvis", In), ("spine03", "spine1", At), ("spine02", "spine2", At), ("spine01", "spine3", At),
     ("neck01", "neck", At), ("neck02", "neck", In), ("neck03", "neck", In),
     ("head", "head", At), ("jaw", "jaw", At), ("eye", "eye_smplhf", At),
     ("clavicle", "collar", At), ("shoulder01", "collar", In),
@@ -556,7 +558,8 @@ mod tests {
         for (bone, joint) in [
             ("metacarpal1.L", "left_wrist"),
             ("metacarpal4.R", "right_wrist"),
-            ("breast.L", "spine3"),
+            ("breast.L", "spine2"),
+            ("spine04", "pelvis"),
             ("tongue03", "jaw"),
             ("special04", "jaw"),
             ("oris01", "jaw"),

@@ -72,6 +72,39 @@ const OBSERVED_WEIGHT: f64 = 0.75;
 /// are solved when there are at least as many such markers as coefficients.
 const EXPRESSION_MOVES: f64 = 1e-3;
 
+/// Each joint's own share of the skinning weight of targets `which` (what rides that joint itself).
+fn own_weights(rig: &Rig, which: impl Fn(usize) -> bool) -> Vec<f64> {
+    let mut w = vec![0.0; rig.num_joints()];
+    for (_, t) in rig.targets.iter().enumerate().filter(|(m, _)| which(*m)) {
+        for (p, c) in &t.points {
+            p.infl.iter().for_each(|&(k, x)| w[k] += x * c.abs());
+        }
+    }
+    w
+}
+
+/// The chain prior's pairs for these targets: joints their own targets barely observe, and
+/// joints that carry the landmarks of one rigid layout segment (a thorax marked by C7, CLAV,
+/// STRN and T10 moves spine2 and spine3 as one).
+fn chain_pairs(limits: &mut Limits, rig: &Rig, placements: &[Placement]) {
+    let own = own_weights(rig, |_| true);
+    let mut segments: Vec<u16> = placements.iter().filter_map(|p| p.segment).collect();
+    segments.sort_unstable();
+    segments.dedup();
+    let carried: Vec<Vec<f64>> =
+        segments.iter().map(|&s| own_weights(rig, |m| placements.get(m).and_then(|p| p.segment) == Some(s))).collect();
+    limits.keep_chains(|a, b| {
+        own[a].min(own[b]) < CHAIN_OBSERVED || carried.iter().any(|w| w[a].min(w[b]) >= SEGMENT_CARRIES)
+    });
+}
+
+/// A joint whose own targets weigh less than this (markers' worth of skinning weight) is not
+/// observed by itself: the chain prior ties it to its neighbours. Where every joint carries its
+/// own markers, they say how a bend is shared, and the prior would only bias it.
+const CHAIN_OBSERVED: f64 = 0.5;
+/// A joint carries a segment when the segment's landmarks put this much skinning weight on it.
+const SEGMENT_CARRIES: f64 = 0.1;
+
 /// The root plus the joints whose subtree carries marker weight.
 fn observed_joints(rig: &Rig) -> Vec<usize> {
     let mut w = vec![0.0; rig.num_joints()];
@@ -195,7 +228,11 @@ fn fit(
     let body = Body::new(model);
     let mut betas = opts.betas.clone();
     let spec = rig_spec(&body, opts, &targets, &betas)?;
-    let limits = Limits::new(&model.joint_names, &body.parents, &body.joints(&betas));
+    let mut limits = Limits::new(&model.joint_names, &body.parents, &body.joints(&betas));
+    match targets {
+        Targets::Markers(p) => chain_pairs(&mut limits, &marker_rig(&body, &spec, &betas, p, false), p),
+        Targets::Joints(ids) => chain_pairs(&mut limits, &joint_rig(&body, &spec, &betas, ids), &[]),
+    }
     // Stage II's frames count from the start, so the progress a watcher sees never goes back.
     progress.add_total(obs.frames);
     let t0 = Instant::now();
@@ -238,6 +275,26 @@ fn fit(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Joint targets ride their parents: at j2 and j6 they observe spine1, at j3 spine2.
+    #[test]
+    fn chain_pairs_tie_joints_unobserved_or_sharing_a_segment() {
+        let mut model = tube(4);
+        for (j, n) in [(0, "pelvis"), (1, "spine1"), (2, "spine2"), (3, "spine3")] {
+            model.joint_names[j] = n.to_string();
+        }
+        let body = Body::new(&model);
+        let spec = RigSpec { num_shape: 0, num_expr: 0, correctives: false, active: (0..7).collect() };
+        let rig = joint_rig(&body, &spec, &[], &[2, 6, 3, 3]);
+        let limits = || Limits::new(&model.joint_names, &body.parents, &body.joints(&[]));
+        let mut l = limits();
+        chain_pairs(&mut l, &rig, &[]);
+        assert_eq!(l.chains, vec![(2, 3)], "spine3 carries nothing of its own: tied to spine2");
+        let pl = |segment| Placement { face: None, vertices: [0; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.0, segment, free: false };
+        let mut l = limits();
+        chain_pairs(&mut l, &rig, &[pl(Some(0)), pl(None), pl(Some(0)), pl(None)]);
+        assert_eq!(l.chains, vec![(1, 2), (2, 3)], "one segment's landmarks ride spine1 and spine2");
+    }
     use crate::surface::Surface;
     use crate::testmodel::{tube, Rng};
     use glam::DVec3;
@@ -312,7 +369,7 @@ mod tests {
         let truth = capture(&model, &[], &markers, 0.0, 40, 1);
         let specs: Vec<MarkerSpec> = markers
             .iter()
-            .map(|&v| MarkerSpec { label: format!("m{v}"), vertex: v, offset_m: 0.0, face: None })
+            .map(|&v| MarkerSpec { label: format!("m{v}"), vertex: v, offset_m: 0.0, face: None, segment: None, free: false })
             .collect();
         let obs = Observations::new(&truth.markers, specs.len()).unwrap();
         let opts = BodyFitOptions { stage1: false, ..Default::default() };
@@ -339,14 +396,14 @@ mod tests {
                 let faces = surface.faces_of(v);
                 let f = faces[((rng.next() + 1.0) * 0.5 * faces.len() as f64) as usize % faces.len()];
                 let bary = model.faces[f as usize].map(|u| if u == v { 0.7 } else { 0.15 });
-                MarkerSpec { label: format!("m{v}"), vertex: v, offset_m: 0.0095, face: Some((f, bary)) }
+                MarkerSpec { label: format!("m{v}"), vertex: v, offset_m: 0.0095, face: Some((f, bary)), segment: None, free: false }
             })
             .collect();
         let obs = Observations::new(&truth.markers, specs.len()).unwrap();
         let fit = fit_body(&model, obs, &specs, &BodyFitOptions::default(), &Progress::new()).unwrap();
         let body = Body::new(&model);
         let real = betas.map(|b| b as f64);
-        let truth_pl = |v: u32| Placement { face: None, vertices: [v; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.0095 };
+        let truth_pl = |v: u32| Placement { face: None, vertices: [v; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.0095, segment: None, free: false };
         let err: Vec<DVec3> = fit
             .placements
             .iter()

@@ -19,6 +19,10 @@ pub struct MarkerSpec {
     pub vertex: u32,
     pub offset_m: f32,
     pub face: Option<(u32, [f32; 3])>,
+    /// The rigid segment the marker marks (an index per distinct `segment` name of the layout).
+    pub segment: Option<u16>,
+    /// Placed where the subject's lab put it, not on a landmark (see `MarkerEntry::free`).
+    pub free: bool,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -52,6 +56,15 @@ pub struct MarkerEntry {
     /// Body part, informative ("head", "left_hand", …).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub part: Option<String>,
+    /// A rigid segment this marker is a landmark of ("head", "thorax", "pelvis"): the body fit
+    /// may adapt the segment's markers to the subject, but not turn them all together.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub segment: Option<String>,
+    /// The marker's place along the body varies from subject to subject (the asymmetric
+    /// thigh, shank and arm markers of marker sets): the fit slides it freely. Every other
+    /// marker is a landmark and keeps near its layout place.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub free: bool,
     /// Other labels the same marker goes by (e.g. RBAC for RBAK).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub aliases: Vec<String>,
@@ -164,6 +177,12 @@ impl Layout {
     /// The fitters' specs for layout markers `which` (indices into `markers`), after
     /// [`check_model`](Self::check_model); `faces` resolves the corner vertex of face markers.
     pub fn specs(&self, which: &[usize], faces: &[[u32; 3]]) -> Vec<MarkerSpec> {
+        let mut segments: Vec<&str> = vec![];
+        for s in self.markers.iter().filter_map(|m| m.segment.as_deref()) {
+            if !segments.contains(&s) {
+                segments.push(s);
+            }
+        }
         which
             .iter()
             .map(|&i| {
@@ -175,7 +194,8 @@ impl Layout {
                     (None, Some((f, b))) => faces[f as usize][argmax(&b)],
                     (None, None) => unreachable!("validate() requires a vertex or a face"),
                 };
-                MarkerSpec { label: m.label.clone(), vertex, offset_m, face }
+                let segment = m.segment.as_deref().and_then(|s| segments.iter().position(|&x| x == s)).map(|i| i as u16);
+                MarkerSpec { label: m.label.clone(), vertex, offset_m, face, segment, free: m.free }
             })
             .collect()
     }
@@ -296,9 +316,9 @@ mod tests {
       "format": "hoikit-marker-layout", "version": 1, "name": "t",
       "model": {"kind": "mesh", "vertices": 4}, "default_offset_m": 0.0095,
       "markers": [
-        {"label": "LFHD", "vertex": 1, "part": "head"},
-        {"label": "RBAK", "vertex": 2, "offset_m": 0.0, "aliases": ["RBAC"]},
-        {"label": "TIP", "face": 1, "barycentric": [0.2, 0.7, 0.1]}
+        {"label": "LFHD", "vertex": 1, "part": "head", "segment": "head"},
+        {"label": "RBAK", "vertex": 2, "offset_m": 0.0, "aliases": ["RBAC"], "free": true},
+        {"label": "TIP", "face": 1, "barycentric": [0.2, 0.7, 0.1], "segment": "hand"}
       ]}"#;
 
     /// A unit tetrahedron with outward faces.
@@ -317,6 +337,12 @@ mod tests {
         assert_eq!(specs[1].offset_m, 0.0);
         assert_eq!(specs[2].vertex, 1); // corner with weight 0.7 of face [0, 1, 3]
         assert_eq!(specs[2].face, Some((1, [0.2, 0.7, 0.1])));
+        // segments are numbered in the layout's order of first use; unmarked markers are landmarks
+        assert_eq!(specs.iter().map(|s| (s.segment, s.free)).collect::<Vec<_>>(),
+                   vec![(Some(0), false), (None, true), (Some(1), false)]);
+        assert_eq!(layout.specs(&[2], &faces)[0].segment, Some(1), "a subset keeps the layout's numbers");
+        let json = layout.to_json();
+        assert!(!json.lines().find(|l| l.contains("LFHD")).unwrap().contains("free"), "defaults are not written");
     }
 
     #[test]

@@ -103,7 +103,14 @@ pub struct Limits {
     pub bounds: Vec<Option<(DVec3, DVec3)>>,
     /// Prior stiffness per component, relative.
     pub prior: Vec<DVec3>,
+    /// Neighbouring joints the chain prior ties together: spine1–spine2, spine2–spine3 and
+    /// neck–head (all in model axes, so their axis-angles compare directly).
+    pub chains: Vec<(usize, usize)>,
 }
+
+/// The joint pairs of the chain prior (SMPL-X names).
+const CHAINS: &[(&str, &str)] = &[("spine1", "spine2"), ("spine2", "spine3"), ("neck", "head")];
+
 
 fn split_side(name: &str) -> (Option<&'static str>, &str) {
     if let Some(n) = name.strip_prefix("left_") {
@@ -120,7 +127,9 @@ impl Limits {
     pub fn new(names: &[String], parents: &[usize], rest: &[DVec3]) -> Self {
         let nj = names.len();
         let index = |n: &str| names.iter().position(|x| x == n);
-        let mut lim = Limits { frame: vec![DMat3::IDENTITY; nj], bounds: vec![None; nj], prior: vec![DVec3::ONE; nj] };
+        let chains = CHAINS.iter().filter_map(|&(a, b)| Some((index(a)?, index(b)?))).collect();
+        let mut lim =
+            Limits { frame: vec![DMat3::IDENTITY; nj], bounds: vec![None; nj], prior: vec![DVec3::ONE; nj], chains };
         for j in 0..nj {
             let (side, base) = split_side(&names[j]);
             let Some(&(_, end, swing, lo, hi)) = TABLE.iter().find(|r| r.0 == base) else { continue };
@@ -146,6 +155,11 @@ impl Limits {
             lim.prior[j] = DVec3::from_array(prior_shape(base));
         }
         lim
+    }
+
+    /// Keeps the chain pairs (a, b) for which `keep(a, b)` holds.
+    pub fn keep_chains(&mut self, keep: impl Fn(usize, usize) -> bool) {
+        self.chains.retain(|&(a, b)| keep(a, b));
     }
 
     /// Of the two axis-angle vectors of the rotation near |θ| = π (θ and θ − 2π·θ̂), the one

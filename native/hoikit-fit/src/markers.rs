@@ -17,6 +17,10 @@ pub struct Placement {
     pub vertices: [u32; 3],
     pub bary: [f64; 3],
     pub offset_m: f64,
+    /// The layout's rigid segment this marker is a landmark of (see `MarkerSpec::segment`).
+    pub segment: Option<u16>,
+    /// A free marker (see `MarkerSpec::free`): only the weak placement prior holds it.
+    pub free: bool,
 }
 
 impl Placement {
@@ -41,13 +45,15 @@ impl Placement {
                 vertices: model.faces[f as usize],
                 bary: b.map(|x| x / sum),
                 offset_m: off,
+                segment: spec.segment,
+                free: spec.free,
             });
         }
         if spec.vertex as usize >= nv {
             return bad(format!("vertex {} is past the model's {nv} vertices", spec.vertex));
         }
         let v = spec.vertex;
-        Ok(Placement { face: None, vertices: [v, v, v], bary: [1.0, 0.0, 0.0], offset_m: off })
+        Ok(Placement { face: None, vertices: [v, v, v], bary: [1.0, 0.0, 0.0], offset_m: off, segment: spec.segment, free: spec.free })
     }
 
     /// The corner with the largest weight.
@@ -65,6 +71,6 @@ impl Placement {
         let Some(&f) = surface.faces_of(v).first() else { return self.clone() };
         let tri = surface.faces[f as usize];
         let bary = tri.map(|u| if u == v { 1.0 } else { 0.0 });
-        Placement { face: Some(f), vertices: tri, bary, offset_m: self.offset_m }
+        Placement { face: Some(f), vertices: tri, bary, ..self.clone() }
     }
 }

@@ -246,6 +246,9 @@ impl Rig {
     pub fn joint_col(&self, j: usize) -> usize {
         3 * self.active[j]
     }
+    pub fn is_active(&self, j: usize) -> bool {
+        self.active[j] != NONE
+    }
 
     /// Sets which joints are solved (the rest keep their state's rotation).
     pub fn set_active(&mut self, joints: &[usize]) {

@@ -222,9 +222,9 @@ mod tests {
 
     /// Skin markers, joints, and markers off the skin (riding the posed normal).
     fn targets(body: &Body, rig: &Rig, betas: &[f64]) -> Vec<Target> {
-        let on = Placement { face: Some(7), vertices: body.model.faces[7], bary: [0.2, 0.5, 0.3], offset_m: 0.0 };
+        let on = Placement { face: Some(7), vertices: body.model.faces[7], bary: [0.2, 0.5, 0.3], offset_m: 0.0, segment: None, free: false };
         let off = Placement { offset_m: 0.0095, ..on.clone() };
-        let vtx = Placement { face: None, vertices: [30; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.02 };
+        let vtx = Placement { face: None, vertices: [30; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.02, segment: None, free: false };
         let m = |p: &Placement, all| body.marker_target(rig, betas, p, all);
         vec![m(&on, true), joint_target(rig, 3), joint_target(rig, 0), m(&off, true), m(&vtx, false)]
     }
@@ -239,7 +239,7 @@ mod tests {
         let t = body.marker_target(
             &rig,
             &[],
-            &Placement { face: None, vertices: [30; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.02 },
+            &Placement { face: None, vertices: [30; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.02, segment: None, free: false },
             false,
         );
         let rot: Vec<_> = s.rot.iter().map(|r| r.transpose().as_mat3().to_cols_array()).collect();

@@ -20,6 +20,9 @@ pub struct Weights {
     pub temporal_transl: f64,
     pub expr_prior: f64,
     pub expr_temporal: f64,
+    /// Chain prior (m/rad) on the difference of neighbouring spine rotations (and neck/head):
+    /// a back bends and twists along its length, not at one joint.
+    pub chain: f64,
 }
 
 impl Default for Weights {
@@ -32,6 +35,7 @@ impl Default for Weights {
             temporal_transl: 0.02,
             expr_prior: 0.001,
             expr_temporal: 0.001,
+            chain: 0.1,
         }
     }
 }
@@ -138,6 +142,25 @@ fn add_small(nm: &mut Normal, n: usize, col: usize, a: &[[f64; 3]], r: &[f64]) {
     }
 }
 
+/// Adds residuals r = A·δa + B·δb (A acting on columns ca..ca+3, B on cb..cb+3) to H and g.
+fn add_pair(nm: &mut Normal, n: usize, (ca, a): (usize, &DMat3), (cb, b): (usize, &DMat3), r: DVec3) {
+    nm.cost += r.length_squared();
+    // Jᵀr and JᵀJ by blocks: Aᵀr, Bᵀr; AᵀA, AᵀB, BᵀA, BᵀB.
+    let blocks = [(ca, *a), (cb, *b)];
+    for &(c1, m1) in &blocks {
+        let g = m1.transpose() * r;
+        for (i, gi) in g.to_array().into_iter().enumerate() {
+            nm.g[c1 + i] += gi;
+        }
+        for &(c2, m2) in &blocks {
+            let h = m1.transpose() * m2;
+            for (i, k) in (0..3).flat_map(|i| (0..3).map(move |k| (i, k))) {
+                nm.h[(c1 + i) * n + c2 + k] += h.col(k)[i];
+            }
+        }
+    }
+}
+
 fn rows_of(m: &DMat3) -> [[f64; 3]; 3] {
     [0, 1, 2].map(|r| m.row(r).to_array())
 }
@@ -221,6 +244,21 @@ pub fn add_regularisers(p: &Problem, s: &State, nm: &mut Normal, jac: bool) {
         if let Some(a) = p.anchor {
             let d = theta - log_so3(&a.rot[j]);
             add(nm, col, &rows_of(&(jinv * w.temporal)), &(d * w.temporal).to_array());
+        }
+    }
+    if w.chain > 0.0 {
+        for &(a, b) in &p.limits.chains {
+            if !(rig.is_active(a) && rig.is_active(b)) {
+                continue;
+            }
+            let (ta, tb) = (log_so3(&s.rot[a]), log_so3(&s.rot[b]));
+            let r = (ta - tb) * w.chain;
+            if jac {
+                let (ja, jb) = (right_jacobian_inv(ta) * w.chain, right_jacobian_inv(tb) * -w.chain);
+                add_pair(nm, n, (rig.joint_col(a), &ja), (rig.joint_col(b), &jb), r);
+            } else {
+                nm.cost += r.length_squared();
+            }
         }
     }
     let tc = rig.transl_col();
@@ -318,4 +356,57 @@ pub fn solve(p: &Problem, s: &mut State, work: &mut Work, max_iters: usize) -> S
         }
     }
     stats
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::exp_so3;
+    use crate::setup::Body;
+    use crate::testmodel::{tube, Rng};
+
+    /// The tube with SMPL-X names on its chain (j1–j3: spine1–3), so the chain prior has pairs.
+    fn spine_tube() -> hoikit_core::BodyModel {
+        let mut m = tube(4);
+        for (j, n) in [(0, "pelvis"), (1, "spine1"), (2, "spine2"), (3, "spine3")] {
+            m.joint_names[j] = n.to_string();
+        }
+        m
+    }
+
+    /// The regularisers' gradient (chain prior included) against central differences of their cost.
+    #[test]
+    fn chain_prior_gradient_matches_finite_differences() {
+        let model = spine_tube();
+        let body = Body::new(&model);
+        let rig = body.rig(&[], 0, 0, false);
+        let limits = Limits::new(&model.joint_names, &body.parents, &body.joints(&[]));
+        assert_eq!(limits.chains, vec![(1, 2), (2, 3)]);
+        let mut rng = Rng::new(3);
+        let mut s = State::rest(rig.num_joints(), 0);
+        s.rot.iter_mut().for_each(|r| *r = exp_so3(DVec3::new(rng.next(), rng.next(), rng.next()) * 0.5));
+        let w = Weights { chain: 0.7, ..Weights::default() };
+        let p = Problem { rig: &rig, limits: &limits, obs: &[], target_weight: None, anchor: None, w };
+        let n = rig.num_local();
+        let normal = |s: &State, jac: bool| {
+            let mut nm = Normal { h: vec![0.0; n * n], g: vec![0.0; n], ..Default::default() };
+            add_regularisers(&p, s, &mut nm, jac);
+            nm
+        };
+        let lin = normal(&s, true);
+        let without = Problem { w: Weights { chain: 0.0, ..w }, ..p };
+        let mut plain = Normal { h: vec![0.0; n * n], g: vec![0.0; n], ..Default::default() };
+        add_regularisers(&without, &s, &mut plain, false);
+        assert!(lin.cost > plain.cost + 1e-3, "the chain term costs something");
+        let h = 1e-6;
+        for c in 0..3 * rig.active_joints.len() {
+            let mut d = vec![0.0; n];
+            d[c] = h;
+            let plus = normal(&apply_step(&rig, &s, &d), false).cost;
+            d[c] = -h;
+            let minus = normal(&apply_step(&rig, &s, &d), false).cost;
+            let fd = (plus - minus) / (2.0 * h);
+            assert!((fd - 2.0 * lin.g[c]).abs() < 1e-5 * (1.0 + fd.abs()), "column {c}: fd {fd} vs {}", 2.0 * lin.g[c]);
+        }
+    }
 }

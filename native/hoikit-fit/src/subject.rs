@@ -4,7 +4,7 @@
 //! unknowns. A marker slides within its face by two barycentric coordinates (exact derivatives:
 //! the differences of the posed corners); a step that leaves the face continues on the
 //! neighbouring faces, unfolded across their edges, so markers stay on the surface. Weak priors keep betas near zero and markers near their initial guess.
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
@@ -23,10 +23,16 @@ pub struct SubjectOptions {
     pub iterations: usize,
     pub fit_shape: bool,
     pub fit_placement: bool,
-    /// Residual-equivalent (m) of one unit of beta.
-    pub shape_prior: f64,
-    /// Residual-equivalent per metre a marker slides from its initial guess.
+    /// Residual-equivalent (m) of one unit of beta; None: the model's own (`shape_prior_of`).
+    pub shape_prior: Option<f64>,
+    /// Residual-equivalent per metre a free marker slides from its initial guess.
     pub placement_prior: f64,
+    /// The same for landmarks (markers not marked free).
+    pub landmark_prior: f64,
+    /// Residual-equivalent per radian that a segment's landmarks (markers with the same
+    /// `segment`) turn together from their initial guesses: sliding them all one way would
+    /// re-define the segment's orientation (a head band slid forward is a head tilted back).
+    pub segment_prior: f64,
     pub weights: Weights,
     /// Stage I's pose prior (m/rad): stiffer than Stage II's, so that twists and collar/spine
     /// splits cannot trade against sliding markers and shape.
@@ -41,8 +47,10 @@ impl Default for SubjectOptions {
             iterations: 60,
             fit_shape: true,
             fit_placement: true,
-            shape_prior: 0.002,
+            shape_prior: None,
             placement_prior: 0.03,
+            landmark_prior: 0.1,
+            segment_prior: 3.0,
             weights: Weights::default(),
             pose_prior: 0.0005,
             cold_iters: 25,
@@ -99,6 +107,7 @@ struct Ctx<'a> {
     weights: Weights,
     /// Whether the current stage solves the shape and lets markers slide.
     shape: bool,
+    shape_prior: f64,
     slide: bool,
 }
 
@@ -186,7 +195,7 @@ impl Ctx<'_> {
         let (ng, ns) = (self.num_global(), self.spec.num_shape);
         let (mut h, mut g, mut cost) = (DMatrix::zeros(ng, ng), DVector::zeros(ng), 0.0);
         if self.shape {
-            let k2 = (self.opts.shape_prior * self.prior_scale.min(SHAPE_ANNEAL_CAP)).powi(2);
+            let k2 = (self.shape_prior * self.prior_scale.min(SHAPE_ANNEAL_CAP)).powi(2);
             for s in 0..ns {
                 cost += k2 * u.betas[s] * u.betas[s];
                 h[(s, s)] += k2;
@@ -194,8 +203,8 @@ impl Ctx<'_> {
             }
         }
         if self.slide {
-            let k = self.opts.placement_prior * self.prior_scale;
             for (m, pl) in u.placements.iter().enumerate() {
+                let k = if pl.free { self.opts.placement_prior } else { self.opts.landmark_prior } * self.prior_scale;
                 let x = self.template_corners(pl);
                 let e = (x[0] * pl.bary[0] + x[1] * pl.bary[1] + x[2] * pl.bary[2] - self.init[m]) * k;
                 let d = [(x[1] - x[0]) * k, (x[2] - x[0]) * k];
@@ -209,7 +218,38 @@ impl Ctx<'_> {
                 }
             }
         }
+        if self.slide && self.opts.segment_prior > 0.0 {
+            cost += self.segment_turns(u, self.opts.segment_prior * self.prior_scale, &mut h, &mut g);
+        }
         (cost, h, g)
+    }
+
+    /// The segment prior: per segment with 3 or more landmarks, k times the net turn of their
+    /// slides (`Turn`), with its derivatives along each slide coordinate.
+    fn segment_turns(&self, u: &Unknowns, k: f64, h: &mut DMatrix<f64>, g: &mut DVector<f64>) -> f64 {
+        let ns = self.spec.num_shape;
+        let mut cost = 0.0;
+        for seg in segments(&u.placements) {
+            let Some(turn) = Turn::new(&seg.iter().map(|&m| self.init[m]).collect::<Vec<_>>()) else { continue };
+            let mut omega = DVec3::ZERO;
+            let mut cols = Vec::with_capacity(2 * seg.len());
+            for (i, &m) in seg.iter().enumerate() {
+                let pl = &u.placements[m];
+                let x = self.template_corners(pl);
+                let e = x[0] * pl.bary[0] + x[1] * pl.bary[1] + x[2] * pl.bary[2] - self.init[m];
+                omega += turn.of(i, e) * k;
+                cols.push((ns + 2 * m, turn.of(i, x[1] - x[0]) * k));
+                cols.push((ns + 2 * m + 1, turn.of(i, x[2] - x[0]) * k));
+            }
+            cost += omega.length_squared();
+            for &(a, da) in &cols {
+                g[a] += da.dot(omega);
+                for &(b, db) in &cols {
+                    h[(a, b)] += da.dot(db);
+                }
+            }
+        }
+        cost
     }
 
     fn cost(&self, u: &Unknowns) -> (f64, Vec<Vec<f64>>) {
@@ -278,17 +318,62 @@ impl Ctx<'_> {
                 let k = if slide > MAX_SLIDE_M { MAX_SLIDE_M / slide } else { 1.0 };
                 let step = [-(d1 + d2) * k, d1 * k, d2 * k];
                 let (f, b) = self.body.surface.walk(&self.body.model.v_template, pl.face.unwrap_or(0), pl.bary, step);
-                *pl = Placement {
-                    face: Some(f),
-                    vertices: self.body.model.faces[f as usize],
-                    bary: b,
-                    offset_m: pl.offset_m,
-                };
+                *pl = Placement { face: Some(f), vertices: self.body.model.faces[f as usize], bary: b, ..pl.clone() };
             }
         }
         let states = u.states.iter().zip(dl).map(|(s, d)| apply_step(rig, s, d)).collect();
         Unknowns { betas, placements, states }
     }
+}
+
+/// The shape prior for a model's betas (residual-equivalent per unit). SMPL-X's betas are whitened
+/// statistics of real bodies, so a weak prior lets the data speak. The open body's 13 directions
+/// are geometric (scale, bone lengths, widths), and real captures pull them far past plausible
+/// bodies to absorb what they cannot express (CMU 01_01 at 0.002: upper arms +34 %, hips −47 %
+/// wide); five times the prior keeps its shapes plausible.
+pub fn shape_prior_of(model: &hoikit_core::BodyModel) -> f64 {
+    match model.kind {
+        hoikit_core::model::ModelKind::Open => 0.005,
+        _ => 0.002,
+    }
+}
+
+/// The net turn of a set of points' displacements e_i about their centroid: the least-squares ω
+/// of e_i ≈ ω × r_i + t (r_i from the centroid), ω = M⁻¹ Σ r_i × e_i with M = Σ |r_i|² I − r_i r_iᵀ.
+/// It is linear in the displacements: `of(i, e)` is point i's share.
+struct Turn {
+    arms: Vec<DVec3>,
+    inv: DMat3,
+}
+
+impl Turn {
+    /// None for collinear points (the turn about their line is unobserved).
+    fn new(points: &[DVec3]) -> Option<Turn> {
+        let c = points.iter().sum::<DVec3>() / points.len() as f64;
+        let arms: Vec<DVec3> = points.iter().map(|p| *p - c).collect();
+        let m = arms.iter().fold(DMat3::ZERO, |a, r| a + DMat3::from_diagonal(DVec3::splat(r.length_squared())) - outer(*r, *r));
+        let scale = arms.iter().map(|r| r.length_squared()).sum::<f64>();
+        (m.determinant().abs() > 1e-6 * scale.powi(3)).then(|| Turn { arms, inv: m.inverse() })
+    }
+
+    fn of(&self, i: usize, e: DVec3) -> DVec3 {
+        self.inv * self.arms[i].cross(e)
+    }
+}
+
+/// Marker indices of each layout segment with 3 or more landmarks.
+fn segments(placements: &[Placement]) -> Vec<Vec<usize>> {
+    let mut ids: Vec<u16> = placements.iter().filter_map(|p| p.segment).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    ids.iter()
+        .map(|&s| (0..placements.len()).filter(|&m| placements[m].segment == Some(s)).collect::<Vec<_>>())
+        .filter(|seg| seg.len() >= 3)
+        .collect()
+}
+
+fn outer(a: DVec3, b: DVec3) -> DMat3 {
+    DMat3::from_cols(a * b.x, a * b.y, a * b.z)
 }
 
 /// The shape prior anneals less than the placement prior: held near zero too long, the shape
@@ -521,6 +606,7 @@ impl Phase<'_> {
             prior_scale: 1.0,
             weights,
             shape: opts.fit_shape,
+            shape_prior: opts.shape_prior.unwrap_or_else(|| shape_prior_of(body.model)),
             slide: opts.fit_placement,
         };
         ctx.init = placements.iter().map(|p| body.rest_position(&[], p)).collect();
@@ -571,5 +657,40 @@ impl Phase<'_> {
         let (_, dists) = ctx.cost(&u);
         report.rms_m = rms(&dists);
         Ok(Subject { betas: u.betas, placements: u.placements, poses: u.states, report })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::exp_so3;
+
+    fn head_band() -> Vec<DVec3> {
+        [(0.07, 0.76, 0.08), (-0.07, 0.76, 0.08), (0.05, 0.70, -0.03), (-0.05, 0.70, -0.03)]
+            .map(|(x, y, z)| DVec3::new(x, y, z))
+            .to_vec()
+    }
+
+    /// A small rigid turn of the whole set is measured as that turn; a shift is no turn.
+    #[test]
+    fn turn_measures_rigid_rotations_and_ignores_shifts() {
+        let pts = head_band();
+        let turn = Turn::new(&pts).unwrap();
+        let c = pts.iter().sum::<DVec3>() / 4.0;
+        let w0 = DVec3::new(0.01, -0.02, 0.005);
+        let r = exp_so3(w0);
+        let omega: DVec3 = pts.iter().enumerate().map(|(i, p)| turn.of(i, r * (*p - c) + c - *p)).sum();
+        assert!((omega - w0).length() < 0.02 * w0.length(), "{omega} vs {w0} (to first order)");
+        let shift: DVec3 = (0..4).map(|i| turn.of(i, DVec3::new(0.03, -0.01, 0.02))).sum();
+        assert!(shift.length() < 1e-12);
+        // one marker slid alone turns the set partly: the rest of the layout holds the rotation
+        let one = turn.of(2, DVec3::new(0.0, 0.02, 0.0));
+        assert!(one.length() > 0.01 && one.length() < 0.2, "{one}");
+    }
+
+    #[test]
+    fn collinear_points_have_no_turn() {
+        let line: Vec<DVec3> = (0..4).map(|i| DVec3::new(0.0, 0.1 * i as f64, 0.0)).collect();
+        assert!(Turn::new(&line).is_none());
     }
 }

@@ -158,6 +158,8 @@ const OPTION_KEYS: &[&str] = &[
     "fit_placement",
     "shape_prior",
     "placement_prior",
+    "segment_prior",
+    "landmark_prior",
     "stage1_prior",
     "sigma",
     "prior",
@@ -166,6 +168,7 @@ const OPTION_KEYS: &[&str] = &[
     "temporal_transl",
     "expr_prior",
     "expr_temporal",
+    "chain",
     "max_iterations",
     "cold_iterations",
     "chunk_frames",
@@ -203,8 +206,10 @@ fn parse_options(opts: Option<&Bound<'_, PyDict>>) -> PyResult<BodyFitOptions> {
     set!("stage1_iterations", o.subject.iterations);
     set!("fit_shape", o.subject.fit_shape);
     set!("fit_placement", o.subject.fit_placement);
-    set!("shape_prior", o.subject.shape_prior);
+    o.subject.shape_prior = get(d, "shape_prior")?.or(o.subject.shape_prior);
     set!("placement_prior", o.subject.placement_prior);
+    set!("segment_prior", o.subject.segment_prior);
+    set!("landmark_prior", o.subject.landmark_prior);
     set!("stage1_prior", o.subject.pose_prior);
     let w = &mut o.track.weights;
     set!("sigma", w.sigma);
@@ -214,6 +219,7 @@ fn parse_options(opts: Option<&Bound<'_, PyDict>>) -> PyResult<BodyFitOptions> {
     set!("temporal_transl", w.temporal_transl);
     set!("expr_prior", w.expr_prior);
     set!("expr_temporal", w.expr_temporal);
+    set!("chain", w.chain);
     o.subject.weights = o.track.weights;
     set!("max_iterations", o.track.max_iters);
     set!("cold_iterations", o.track.cold_iters);
@@ -234,20 +240,24 @@ fn frames_of(a: &PyReadonlyArrayDyn<'_, f32>, what: &str) -> PyResult<(Vec<f32>,
     Ok((s.to_vec(), sh[1]))
 }
 
-/// Marker specs from parallel arrays: vertex (M,), offset (M,), face (M,) with −1 for none and
-/// barycentric weights (M, 3).
+/// Marker specs from parallel arrays: vertex (M,), offset (M,), face (M,) with −1 for none,
+/// barycentric weights (M, 3) and segment (M,) with −1 for none.
 fn specs(
     labels: Vec<String>,
     vertex: Vec<i64>,
     offset: Vec<f32>,
     face: Option<Vec<i64>>,
     bary: Option<Vec<[f32; 3]>>,
+    segment: Option<Vec<i64>>,
+    free: Option<Vec<bool>>,
 ) -> PyResult<Vec<MarkerSpec>> {
     let m = labels.len();
     let lens_ok = vertex.len() == m
         && offset.len() == m
         && face.as_ref().is_none_or(|f| f.len() == m)
-        && bary.as_ref().is_none_or(|b| b.len() == m);
+        && bary.as_ref().is_none_or(|b| b.len() == m)
+        && segment.as_ref().is_none_or(|s| s.len() == m)
+        && free.as_ref().is_none_or(|s| s.len() == m);
     if !lens_ok {
         return Err(value_err(format!("layout arrays must all have {m} entries (one per label)")));
     }
@@ -264,14 +274,16 @@ fn specs(
                 )),
                 None => None,
             };
-            Ok(MarkerSpec { label: labels[i].clone(), vertex: v, offset_m: offset[i], face })
+            let segment = segment.as_ref().and_then(|s| u16::try_from(s[i]).ok());
+            let free = free.as_ref().is_some_and(|f| f[i]);
+            Ok(MarkerSpec { label: labels[i].clone(), vertex: v, offset_m: offset[i], face, segment, free })
         })
         .collect()
 }
 
 /// Starts a body fit to markers (F, M, 3) metres in model coordinates (NaN = missing).
 #[pyfunction]
-#[pyo3(signature = (model, markers, labels, vertex, offset, face = None, bary = None, options = None))]
+#[pyo3(signature = (model, markers, labels, vertex, offset, face = None, bary = None, options = None, segment = None, free = None))]
 #[allow(clippy::too_many_arguments)]
 fn start_fit_body(
     model: &Bound<'_, PyModel>,
@@ -282,9 +294,11 @@ fn start_fit_body(
     face: Option<Vec<i64>>,
     bary: Option<Vec<[f32; 3]>>,
     options: Option<&Bound<'_, PyDict>>,
+    segment: Option<Vec<i64>>,
+    free: Option<Vec<bool>>,
 ) -> PyResult<PyFitJob> {
     let (data, targets) = frames_of(&markers, "markers")?;
-    let task = Task::Markers(specs(labels, vertex, offset, face, bary)?);
+    let task = Task::Markers(specs(labels, vertex, offset, face, bary, segment, free)?);
     PyFitJob::start(Input { model: model.get().inner.clone(), data, targets, task, opts: parse_options(options)? })
 }
 

@@ -9,7 +9,7 @@ use pyo3::types::PyDict;
 
 type Array<'py, T> = Bound<'py, PyArrayDyn<T>>;
 /// vertex (M,), offset (M,), face or −1 (M,), barycentric (M, 3).
-type SpecArrays<'py> = (Array<'py, i32>, Array<'py, f32>, Array<'py, i32>, Array<'py, f32>);
+type SpecArrays<'py> = (Array<'py, i32>, Array<'py, f32>, Array<'py, i32>, Array<'py, f32>, Array<'py, i32>, Array<'py, i32>);
 
 /// Runs `f`, turning a panic (a bug) into a ValueError instead of taking the process down.
 fn no_panic<T>(what: &str, f: impl FnOnce() -> Result<T, String> + std::panic::UnwindSafe) -> PyResult<T> {
@@ -85,8 +85,8 @@ pub(crate) struct PyLayout {
 }
 
 /// One marker for Python: (label, vertex or −1, face or −1, barycentric, offset (default
-/// applied), part or '', aliases).
-type Entry = (String, i64, i64, [f32; 3], f32, String, Vec<String>);
+/// applied), part or '', aliases, segment or '', free).
+type Entry = (String, i64, i64, [f32; 3], f32, String, Vec<String>, String, bool);
 
 #[pymethods]
 impl PyLayout {
@@ -136,6 +136,8 @@ impl PyLayout {
                     m.offset_m.unwrap_or(l.default_offset_m),
                     m.part.clone().unwrap_or_default(),
                     m.aliases.clone(),
+                    m.segment.clone().unwrap_or_default(),
+                    m.free,
                 )
             })
             .collect()
@@ -152,7 +154,8 @@ impl PyLayout {
         self.inner.check_model(&self.source, vertices, faces).map_err(|e| value_err(e.to_string()))
     }
 
-    /// Specs of layout markers `which`: (vertex (M,), offset (M,), face or −1 (M,), barycentric (M, 3)).
+    /// Specs of layout markers `which`: (vertex (M,), offset (M,), face or −1 (M,), barycentric
+    /// (M, 3), segment index or −1 (M,), free 0/1 (M,)).
     fn specs<'py>(
         &self,
         py: Python<'py>,
@@ -165,7 +168,16 @@ impl PyLayout {
         let offset = specs.iter().map(|s| s.offset_m).collect();
         let face = specs.iter().map(|s| s.face.map_or(-1, |(f, _)| f as i32)).collect();
         let bary = specs.iter().flat_map(|s| s.face.map_or([0.0; 3], |(_, b)| b)).collect();
-        Ok((array_i32(py, vertex, vec![n])?, array(py, offset, vec![n])?, array_i32(py, face, vec![n])?, array(py, bary, vec![n, 3])?))
+        let segment = specs.iter().map(|s| s.segment.map_or(-1, i32::from)).collect();
+        let free = specs.iter().map(|s| i32::from(s.free)).collect();
+        Ok((
+            array_i32(py, vertex, vec![n])?,
+            array(py, offset, vec![n])?,
+            array_i32(py, face, vec![n])?,
+            array(py, bary, vec![n, 3])?,
+            array_i32(py, segment, vec![n])?,
+            array_i32(py, free, vec![n])?,
+        ))
     }
 
     /// Marker positions (M, 3) of layout markers `which` on a mesh with these vertices and faces.
