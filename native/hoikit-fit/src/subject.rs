@@ -330,7 +330,8 @@ impl Ctx<'_> {
 /// statistics of real bodies, so a weak prior lets the data speak. The open body's 13 directions
 /// are geometric (scale, bone lengths, widths), and real captures pull them far past plausible
 /// bodies to absorb what they cannot express (CMU 01_01 at 0.002: upper arms +34 %, hips −47 %
-/// wide); five times the prior keeps its shapes plausible.
+/// wide); 2.5 times the prior keeps the shapes plausible and still lets a reshaped open body come
+/// back within 15 mm per bone (tests/test_fit_body.py).
 pub fn shape_prior_of(model: &hoikit_core::BodyModel) -> f64 {
     match model.kind {
         hoikit_core::model::ModelKind::Open => 0.005,
