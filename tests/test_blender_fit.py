@@ -377,3 +377,30 @@ def test_modal_fit_escape_cancels_and_builds_nothing(addon, scene, data_dir):
     assert state == {'CANCELLED'} and op.finished == []
     assert op.reports == [({'WARNING'}, "Fit cancelled: nothing was created")]
     assert context.window_manager.timers == 0 and context.window_manager.ended
+
+
+CMU_01_01 = "c3d/cmu_01_01.c3d"
+BODY_JOINTS = ("pelvis", "spine1", "spine2", "spine3", "neck", "head", "left_hip", "right_knee", "left_ankle",
+               "left_shoulder", "right_elbow", "left_wrist")
+
+
+def test_fit_body_on_cmu_01_01_is_the_command_line_fit(addon, scene, data_dir, tmp_path):
+    """Issue 10: Blender's "Fit body to markers" on the imported 01_01 capture is the same fit as
+    `hoikit fit` (one code path): the body's joints in the scene are the command line's, frame by
+    frame, so every number of `hoikit compare` holds for the Blender result too."""
+    import hoikit
+    from hoikit import cli, compare
+
+    markers = import_markers(data_dir / CMU_01_01)
+    assert bpy.ops.hoikit.fit_body(layout_name="cmu41") == {'FINISHED'}
+    body = bpy.context.active_object
+    out = tmp_path / "fit.npz"
+    assert cli.main(["fit", str(data_dir / CMU_01_01), "--layout", "cmu41", "--out", str(out)]) == 0
+    fit, _ = compare.fit_skeletal(out, hoikit.open_body())
+    for frame in (1, 1376, 2751):  # scene frame f is capture frame f − 1
+        scene.frame_set(frame)
+        bpy.context.view_layer.update()
+        gap = np.linalg.norm(bone_world(body, BODY_JOINTS) - fit.positions[frame - 1, [fit.index(n) for n in BODY_JOINTS]],
+                             axis=1)
+        assert gap.max() < 1e-3, (frame, dict(zip(BODY_JOINTS, np.round(gap * 1e3, 2))))
+    assert markers.name == body["hoikit_fit_of"]

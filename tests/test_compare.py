@@ -445,3 +445,25 @@ def test_line_entries_against_known_marker_axes():
     assert out["hips"]["markers"] == ["LFWT", "LBWT", "RFWT", "RBWT"] and out["hips"]["fit"]["frames"] == frames
     assert out["shoulders"]["fit"]["median"] == pytest.approx(np.degrees(np.arctan2(0.02, 0.4)), abs=1e-9)
     assert "reference" not in out["shoulders"]  # the reference's shoulders are not mapped
+
+
+def test_segment_direction_splits_a_constant_offset_from_what_varies():
+    """A fit whose knee sits where the reference's would after a constant 12° turn of the thigh
+    in the reference hip's own axes: 12° in every frame, all of it constant."""
+    rng = np.random.default_rng(7)
+    frames = 50
+    rot = lambda axis, deg: rodrigues(np.asarray(axis, float) / np.linalg.norm(axis) * np.radians(deg))  # noqa: E731
+    hip_frames = np.stack([rot(rng.normal(size=3), rng.uniform(0, 40)) for _ in range(frames)])
+    thigh = np.array([0.0, -0.42, 0.03])
+    offset = rot([1.0, 0.0, 0.0], 12.0)
+    names, parents = ["hip", "knee"], np.array([-1, 0])
+    hips = rng.normal(size=(frames, 3))
+    def skeletal(local_dir):
+        positions = np.stack([hips, hips + np.einsum("fij,j->fi", hip_frames, local_dir)], axis=1)
+        globals_ = np.stack([hip_frames, hip_frames], axis=1)
+        return compare.Skeletal(names, parents, positions, globals_, globals_)
+    ref, fit = skeletal(thigh), skeletal(offset @ thigh)
+    entry = compare.segment_entries(fit, ref, {"hip": "hip", "knee": "knee"})["hip->knee"]
+    assert entry["median"] == pytest.approx(12.0, abs=1e-6)
+    assert entry["constant_deg"] == pytest.approx(12.0, abs=1e-6)
+    assert entry["without_constant_deg"]["max"] < 1e-4

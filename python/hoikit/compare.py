@@ -191,12 +191,30 @@ def segment_pairs(fit: Skeletal, joints: dict) -> list[tuple[str, str, str, str]
     return pairs
 
 
+def _turn_between(a, b) -> np.ndarray:
+    """The smallest rotation taking unit vector a to unit vector b."""
+    v, c = np.cross(a, b), float(np.dot(a, b))
+    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + k + k @ k / (1.0 + c) if c > -0.999999 else -np.eye(3)
+
+
 def segment_entries(fit: Skeletal, ref: Skeletal, joints: dict) -> dict:
+    """Per mapped segment, the angle between the fit's and the reference's directions, and the
+    same split as for orientations: ``constant_deg``, the angle between the mean directions in
+    the reference joint's own axes (where the two skeletons put the segment's end joints), and
+    ``without_constant_deg``, what is left per frame once that constant turn is removed."""
     out = {}
     for a, b, ra, rb in segment_pairs(fit, joints):
         fit_dir = fit.positions[:, fit.index(b)] - fit.positions[:, fit.index(a)]
         ref_dir = ref.positions[:, ref.index(rb)] - ref.positions[:, ref.index(ra)]
-        out[f"{a}->{b}"] = {"reference": f"{ra}->{rb}", **_stats(_between_deg(fit_dir, ref_dir))}
+        frame = ref.globals[:, ref.index(ra)]
+        local = [np.einsum("fji,fj->fi", frame, d) for d in (fit_dir, ref_dir)]
+        fl, rl = (d / np.linalg.norm(d, axis=1, keepdims=True) for d in local)
+        mf, mr = (v.mean(axis=0) / np.linalg.norm(v.mean(axis=0)) for v in (fl, rl))
+        turned = fl @ _turn_between(mf, mr).T
+        out[f"{a}->{b}"] = {"reference": f"{ra}->{rb}", **_stats(_between_deg(fit_dir, ref_dir)),
+                            "constant_deg": float(np.degrees(np.arccos(np.clip(mf @ mr, -1.0, 1.0)))),
+                            "without_constant_deg": _stats(_between_deg(turned, rl))}
     return out
 
 
@@ -326,7 +344,8 @@ def table(report: dict) -> str:
     rows.append(("local rotation " + " / ".join(fit_local), " / ".join(med(s) for s in fit_local.values()),
                  " / ".join(f"{k} {med(s)}" for k, s in ref_local.items())))
     for seg, s in report["segments_deg"].items():
-        rows.append((f"direction {seg}", med(s), s["reference"]))
+        rows.append((f"direction {seg}", med(s), f"{s['reference']}: constant part {s['constant_deg']:.1f}°, "
+                     f"rest {med(s['without_constant_deg'])}"))
     distance = report["joint_distance_mm"]["median"]
     rows.append(("joint distance (mapped joints)", "–" if distance is None else f"{distance:.1f} mm", ""))
     width = [max(len(r[i]) for r in rows) for i in range(3)]
