@@ -231,6 +231,42 @@ def _add_compare_verb(verbs) -> None:
     c.set_defaults(run=_compare)
 
 
+def _grasp(args) -> int:
+    """hoikit grasp: close a hand placed in front of a mesh onto it (auto-grasp)."""
+    import numpy as np
+
+    from . import grasp, load_model, mesh
+
+    vertices, triangles = mesh.load_mesh(args.mesh, args.node)
+    approach = [float(x) for x in args.approach.split(",")]
+    if len(approach) != 3:
+        raise ValueError(f"--approach {args.approach!r}: give X,Y,Z")
+    model = load_model(args.body)
+    g = grasp.auto_grasp(model, vertices, triangles, side=args.hand, approach=approach)
+    report = {"mesh": str(args.mesh), "body": model.kind, "approach": approach, **grasp.report(model, g, vertices, triangles)}
+    arrays = {"poses": g.pose.reshape(1, -1), "trans": np.asarray(g.transl, np.float32)[None],
+              "betas": np.asarray(g.betas, np.float32), "mocap_framerate": np.float64(30.0), "gender": "neutral",
+              "surface_model_type": "smplx", "hoikit_body": model.kind, "hoikit_grasp_side": args.hand,
+              "hoikit_object_vertices": np.asarray(vertices, np.float32), "hoikit_object_faces": np.asarray(triangles)}
+    _write_outputs(args, arrays, report)
+    print(f"{args.hand} hand on {Path(args.mesh).name}: {', '.join(report['fingers_in_contact']) or 'no digit'} in contact, "
+          f"penetration {report['penetration_depth_mm']:.1f} mm / {report['penetration_volume_cm3']:.2f} cm³ "
+          f"({g.seconds:.2f} s)")
+    return 0
+
+
+def _add_grasp_verb(verbs) -> None:
+    g = verbs.add_parser("grasp", help="auto-grasp: close a hand placed in front of a mesh onto it")
+    g.add_argument("mesh", metavar="MESH", help="OBJ, glTF or GLB in metres (model axes: Y up)")
+    g.add_argument("--node", default=None, help="glTF node to grasp (default: the whole scene)")
+    g.add_argument("--body", default="open", help="'open' or an SMPL-X .npz")
+    g.add_argument("--hand", choices=("right", "left"), default="right")
+    g.add_argument("--approach", default="0,0,-1", help="direction from the hand to the object, X,Y,Z (default 0,0,-1)")
+    g.add_argument("--out", required=True, metavar="GRASP.npz")
+    g.add_argument("--report", metavar="REPORT.json")
+    g.set_defaults(run=_grasp)
+
+
 def _output_args(parser) -> None:
     parser.add_argument("--out", required=True, metavar="RESULT.npz")
     parser.add_argument("--report", metavar="REPORT.json", help="frames, frames/s, errors in mm, flagged frames")
@@ -330,6 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     insp.set_defaults(run=_inspect)
     _add_fit_verbs(verbs)
     _add_compare_verb(verbs)
+    _add_grasp_verb(verbs)
     return p
 
 

@@ -1,5 +1,6 @@
 //! Fitting bodies and rigid objects to markers and joint targets (thesis §2.4, Table 2.1).
 //! The body solver is described in this crate's README.md.
+pub mod grasp;
 pub mod layout;
 pub mod rigid;
 

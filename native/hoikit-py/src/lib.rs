@@ -15,6 +15,7 @@ mod c3d;
 mod contact;
 mod fit;
 mod fit_rigid;
+mod grasp;
 mod motion;
 mod mesh;
 mod spatial;
@@ -426,6 +427,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     motion::register(m)?;
     mesh::register(m)?;
     spatial::register(m)?;
+    grasp::register(m)?;
     for f in [
         wrap_pyfunction!(aa_to_matrix, m)?,
         wrap_pyfunction!(matrix_to_aa, m)?,

@@ -1,0 +1,265 @@
+//! Auto-grasp (issue 11): close a placed hand's fingers onto an object until they touch it,
+//! without penetrating it, within the joint limits and near a natural hand shape.
+//!
+//! The hand's skin is fitted like markers (the body solver's rig, Jacobians and priors), to
+//! targets that are re-chosen every round from the object's surface (an ICP loop):
+//! - every hand vertex inside the object is pushed to just outside its closest surface point
+//!   (weight `PUSH`), so nothing penetrates;
+//! - per finger, the pad vertices of its distal segment nearest to the object are pulled to their
+//!   closest surface points (weight `PULL`) until the finger touches (within `contact_m`), and
+//!   are then held there;
+//! - the pose prior (towards the flat hand) and the soft joint limits keep the hand natural; the
+//!   wrist may turn within `wrist_range_rad` of where the user put it, the arm stays.
+//!
+//! Which fingers reach depends on where the hand was placed: an object the fingers cannot reach
+//! leaves them short, and the result says which fingers touch.
+use glam::{DMat3, DVec3};
+use hoikit_contact::spatial::MeshIndex;
+use hoikit_core::BodyModel;
+
+use crate::geom::exp_so3;
+use crate::limits::Limits;
+use crate::markers::Placement;
+use crate::rig::{eval_target, Chain, Kin, Rig, State, TargetLin};
+use crate::setup::{marker_rig, Body, RigSpec};
+use crate::solve::{solve, Problem, Weights, Work};
+use crate::{invalid, FitError};
+
+/// The hand's digits, thumb first; each has joints `<side>_<digit>1..3`.
+pub const DIGITS: [&str; 5] = ["thumb", "index", "middle", "ring", "pinky"];
+
+#[derive(Clone, Debug)]
+pub struct GraspOptions {
+    /// "left" or "right".
+    pub side: String,
+    /// ICP rounds (each re-chooses the targets, then a few solver iterations).
+    pub rounds: usize,
+    /// A digit within this distance of the object touches it (m).
+    pub contact_m: f64,
+    /// How far the wrist may turn from its start (rad; 0 holds it).
+    pub wrist_range_rad: f64,
+    pub correctives: bool,
+}
+
+impl Default for GraspOptions {
+    fn default() -> Self {
+        GraspOptions { side: "right".into(), rounds: 40, contact_m: 0.002, wrist_range_rad: 0.15, correctives: true }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Grasp {
+    /// Local axis-angle of every joint (the start pose with the hand's joints changed).
+    pub pose: Vec<[f64; 3]>,
+    /// Per digit (`DIGITS` order), the smallest distance of its two outer segments to the surface (m).
+    pub digit_distance_m: [f64; 5],
+    /// The deepest hand vertex inside the object (m, 0 when none is).
+    pub penetration_depth_m: f64,
+    pub rounds: usize,
+}
+
+impl Grasp {
+    /// The digits that touch the object (within `contact_m`).
+    pub fn touching(&self, contact_m: f64) -> Vec<&'static str> {
+        DIGITS.iter().zip(&self.digit_distance_m).filter(|(_, &d)| d <= contact_m).map(|(&n, _)| n).collect()
+    }
+}
+
+/// Pushed vertices end this far outside the surface (m): the solver then settles on it, not in it.
+const PUSH_MARGIN_M: f64 = 0.0005;
+const PUSH: f64 = 30.0;
+const PULL: f64 = 1.0;
+/// Pad vertices pulled per digit: the ones nearest the object.
+const PULLED_PER_DIGIT: usize = 3;
+const ITERATIONS_PER_ROUND: usize = 6;
+
+/// The hand of one side: its joints and its vertices with the digit segment each belongs to.
+struct Hand {
+    joints: Vec<usize>,
+    wrist: usize,
+    /// Hand vertices (skinning weight on the hand ≥ 0.5).
+    vertices: Vec<u32>,
+    /// Per hand vertex: Some((digit, segment 1..3)) by its dominant joint, None for the palm.
+    part: Vec<Option<(usize, usize)>>,
+}
+
+impl Hand {
+    fn of(model: &BodyModel, side: &str) -> Result<Hand, FitError> {
+        let find = |n: String| model.joint_names.iter().position(|x| *x == n);
+        let Some(wrist) = find(format!("{side}_wrist")) else {
+            return invalid(format!("{}: no '{side}_wrist' joint (side must be left or right)", model.name()));
+        };
+        let mut digit_joint = Vec::new();
+        for (d, digit) in DIGITS.iter().enumerate() {
+            for k in 1..=3 {
+                let Some(j) = find(format!("{side}_{digit}{k}")) else {
+                    return invalid(format!("{}: no '{side}_{digit}{k}' joint: the model has no articulated hand", model.name()));
+                };
+                digit_joint.push((j, (d, k)));
+            }
+        }
+        let joints: Vec<usize> = std::iter::once(wrist).chain(digit_joint.iter().map(|&(j, _)| j)).collect();
+        let (mut vertices, mut part) = (Vec::new(), Vec::new());
+        for v in 0..model.num_vertices() {
+            let w: Vec<(usize, f32)> = model.weights.of(v).collect();
+            let on_hand: f32 = w.iter().filter(|(j, _)| joints.contains(j)).map(|(_, x)| x).sum();
+            if on_hand < 0.5 {
+                continue;
+            }
+            let dominant = w.iter().max_by(|a, b| a.1.total_cmp(&b.1)).map(|&(j, _)| j);
+            vertices.push(v as u32);
+            part.push(dominant.and_then(|j| digit_joint.iter().find(|(x, _)| *x == j).map(|&(_, p)| p)));
+        }
+        if vertices.is_empty() {
+            return invalid(format!("{}: no vertex is skinned to the {side} hand", model.name()));
+        }
+        Ok(Hand { joints, wrist, vertices, part })
+    }
+}
+
+/// Positions of every target of `rig` at `s` (f32, for the spatial queries).
+fn positions(rig: &Rig, s: &State) -> Vec<[f32; 3]> {
+    let mut kin = Kin::default();
+    kin.compute(rig, s, false, false);
+    let (mut lin, mut chain) = (TargetLin::new(rig.num_local(), 0), Chain::default());
+    rig.targets
+        .iter()
+        .map(|t| {
+            eval_target(rig, &kin, s, t, &mut lin, &mut chain, false, false);
+            lin.p.as_vec3().to_array()
+        })
+        .collect()
+}
+
+/// What the object says about the hand: per vertex its signed distance and closest surface point.
+struct Contact {
+    sd: Vec<f64>,
+    closest: Vec<DVec3>,
+}
+
+fn contact(object: &MeshIndex, p: &[[f32; 3]]) -> Contact {
+    let sd = object.signed_distances(p, f32::INFINITY).into_iter().map(f64::from).collect();
+    let closest = object
+        .closest_points(p, f32::INFINITY)
+        .into_iter()
+        .zip(p)
+        .map(|(c, q)| DVec3::from_array(c.map_or(*q, |c| c.point).map(f64::from)))
+        .collect();
+    Contact { sd, closest }
+}
+
+impl Contact {
+    /// Per digit, the distance of its two outer segments to the object (0 when inside).
+    fn digit_distances(&self, hand: &Hand) -> [f64; 5] {
+        let mut d = [f64::INFINITY; 5];
+        for (i, p) in hand.part.iter().enumerate() {
+            if let Some((digit, seg)) = *p {
+                if seg >= 2 {
+                    d[digit] = d[digit].min(self.sd[i].max(0.0));
+                }
+            }
+        }
+        d
+    }
+
+    fn depth(&self) -> f64 {
+        self.sd.iter().fold(0.0f64, |m, &x| m.max(-x))
+    }
+}
+
+/// The targets of one round: (observations, weights) per hand vertex (NaN = not a target).
+fn round_targets(hand: &Hand, c: &Contact, p: &[[f32; 3]]) -> (Vec<f32>, Vec<f64>) {
+    let n = hand.vertices.len();
+    let (mut obs, mut weight) = (vec![f32::NAN; 3 * n], vec![0.0; n]);
+    let mut set = |i: usize, x: DVec3, w: f64| {
+        obs[3 * i..3 * i + 3].copy_from_slice(&x.as_vec3().to_array());
+        weight[i] = w;
+    };
+    for i in 0..n {
+        if c.sd[i] < 0.0 {
+            let q = DVec3::from_array(p[i].map(f64::from));
+            let out = (c.closest[i] - q).normalize_or_zero();
+            set(i, c.closest[i] + out * PUSH_MARGIN_M, PUSH);
+        }
+    }
+    for digit in 0..DIGITS.len() {
+        let mut pads: Vec<usize> = (0..n).filter(|&i| hand.part[i] == Some((digit, 3)) && c.sd[i] >= 0.0).collect();
+        pads.sort_by(|&a, &b| c.sd[a].total_cmp(&c.sd[b]));
+        for &i in pads.iter().take(PULLED_PER_DIGIT) {
+            set(i, c.closest[i], PULL);
+        }
+    }
+    (obs, weight)
+}
+
+/// `r`, turned back towards `from` so that it is at most `range` (rad) from it.
+fn within(from: DMat3, r: DMat3, range: f64) -> DMat3 {
+    let rel = crate::geom::log_so3(&(from.transpose() * r));
+    let angle = rel.length();
+    if angle <= range {
+        r
+    } else {
+        from * exp_so3(rel * (range / angle))
+    }
+}
+
+/// Closes the `opts.side` hand of `model`, posed by `pose` (local axis-angle per joint),
+/// `betas` and `transl` (model coordinates, as `hoikit_core::lbs::forward` takes them), onto
+/// `object` (a mesh in the same coordinates; its inside, by winding number, decides penetration,
+/// so it should be closed).
+pub fn auto_grasp(
+    model: &BodyModel,
+    pose: &[[f64; 3]],
+    betas: &[f64],
+    transl: [f64; 3],
+    object: &MeshIndex,
+    opts: &GraspOptions,
+) -> Result<Grasp, FitError> {
+    if pose.len() != model.num_joints() || pose.iter().flatten().chain(&transl).any(|x| !x.is_finite()) {
+        return invalid(format!("the pose needs {} finite joint rotations and a finite translation", model.num_joints()));
+    }
+    if object.is_empty() {
+        return invalid("the object has no triangles");
+    }
+    let hand = Hand::of(model, &opts.side)?;
+    let body = Body::new(model);
+    let active: Vec<usize> = hand.joints.iter().copied().filter(|&j| opts.wrist_range_rad > 0.0 || j != hand.wrist).collect();
+    let spec = RigSpec { num_shape: 0, num_expr: 0, correctives: opts.correctives, active };
+    let placements: Vec<Placement> = hand
+        .vertices
+        .iter()
+        .map(|&v| Placement { face: None, vertices: [v; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.0, segment: None, free: false })
+        .collect();
+    let rig = marker_rig(&body, &spec, betas, &placements, false);
+    let limits = Limits::new(&model.joint_names, &body.parents, &body.joints(betas));
+    let start = State {
+        rot: pose.iter().map(|&a| exp_so3(DVec3::from_array(a))).collect(),
+        transl: DVec3::from_array(transl),
+        expr: vec![],
+    };
+    // The anchor holds the translation (the body stays); the joints are free but for the priors.
+    let w = Weights { sigma: 1.0, temporal: 0.0, temporal_transl: 100.0, chain: 0.0, ..Weights::default() };
+    let (mut s, mut work) = (start.clone(), Work::default());
+    let mut rounds = 0;
+    let mut c = contact(object, &positions(&rig, &s));
+    while rounds < opts.rounds {
+        rounds += 1;
+        let p = positions(&rig, &s);
+        let (obs, weight) = round_targets(&hand, &c, &p);
+        let problem = Problem { rig: &rig, limits: &limits, obs: &obs, target_weight: Some(&weight), anchor: Some(&start), w };
+        solve(&problem, &mut s, &mut work, ITERATIONS_PER_ROUND);
+        s.transl = start.transl;
+        s.rot[hand.wrist] = within(start.rot[hand.wrist], s.rot[hand.wrist], opts.wrist_range_rad);
+        c = contact(object, &positions(&rig, &s));
+        let touching = c.digit_distances(&hand).iter().filter(|&&d| d <= opts.contact_m).count();
+        if touching == DIGITS.len() && c.depth() <= PUSH_MARGIN_M * 2.0 {
+            break;
+        }
+    }
+    Ok(Grasp {
+        pose: s.rot.iter().map(|r| crate::geom::log_so3(r).to_array()).collect(),
+        digit_distance_m: c.digit_distances(&hand),
+        penetration_depth_m: c.depth(),
+        rounds,
+    })
+}

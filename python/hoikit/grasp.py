@@ -1,0 +1,169 @@
+"""Auto-grasp (issue 11): close a placed hand onto an object, without any checkpoint.
+
+``auto_grasp`` closes the fingers of a posed body's hand (and turns its wrist a little) until
+they touch the object, pushing every hand vertex out of it, within the joint limits and near the
+flat hand (``hoikit-fit``'s ``grasp``; the method is in its module docs). ``place_hand`` puts
+the body so that its hand's palm faces the object from an approach direction, fingers across the
+object's long axis, for a grasp with no captured pose to start from.
+
+Coordinates are model coordinates (metres, Y up), for the body and the object alike.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _native, rotations
+from .spatial import MeshIndex
+
+DIGITS = ("thumb", "index", "middle", "ring", "pinky")
+CONTACT_M = 0.002  # a digit this close to the surface touches it (the issue's 2 mm)
+MAX_START_DEPTH_M = 0.01  # a hand deeper in the object at the start is a placement mistake
+PALM_RADIUS_M = 0.03  # place_hand puts the palm over the object's material within this of its centre line
+
+
+@dataclass
+class Grasp:
+    pose: np.ndarray            # (J, 3) local axis-angle, the hand's joints closed
+    betas: np.ndarray
+    transl: np.ndarray          # (3,)
+    side: str
+    digit_distance_m: np.ndarray  # (5,) per digit (DIGITS order), its outer segments' distance to the surface
+    penetration_depth_m: float
+    rounds: int
+    seconds: float = 0.0
+    info: dict = field(default_factory=dict)
+
+    def touching(self, contact_m: float = CONTACT_M) -> list[str]:
+        return [d for d, x in zip(DIGITS, self.digit_distance_m) if x <= contact_m]
+
+    def holds(self, contact_m: float = CONTACT_M) -> bool:
+        """Thumb plus at least two fingers touch."""
+        t = self.touching(contact_m)
+        return "thumb" in t and len(t) >= 3
+
+
+def _object_index(vertices, triangles) -> MeshIndex:
+    v = np.ascontiguousarray(vertices, dtype=np.float32)
+    if v.ndim != 2 or v.shape[1] != 3 or not len(v):
+        raise ValueError(f"object vertices must have shape (V, 3), got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError("object vertices contain NaN or infinite values")
+    return MeshIndex(v, triangles)
+
+
+def palm_frame(model, side: str = "right", betas=None):
+    """(centre, normal out of the palm, fingers' direction) of the rest pose's hand."""
+    names = model.joint_names
+    j = dict(zip(names, model.joints_rest(betas).astype(np.float64)))
+    try:
+        wrist, index1, pinky1, middle1 = (j[f"{side}_{n}"] for n in ("wrist", "index1", "pinky1", "middle1"))
+    except KeyError:
+        raise ValueError(f"{model.kind} body: no {side} hand joints (side must be 'left' or 'right')") from None
+    normal = np.cross(index1 - wrist, pinky1 - wrist) * (1.0 if side == "right" else -1.0)
+    fingers = middle1 - wrist
+    normal /= np.linalg.norm(normal)
+    fingers -= normal * (fingers @ normal)
+    return (wrist + middle1) / 2.0, normal, fingers / np.linalg.norm(fingers)
+
+
+def _frame(x, y):
+    """The rotation whose columns are x, y and x × y (x, y orthonormal)."""
+    return np.stack([x, y, np.cross(x, y)], axis=1)
+
+
+def place_hand(model, vertices, triangles=None, approach=(0.0, 0.0, -1.0), side: str = "right", betas=None,
+               gap: float = 0.012):
+    """A body pose ``(pose (J, 3), transl (3,))`` that puts the ``side`` hand ``gap`` metres in
+    front of the object, coming along ``approach`` (the direction from the hand to the object),
+    palm towards it, fingers across the object's longest axis. The rest of the body is its rest
+    pose turned and moved as a whole (no arm reaching is solved)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    a = np.asarray(approach, dtype=np.float64).reshape(3)
+    if not np.linalg.norm(a) > 0 or not np.all(np.isfinite(a)):
+        raise ValueError(f"approach {tuple(a)} is not a direction")
+    a = a / np.linalg.norm(a)
+    centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    # fingers wrap the object: across its longest principal axis that is not the approach
+    axes = np.linalg.eigh(np.cov((v - v.mean(axis=0)).T))[1][:, ::-1]
+    long_axis = next((x for x in axes.T if abs(x @ a) < 0.9), axes[:, 0])
+    fingers = np.cross(long_axis, a)
+    fingers /= np.linalg.norm(fingers)
+    palm, normal, rest_fingers = palm_frame(model, side, betas)
+    rot = _frame(a, fingers) @ _frame(normal, rest_fingers).T  # the palm faces along the approach
+    # the palm over material: the object's nearest face within a palm's radius of the centre line
+    rel = v - centre
+    depth = rel @ -a
+    across = np.linalg.norm(rel - np.outer(rel @ a, a), axis=1)
+    near = across <= max(PALM_RADIUS_M, float(np.sort(across)[min(len(across) - 1, 16)]))
+    target = centre - a * (depth[near].max() + gap)
+    joints = model.joints_rest(betas).astype(np.float64)
+    pelvis = joints[0]
+    transl = target - pelvis - rot @ (palm - pelvis)
+    pose = np.zeros((model.num_joints, 3), np.float64)
+    pose[0] = rotations.matrix_to_aa(rot.astype(np.float32)).astype(np.float64)
+    # The rest hand is not flat (the thumb stands out of the palm): back off until nothing is inside.
+    index, hand = _object_index(vertices, triangles), hand_vertices(model, side)
+    for _ in range(20):
+        depth = start_depth(model, index, hand, pose, transl, betas)
+        if depth <= 0.0:
+            break
+        transl = transl - a * (depth + 0.002)
+    return pose, transl
+
+
+def hand_vertices(model, side: str) -> np.ndarray:
+    """Indices of the vertices skinned to the ``side`` hand (weight ≥ 0.5 on wrist and digits)."""
+    names = model.joint_names
+    joints = [k for k, n in enumerate(names) if n == f"{side}_wrist" or
+              (n.startswith(f"{side}_") and n[len(side) + 1:].rstrip("123") in DIGITS)]
+    return np.flatnonzero(np.asarray(model.weights)[:, joints].sum(axis=1) >= 0.5)
+
+
+def start_depth(model, index: MeshIndex, hand, pose, transl, betas=None) -> float:
+    """How deep (m) the posed hand's deepest vertex is inside the object (0 when none is)."""
+    verts, _ = model.forward(np.asarray(pose, np.float32)[None], betas=None if betas is None or not len(betas) else betas,
+                             transl=np.asarray(transl, np.float32)[None])
+    return float(max(0.0, -index.signed_distances(verts[0][hand]).min()))
+
+
+def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, side: str = "right", approach=None,
+               rounds: int = 40, contact_m: float = CONTACT_M, wrist_range_rad: float = 0.15,
+               correctives: bool = True) -> Grasp:
+    """Close the ``side`` hand of the body posed by ``pose`` (J, 3), ``transl`` and ``betas`` onto
+    the object ``(vertices, triangles)``. Without ``pose`` the hand is placed first
+    (``place_hand`` along ``approach``, default −Z: coming from in front of the object)."""
+    index = _object_index(vertices, triangles)
+    betas = np.zeros(0) if betas is None else np.asarray(betas, np.float64).ravel()
+    if pose is None:
+        pose, transl = place_hand(model, vertices, triangles, approach if approach is not None else (0.0, 0.0, -1.0),
+                                  side, betas if len(betas) else None)
+    pose = np.ascontiguousarray(np.asarray(pose, np.float64).reshape(model.num_joints, 3))
+    transl = np.zeros(3) if transl is None else np.asarray(transl, np.float64).reshape(3)
+    depth = start_depth(model, index, hand_vertices(model, side), pose, transl, betas)
+    if depth > MAX_START_DEPTH_M:
+        raise ValueError(f"the {side} hand starts {depth * 1e3:.0f} mm inside the object: place it outside "
+                         f"(or let place_hand do it)")
+    started = time.perf_counter()
+    d = _native.grasp_auto(model._m, index._native, pose, betas.tolist(), transl.tolist(), side=side, rounds=rounds,
+                           contact_m=contact_m, wrist_range_rad=wrist_range_rad, correctives=correctives)
+    return Grasp(np.asarray(d["pose"], np.float32), betas, transl, side, np.asarray(d["digit_distance_m"]),
+                 float(d["penetration_depth_m"]), int(d["rounds"]), time.perf_counter() - started)
+
+
+def report(model, grasp: Grasp, vertices, triangles, contact_m: float = CONTACT_M) -> dict:
+    """The issue's per-grasp report: penetration volume (cm³) and depth (mm) of the posed body in
+    the object, the digits in contact, whether the grasp holds (thumb plus two fingers)."""
+    from . import metrics
+
+    verts, _ = model.forward(grasp.pose[None], betas=grasp.betas if len(grasp.betas) else None,
+                             transl=np.asarray(grasp.transl, np.float32)[None])
+    obj = (np.asarray(vertices, np.float32), np.asarray(triangles))
+    return {"side": grasp.side, "fingers_in_contact": grasp.touching(contact_m),
+            "digit_distance_mm": [round(float(d) * 1e3, 3) for d in grasp.digit_distance_m],
+            "holds": grasp.holds(contact_m), "contact_ratio": 1.0 if grasp.holds(contact_m) else 0.0,
+            "penetration_depth_mm": float(metrics.penetration(obj, verts[0])["max"]) * 1e3,
+            "penetration_volume_cm3": metrics.penetration_volume((verts[0], model.faces), obj),
+            "rounds": grasp.rounds, "seconds": round(grasp.seconds, 4)}

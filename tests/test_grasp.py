@@ -1,0 +1,116 @@
+"""Auto-grasp (issue 11, first part): a placed hand closes onto an object. Checked against
+analytic geometry (a sphere: distance to its centre minus its radius) and, on the shipped YCB
+meshes and tea cup, with the metrics module's penetration queries."""
+import numpy as np
+import pytest
+
+import hoikit
+from hoikit import grasp, mesh, metrics
+
+MESHES = "meshes/"
+
+
+def icosphere(radius, subdivisions=3):
+    t = (1 + 5 ** 0.5) / 2
+    v = [np.array(p, float) for p in [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t),
+                                      (0, -1, -t), (0, 1, -t), (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]]
+    v = [p / np.linalg.norm(p) for p in v]
+    f = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2), (10, 7, 6),
+         (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10), (8, 6, 7),
+         (9, 8, 1)]
+    for _ in range(subdivisions):
+        cache, out = {}, []
+
+        def mid(a, b):
+            key = (min(a, b), max(a, b))
+            if key not in cache:
+                m = v[a] + v[b]
+                v.append(m / np.linalg.norm(m))
+                cache[key] = len(v) - 1
+            return cache[key]
+        for a, b, c in f:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            out += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+        f = out
+    return np.array(v) * radius, np.array(f, np.int64)
+
+
+@pytest.fixture(scope="module")
+def body():
+    return hoikit.open_body()
+
+
+def digit_vertices(model, side, digit):
+    """Vertices whose dominant joint is the digit's middle or end segment."""
+    names = model.joint_names
+    joints = [names.index(f"{side}_{digit}{k}") for k in (2, 3)]
+    return np.flatnonzero(np.isin(np.asarray(model.weights).argmax(axis=1), joints))
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_hand_closes_on_a_sphere_at_its_palm(body, side):
+    radius = 0.04
+    centre, normal, _ = grasp.palm_frame(body, side)
+    centre = centre + normal * (radius + 0.012)
+    v, f = icosphere(radius)
+    g = grasp.auto_grasp(body, v + centre, f, pose=np.zeros((body.num_joints, 3)), side=side)
+    verts, _ = body.forward(g.pose[None])
+    # Analytic: a vertex's distance to the sphere is |x − c| − r (the icosphere is inside the
+    # true sphere by at most 0.5 mm at this subdivision).
+    gap = np.linalg.norm(verts[0] - centre, axis=1) - radius
+    hand = grasp.hand_vertices(body, side)
+    assert gap[hand].min() > -0.0025, f"penetration {-gap[hand].min() * 1e3:.2f} mm"
+    touching = [d for d in grasp.DIGITS if gap[digit_vertices(body, side, d)].min() < 0.0025]
+    assert "thumb" in touching and len(touching) >= 3, touching
+    assert g.holds() and g.penetration_depth_m < 0.002
+    assert np.all(g.pose[0] == 0), "the body did not move: only the hand's joints changed"
+    wrist = body.joint_names.index(f"{side}_wrist")
+    assert np.linalg.norm(g.pose[wrist]) <= 0.15 + 1e-5, "the wrist turns within its range"
+
+
+def test_place_hand_puts_the_palm_in_front_of_the_object(body):
+    v, f = icosphere(0.04)
+    approach = np.array([0.3, -0.2, -1.0]) / np.linalg.norm([0.3, -0.2, -1.0])
+    pose, transl = grasp.place_hand(body, v, f, approach)
+    _, joints = body.forward(pose[None].astype(np.float32), transl=transl[None].astype(np.float32))
+    names = body.joint_names
+    j = {n: joints[0][names.index(n)].astype(float) for n in ("right_wrist", "right_index1", "right_pinky1", "right_middle1")}
+    normal = np.cross(j["right_index1"] - j["right_wrist"], j["right_pinky1"] - j["right_wrist"])
+    assert normal / np.linalg.norm(normal) @ approach > 0.99, "the palm faces along the approach"
+    palm = (j["right_wrist"] + j["right_middle1"]) / 2
+    assert palm @ approach < -0.04, "the palm is on the approach side of the object"
+    idx = hoikit.spatial.MeshIndex(v.astype(np.float32), f)
+    assert grasp.start_depth(body, idx, grasp.hand_vertices(body, "right"), pose, transl) == 0.0
+
+
+OBJECTS = [("ycb_006_mustard_bottle.obj", None), ("ycb_011_banana.obj", None), ("ycb_035_power_drill.obj", None),
+           ("ycb_037_scissors.obj", None), ("tea_set_polyhaven/tea_set_01_1k.gltf", "cup_small_01")]
+APPROACHES = [(0, 0, -1), (1, 0, 0), (-1, 0, 0), (0, -1, 0), (0.7, 0, -0.7)]
+
+
+@pytest.mark.parametrize("name, node", OBJECTS)
+def test_auto_grasp_on_real_meshes(body, data_dir, name, node):
+    """Five approaches per object: no penetration beyond 2 mm and 1.95 cm³ (GRAB's captured
+    level), and most approaches hold (thumb plus two fingers within 2 mm)."""
+    v, f = mesh.load_mesh(data_dir / MESHES / name, node)
+    v = v - (v.min(axis=0) + v.max(axis=0)) / 2
+    held = 0
+    for approach in APPROACHES:
+        g = grasp.auto_grasp(body, v, f, approach=approach)
+        r = grasp.report(body, g, v, f)
+        assert r["penetration_depth_mm"] <= 2.0 and r["penetration_volume_cm3"] <= 1.95, (approach, r)
+        held += r["holds"]
+    assert held >= 3, f"{held} of 5 approaches hold"
+
+
+def test_bad_input_is_reported(body):
+    v, f = icosphere(0.05)
+    with pytest.raises(ValueError, match="no left_wrist|side"):
+        grasp.auto_grasp(body, v, f, side="middle")
+    centre, _, _ = grasp.palm_frame(body, "right")
+    with pytest.raises(ValueError, match="inside the object"):
+        grasp.auto_grasp(body, v + centre, f, pose=np.zeros((body.num_joints, 3)))
+    with pytest.raises(ValueError, match="NaN"):
+        grasp.auto_grasp(body, np.full_like(v, np.nan), f)
+    with pytest.raises(ValueError, match="not a direction"):
+        grasp.place_hand(body, v, f, approach=(0, 0, 0))
