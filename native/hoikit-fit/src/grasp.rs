@@ -175,10 +175,9 @@ fn round_targets(hand: &Hand, c: &Contact, p: &[[f32; 3]]) -> (Vec<f32>, Vec<f64
         obs[3 * i..3 * i + 3].copy_from_slice(&x.as_vec3().to_array());
         weight[i] = w;
     };
-    for i in 0..n {
+    for (i, q) in p.iter().enumerate() {
         if c.sd[i] < 0.0 {
-            let q = DVec3::from_array(p[i].map(f64::from));
-            let out = (c.closest[i] - q).normalize_or_zero();
+            let out = (c.closest[i] - DVec3::from_array(q.map(f64::from))).normalize_or_zero();
             set(i, c.closest[i] + out * PUSH_MARGIN_M, PUSH);
         }
     }
