@@ -37,6 +37,16 @@ def write_channels(id_data, frames, channels, action_name=None, interpolation='L
     return action
 
 
+def insert_channels(id_data, frame, channels):
+    """Insert one key per channel (`values` a scalar) at `frame` into the ID's active action,
+    keeping the other keys of those F-curves (for a handful of curves: not for imports)."""
+    fcurves, groups = _curve_collections(id_data.animation_data.action, id_data)
+    for channel in channels:
+        fcurve = fcurves.find(channel.data_path, index=channel.index) or _new_fcurve(fcurves, groups, channel)
+        fcurve.keyframe_points.insert(frame, float(channel.values), options={'FAST'})
+        fcurve.update()
+
+
 def ensure_action(id_data, name):
     animation_data = id_data.animation_data or id_data.animation_data_create()
     if animation_data.action is None:

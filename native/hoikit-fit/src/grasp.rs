@@ -72,6 +72,12 @@ const PULL: f64 = 1.0;
 /// Pad vertices pulled per digit: the ones nearest the object.
 const PULLED_PER_DIGIT: usize = 3;
 const ITERATIONS_PER_ROUND: usize = 6;
+/// Step halvings per round when a step pushes outside vertices into the object deeper than
+/// `NEW_DEPTH_M`.
+const MAX_HALVINGS: usize = 4;
+const NEW_DEPTH_M: f64 = 0.001;
+/// While the hand is deeper than this in the object (a start inside it), it is only pushed out.
+const PULL_DEPTH_M: f64 = 0.002;
 
 /// The hand of one side: its joints and its vertices with the digit segment each belongs to.
 struct Hand {
@@ -165,6 +171,11 @@ impl Contact {
     fn depth(&self) -> f64 {
         self.sd.iter().fold(0.0f64, |m, &x| m.max(-x))
     }
+
+    /// How deep the vertices outside the object here are inside it in `after`.
+    fn entered(&self, after: &Contact) -> f64 {
+        self.sd.iter().zip(&after.sd).filter(|(b, _)| **b >= 0.0).fold(0.0f64, |m, (_, &a)| m.max(-a))
+    }
 }
 
 /// The targets of one round: (observations, weights) per hand vertex (NaN = not a target).
@@ -181,6 +192,9 @@ fn round_targets(hand: &Hand, c: &Contact, p: &[[f32; 3]]) -> (Vec<f32>, Vec<f64
             set(i, c.closest[i] + out * PUSH_MARGIN_M, PUSH);
         }
     }
+    if c.depth() > PULL_DEPTH_M {
+        return (obs, weight); // out of the object first, then close
+    }
     for digit in 0..DIGITS.len() {
         let mut pads: Vec<usize> = (0..n).filter(|&i| hand.part[i] == Some((digit, 3)) && c.sd[i] >= 0.0).collect();
         pads.sort_by(|&a, &b| c.sd[a].total_cmp(&c.sd[b]));
@@ -189,6 +203,12 @@ fn round_targets(hand: &Hand, c: &Contact, p: &[[f32; 3]]) -> (Vec<f32>, Vec<f64
         }
     }
     (obs, weight)
+}
+
+/// The pose halfway between two states (per joint along the shortest rotation; same translation).
+fn halfway(a: &State, b: &State) -> State {
+    let rot = a.rot.iter().zip(&b.rot).map(|(&ra, &rb)| ra * exp_so3(crate::geom::log_so3(&(ra.transpose() * rb)) * 0.5)).collect();
+    State { rot, ..b.clone() }
 }
 
 /// `r`, turned back towards `from` so that it is at most `range` (rad) from it.
@@ -246,10 +266,21 @@ pub fn auto_grasp(
         let p = positions(&rig, &s);
         let (obs, weight) = round_targets(&hand, &c, &p);
         let problem = Problem { rig: &rig, limits: &limits, obs: &obs, target_weight: Some(&weight), anchor: Some(&start), w };
+        let before = s.clone();
         solve(&problem, &mut s, &mut work, ITERATIONS_PER_ROUND);
         s.transl = start.transl;
         s.rot[hand.wrist] = within(start.rot[hand.wrist], s.rot[hand.wrist], opts.wrist_range_rad);
-        c = contact(object, &positions(&rig, &s));
+        // A round's targets only see the vertices inside at its start: a step that drives
+        // vertices that were outside into the object is taken back by halves.
+        let mut next = contact(object, &positions(&rig, &s));
+        for _ in 0..MAX_HALVINGS {
+            if c.entered(&next) <= NEW_DEPTH_M {
+                break;
+            }
+            s = halfway(&before, &s);
+            next = contact(object, &positions(&rig, &s));
+        }
+        c = next;
         let touching = c.digit_distances(&hand).iter().filter(|&&d| d <= opts.contact_m).count();
         if touching == DIGITS.len() && c.depth() <= PUSH_MARGIN_M * 2.0 {
             break;
