@@ -1,0 +1,67 @@
+#!/usr/bin/env python3
+"""Auto-grasp benchmark (run by hand): seconds per grasp on the shipped YCB meshes and the tea cup,
+5 approaches each (the acceptance set of tests/test_grasp.py), against the issue 11 target of
+≤ 0.2 s per grasp. The machine is shared and noisy, so the open body's forward pass (a full posed
+mesh, the unit of work a grasp repeats on its hand) is timed in the same run and each grasp is
+also given in forward passes.
+
+    .venv/bin/python scripts/bench_grasp.py [--repeat 3]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "python"))
+
+import hoikit  # noqa: E402
+from hoikit import grasp, mesh  # noqa: E402
+
+MESHES = REPO / "tests" / "data" / "meshes"
+OBJECTS = [("ycb_006_mustard_bottle.obj", None), ("ycb_011_banana.obj", None), ("ycb_035_power_drill.obj", None),
+           ("ycb_037_scissors.obj", None), ("tea_set_polyhaven/tea_set_01_1k.gltf", "cup_small_01")]
+APPROACHES = [(0, 0, -1), (1, 0, 0), (-1, 0, 0), (0, -1, 0), (0.7, 0, -0.7)]
+TARGET_S = 0.2
+
+
+def forward_seconds(model, repeat: int) -> float:
+    pose = np.zeros((1, model.num_joints, 3), np.float32)
+    model.forward(pose)
+    started = time.perf_counter()
+    for _ in range(repeat * 20):
+        model.forward(pose)
+    return (time.perf_counter() - started) / (repeat * 20)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3, help="runs of the whole set (the best is kept per grasp)")
+    args = parser.parse_args(argv)
+    model = hoikit.open_body()
+    base = forward_seconds(model, args.repeat)
+    times, held = [], 0
+    for name, node in OBJECTS:
+        v, f = mesh.load_mesh(MESHES / name, node)
+        v = v - (v.min(axis=0) + v.max(axis=0)) / 2
+        row = []
+        for approach in APPROACHES:
+            best = min(grasp.auto_grasp(model, v, f, approach=approach).seconds for _ in range(args.repeat))
+            g = grasp.auto_grasp(model, v, f, approach=approach)
+            held += g.holds()
+            times.append(best)
+            row.append(f"{best:.3f}")
+        print(f"{name + (':' + node if node else ''):45s} s per grasp: {'  '.join(row)}")
+    t = np.array(times)
+    print(f"open body forward pass (same run): {base * 1e3:.2f} ms")
+    print(f"auto-grasp: median {np.median(t):.3f} s ({np.median(t) / base:.0f} forward passes), p90 {np.percentile(t, 90):.3f} s, "
+          f"max {t.max():.3f} s; target <= {TARGET_S} s: {np.mean(t <= TARGET_S) * 100:.0f} % of grasps; "
+          f"{held} of {len(t)} hold")
+
+
+if __name__ == "__main__":
+    main()
