@@ -114,3 +114,26 @@ def test_bad_input_is_reported(body):
         grasp.auto_grasp(body, np.full_like(v, np.nan), f)
     with pytest.raises(ValueError, match="not a direction"):
         grasp.place_hand(body, v, f, approach=(0, 0, 0))
+
+
+def test_command_line_grasp_writes_a_report_and_a_pose(data_dir, tmp_path, capsys):
+    import json
+
+    from hoikit import cli
+
+    out, report = tmp_path / "g.npz", tmp_path / "g.json"
+    mesh_path = data_dir / MESHES / "ycb_006_mustard_bottle.obj"
+    assert cli.main(["grasp", str(mesh_path), "--approach", "1,0,0", "--out", str(out), "--report", str(report)]) == 0
+    r = json.loads(report.read_text())
+    assert r["holds"] and set(r) >= {"fingers_in_contact", "penetration_depth_mm", "penetration_volume_cm3",
+                                      "contact_ratio", "digit_distance_mm"}
+    saved = np.load(out)
+    assert saved["poses"].shape == (1, 165) and str(saved["hoikit_body"]) == "open"
+    # the written pose reproduces the reported contact
+    body = hoikit.open_body()
+    verts, _ = body.forward(saved["poses"].reshape(1, 55, 3), transl=saved["trans"])
+    d = metrics.penetration((saved["hoikit_object_vertices"], saved["hoikit_object_faces"]), verts[0])["max"]
+    assert d * 1e3 == pytest.approx(r["penetration_depth_mm"], abs=1e-3)
+    assert cli.main(["grasp", str(tmp_path / "missing.obj"), "--out", str(out)]) == 1
+    assert "missing.obj" in capsys.readouterr().err
+    assert cli.main(["grasp", str(mesh_path), "--approach", "1,0", "--out", str(out)]) == 1
