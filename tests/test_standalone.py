@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-# `../shared`, `shared/data`, `shared/reference` and the pathlib spellings of them.
+# The sibling folder (two dots, a slash, its name), its data/reference subfolders, and the pathlib
+# spellings of them.
 SHARED_REF = re.compile(r"\.\./shared|\bshared/(data|reference)\b|[\"']shared[\"']\)?\s*/|/\s*[\"']shared[\"']")
 BODY_ASSETS = REPO / "python" / "hoikit" / "data" / "body_model"
 SHA256 = {  # the same hashes as python/hoikit/data/body_model/README.md
@@ -31,8 +32,9 @@ def text_of(path: Path):
 
 
 def test_the_shared_pattern_catches_every_spelling():
-    for line in ['REPO.parent / "shared" / "data"', "join(\"../../../shared/data\")", "see shared/reference/x.md",
-                 "cp ../shared/data/c3d/a.c3d", "Path('shared') / 'data'"]:
+    up, name = "..", "shared"  # spelled apart, so this file does not itself name the folder
+    for line in [f'REPO.parent / "{name}" / "data"', f'join("{up}/{up}/{up}/{name}/data")', f"see {name}/reference/x.md",
+                 f"cp {up}/{name}/data/c3d/a.c3d", f"Path('{name}') / 'data'"]:
         assert SHARED_REF.search(line), line
     for line in ["a shared child", "shared_refs", "Arc<Shared>", "tests/data/c3d"]:
         assert not SHARED_REF.search(line), line
@@ -52,7 +54,7 @@ def test_no_tracked_file_refers_to_shared():
         for number, line in enumerate(text.splitlines(), 1):
             if SHARED_REF.search(line):
                 hits.append(f"{path.relative_to(REPO)}:{number}: {line.strip()[:120]}")
-    assert not hits, "files refer to ../shared, which a clone does not have:\n" + "\n".join(hits)
+    assert not hits, "files refer to the sibling shared folder, which a clone does not have:\n" + "\n".join(hits)
 
 
 def test_open_body_assets_are_the_original_bytes():
