@@ -11,28 +11,11 @@ MESHES = "meshes/"
 
 
 def icosphere(radius, subdivisions=3):
-    t = (1 + 5 ** 0.5) / 2
-    v = [np.array(p, float) for p in [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t),
-                                      (0, -1, -t), (0, 1, -t), (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]]
-    v = [p / np.linalg.norm(p) for p in v]
-    f = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2), (10, 7, 6),
-         (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10), (8, 6, 7),
-         (9, 8, 1)]
-    for _ in range(subdivisions):
-        cache, out = {}, []
+    """The spatial tests' icosphere (closed, outward), (vertices float64, triangles)."""
+    from test_spatial import icosphere as sphere
 
-        def mid(a, b):
-            key = (min(a, b), max(a, b))
-            if key not in cache:
-                m = v[a] + v[b]
-                v.append(m / np.linalg.norm(m))
-                cache[key] = len(v) - 1
-            return cache[key]
-        for a, b, c in f:
-            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
-            out += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
-        f = out
-    return np.array(v) * radius, np.array(f, np.int64)
+    v, f = sphere(subdivisions, radius)
+    return v.astype(np.float64), f
 
 
 @pytest.fixture(scope="module")
