@@ -80,7 +80,7 @@ def test_auto_grasp_on_real_meshes(body, data_dir, name, node):
     held = 0
     for approach in APPROACHES:
         g = grasp.auto_grasp(body, v, f, approach=approach)
-        r = grasp.report(body, g, v, f)
+        r = grasp.report(body, g, v, f, physics=False)
         assert r["penetration_depth_mm"] <= 2.0 and r["penetration_volume_cm3"] <= 1.95, (approach, r)
         held += r["holds"]
     assert held >= 3, f"{held} of 5 approaches hold"
@@ -109,7 +109,9 @@ def test_command_line_grasp_writes_a_report_and_a_pose(data_dir, tmp_path, capsy
     assert cli.main(["grasp", str(mesh_path), "--approach", "1,0,0", "--out", str(out), "--report", str(report)]) == 0
     r = json.loads(report.read_text())
     assert r["holds"] and set(r) >= {"fingers_in_contact", "penetration_depth_mm", "penetration_volume_cm3",
-                                      "contact_ratio", "digit_distance_mm"}
+                                      "contact_ratio", "digit_distance_mm", "stable", "stable_ratio",
+                                      "object_displacement_mm"}
+    assert r["stable"] == (r["object_displacement_mm"] < 1.0)
     saved = np.load(out)
     assert saved["poses"].shape == (1, 165) and str(saved["hoikit_body"]) == "open"
     # the written pose reproduces the reported contact

@@ -131,7 +131,7 @@ def start_depth(model, index: MeshIndex, hand, pose, transl, betas=None) -> floa
 
 def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, side: str = "right", approach=None,
                rounds: int = 40, contact_m: float = CONTACT_M, wrist_range_rad: float = 0.15,
-               correctives: bool = True) -> Grasp:
+               squeeze_m: float = 0.0, correctives: bool = True) -> Grasp:
     """Close the ``side`` hand of the body posed by ``pose`` (J, 3), ``transl`` and ``betas`` onto
     the object ``(vertices, triangles)``. Without ``pose`` the hand is placed first
     (``place_hand`` along ``approach``, default −Z: coming from in front of the object)."""
@@ -148,20 +148,30 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
                          f"(or let place_hand do it)")
     started = time.perf_counter()
     d = _native.grasp_auto(model._m, index._native, pose, betas.tolist(), transl.tolist(), side=side, rounds=rounds,
-                           contact_m=contact_m, wrist_range_rad=wrist_range_rad, correctives=correctives)
+                           contact_m=contact_m, wrist_range_rad=wrist_range_rad, squeeze_m=squeeze_m,
+                           correctives=correctives)
     return Grasp(np.asarray(d["pose"], np.float32), betas, transl, side, np.asarray(d["digit_distance_m"]),
                  float(d["penetration_depth_m"]), int(d["rounds"]), time.perf_counter() - started)
 
 
-def report(model, grasp: Grasp, vertices, triangles, contact_m: float = CONTACT_M) -> dict:
+def report(model, grasp: Grasp, vertices, triangles, contact_m: float = CONTACT_M, physics: bool = True) -> dict:
     """The issue's per-grasp report: penetration volume (cm³) and depth (mm) of the posed body in
-    the object, the digits in contact, whether the grasp holds (thumb plus two fingers)."""
+    the object, the digits in contact, whether the grasp holds (thumb plus two fingers) and, with
+    ``physics``, the thesis' stability verdict (``hoikit.physics``: the body fixed, gravity on the
+    object, stable when it moves under 1 mm in 5 steps)."""
     from . import metrics
 
     verts, _ = model.forward(grasp.pose[None], betas=grasp.betas if len(grasp.betas) else None,
                              transl=np.asarray(grasp.transl, np.float32)[None])
     obj = (np.asarray(vertices, np.float32), np.asarray(triangles))
-    return {"side": grasp.side, "fingers_in_contact": grasp.touching(contact_m),
+    verdict = {}
+    if physics:
+        from . import physics as bullet
+
+        result = bullet.stability(verts[0], model.faces, *obj)
+        verdict = {"stable": bool(result.stable), "stable_ratio": float(result.stable),
+                   "object_displacement_mm": float(result.displacement_m) * 1e3}
+    return {**verdict, "side": grasp.side, "fingers_in_contact": grasp.touching(contact_m),
             "digit_distance_mm": [round(float(d) * 1e3, 3) for d in grasp.digit_distance_m],
             "holds": grasp.holds(contact_m), "contact_ratio": 1.0 if grasp.holds(contact_m) else 0.0,
             "penetration_depth_mm": float(metrics.penetration(obj, verts[0])["max"]) * 1e3,

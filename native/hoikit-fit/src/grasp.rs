@@ -38,12 +38,15 @@ pub struct GraspOptions {
     pub contact_m: f64,
     /// How far the wrist may turn from its start (rad; 0 holds it).
     pub wrist_range_rad: f64,
+    /// How deep the pads press into the surface (m): a grip holds by it (with the hand fixed,
+    /// as in the thesis' physics check, only pressure holds an object against gravity).
+    pub squeeze_m: f64,
     pub correctives: bool,
 }
 
 impl Default for GraspOptions {
     fn default() -> Self {
-        GraspOptions { side: "right".into(), rounds: 40, contact_m: 0.002, wrist_range_rad: 0.15, correctives: true }
+        GraspOptions { side: "right".into(), rounds: 40, contact_m: 0.002, wrist_range_rad: 0.15, squeeze_m: 0.0, correctives: true }
     }
 }
 
@@ -65,8 +68,8 @@ impl Grasp {
     }
 }
 
-/// Pushed vertices end this far outside the surface (m): the solver then settles on it, not in it.
-const PUSH_MARGIN_M: f64 = 0.0005;
+/// Vertices deeper than the grip by this much are pushed back to it (m).
+const PUSH_TOLERANCE_M: f64 = 0.0005;
 const PUSH: f64 = 30.0;
 const PULL: f64 = 1.0;
 /// Pad vertices pulled per digit: the ones nearest the object.
@@ -75,7 +78,7 @@ const ITERATIONS_PER_ROUND: usize = 6;
 /// Step halvings per round when a step pushes outside vertices into the object deeper than
 /// `NEW_DEPTH_M`.
 const MAX_HALVINGS: usize = 4;
-const NEW_DEPTH_M: f64 = 0.001;
+const NEW_DEPTH_M: f64 = 0.001; // beyond the grip
 /// While the hand is deeper than this in the object (a start inside it), it is only pushed out.
 const PULL_DEPTH_M: f64 = 0.002;
 
@@ -179,27 +182,31 @@ impl Contact {
 }
 
 /// The targets of one round: (observations, weights) per hand vertex (NaN = not a target).
-fn round_targets(hand: &Hand, c: &Contact, p: &[[f32; 3]]) -> (Vec<f32>, Vec<f64>) {
+fn round_targets(hand: &Hand, c: &Contact, p: &[[f32; 3]], squeeze: f64) -> (Vec<f32>, Vec<f64>) {
     let n = hand.vertices.len();
     let (mut obs, mut weight) = (vec![f32::NAN; 3 * n], vec![0.0; n]);
     let mut set = |i: usize, x: DVec3, w: f64| {
         obs[3 * i..3 * i + 3].copy_from_slice(&x.as_vec3().to_array());
         weight[i] = w;
     };
-    for (i, q) in p.iter().enumerate() {
-        if c.sd[i] < 0.0 {
-            let out = (c.closest[i] - DVec3::from_array(q.map(f64::from))).normalize_or_zero();
-            set(i, c.closest[i] + out * PUSH_MARGIN_M, PUSH);
+    // `squeeze` below the surface: where a pad grips and where a pushed vertex ends.
+    let grip = |i: usize| {
+        let away = DVec3::from_array(p[i].map(f64::from)) - c.closest[i];
+        c.closest[i] - away.normalize_or_zero() * squeeze * c.sd[i].signum()
+    };
+    for i in 0..n {
+        if c.sd[i] < -(squeeze + PUSH_TOLERANCE_M) {
+            set(i, grip(i), PUSH);
         }
     }
-    if c.depth() > PULL_DEPTH_M {
+    if c.depth() > squeeze + PULL_DEPTH_M {
         return (obs, weight); // out of the object first, then close
     }
     for digit in 0..DIGITS.len() {
-        let mut pads: Vec<usize> = (0..n).filter(|&i| hand.part[i] == Some((digit, 3)) && c.sd[i] >= 0.0).collect();
+        let mut pads: Vec<usize> = (0..n).filter(|&i| hand.part[i] == Some((digit, 3)) && c.sd[i] >= -squeeze).collect();
         pads.sort_by(|&a, &b| c.sd[a].total_cmp(&c.sd[b]));
         for &i in pads.iter().take(PULLED_PER_DIGIT) {
-            set(i, c.closest[i], PULL);
+            set(i, grip(i), PULL);
         }
     }
     (obs, weight)
@@ -264,7 +271,7 @@ pub fn auto_grasp(
     while rounds < opts.rounds {
         rounds += 1;
         let p = positions(&rig, &s);
-        let (obs, weight) = round_targets(&hand, &c, &p);
+        let (obs, weight) = round_targets(&hand, &c, &p, opts.squeeze_m);
         let problem = Problem { rig: &rig, limits: &limits, obs: &obs, target_weight: Some(&weight), anchor: Some(&start), w };
         let before = s.clone();
         solve(&problem, &mut s, &mut work, ITERATIONS_PER_ROUND);
@@ -274,7 +281,7 @@ pub fn auto_grasp(
         // vertices that were outside into the object is taken back by halves.
         let mut next = contact(object, &positions(&rig, &s));
         for _ in 0..MAX_HALVINGS {
-            if c.entered(&next) <= NEW_DEPTH_M {
+            if c.entered(&next) <= opts.squeeze_m + NEW_DEPTH_M {
                 break;
             }
             s = halfway(&before, &s);
@@ -282,7 +289,7 @@ pub fn auto_grasp(
         }
         c = next;
         let touching = c.digit_distances(&hand).iter().filter(|&&d| d <= opts.contact_m).count();
-        if touching == DIGITS.len() && c.depth() <= PUSH_MARGIN_M * 2.0 {
+        if touching == DIGITS.len() && c.depth() <= opts.squeeze_m + PUSH_TOLERANCE_M {
             break;
         }
     }

@@ -11,7 +11,7 @@ use pyo3::types::PyDict;
 /// "rounds"}.
 #[pyfunction]
 #[pyo3(signature = (model, object, pose, betas, transl, side = "right", rounds = 40, contact_m = 0.002,
-                    wrist_range_rad = 0.15, correctives = true))]
+                    wrist_range_rad = 0.15, squeeze_m = 0.0, correctives = true))]
 #[allow(clippy::too_many_arguments)]
 fn grasp_auto<'py>(
     py: Python<'py>,
@@ -24,6 +24,7 @@ fn grasp_auto<'py>(
     rounds: usize,
     contact_m: f64,
     wrist_range_rad: f64,
+    squeeze_m: f64,
     correctives: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let sh = pose.shape();
@@ -32,7 +33,7 @@ fn grasp_auto<'py>(
     }
     let pose: Vec<[f64; 3]> = pose.as_slice().map_err(|_| value_err("pose must be C-contiguous"))?
         .chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-    let opts = GraspOptions { side: side.to_string(), rounds, contact_m, wrist_range_rad, correctives };
+    let opts = GraspOptions { side: side.to_string(), rounds, contact_m, wrist_range_rad, squeeze_m, correctives };
     let (m, index) = (model.get().inner.clone(), object.get().inner.clone());
     let g = py.detach(|| auto_grasp(&m, &pose, &betas, transl, &index, &opts)).map_err(|e| value_err(e.to_string()))?;
     let d = PyDict::new(py);
