@@ -168,9 +168,12 @@ def report(model, grasp: Grasp, vertices, triangles, contact_m: float = CONTACT_
     if physics:
         from . import physics as bullet
 
-        result = bullet.stability(verts[0], model.faces, *obj)
-        verdict = {"stable": bool(result.stable), "stable_ratio": float(result.stable),
-                   "object_displacement_mm": float(result.displacement_m) * 1e3}
+        try:
+            result = bullet.stability(verts[0], model.faces, *obj)
+            verdict = {"stable": bool(result.stable), "stable_ratio": float(result.stable),
+                       "object_displacement_mm": float(result.displacement_m) * 1e3}
+        except ValueError as err:  # e.g. the object deep inside the body: no simulation, no hold
+            verdict = {"stable": False, "stable_ratio": 0.0, "object_displacement_mm": None, "physics_problem": str(err)}
     return {**verdict, "side": grasp.side, "fingers_in_contact": grasp.touching(contact_m),
             "digit_distance_mm": [round(float(d) * 1e3, 3) for d in grasp.digit_distance_m],
             "holds": grasp.holds(contact_m), "contact_ratio": 1.0 if grasp.holds(contact_m) else 0.0,
