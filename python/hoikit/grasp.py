@@ -74,7 +74,7 @@ def _frame(x, y):
     return np.stack([x, y, np.cross(x, y)], axis=1)
 
 
-def place_hand(model, vertices, triangles=None, approach=(0.0, 0.0, -1.0), side: str = "right", betas=None,
+def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str = "right", betas=None,
                gap: float = 0.012):
     """A body pose ``(pose (J, 3), transl (3,))`` that puts the ``side`` hand ``gap`` metres in
     front of the object, coming along ``approach`` (the direction from the hand to the object),
