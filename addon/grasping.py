@@ -135,6 +135,9 @@ class HOIKIT_PT_grasp(bpy.types.Panel):
         box = layout.box()
         box.label(text=f"Frame {report['frame']}: {', '.join(report['fingers_in_contact']) or 'no digit'} touch")
         box.label(text=f"Penetration {report['penetration_depth_mm']:.1f} mm, {report['penetration_volume_cm3']:.2f} cm³")
+        stable = report.get("stable")
+        box.label(text="Physics: not checked (pybullet missing)" if stable is None else
+                  f"Physics: {'stable' if stable else 'not stable'} ({report['object_displacement_mm'] or 0:.1f} mm)")
 
 
 CLASSES = (GraspSettings, HOIKIT_OT_auto_grasp, HOIKIT_PT_grasp)

@@ -122,3 +122,15 @@ def test_command_line_grasp_writes_a_report_and_a_pose(data_dir, tmp_path, capsy
     assert cli.main(["grasp", str(tmp_path / "missing.obj"), "--out", str(out)]) == 1
     assert "missing.obj" in capsys.readouterr().err
     assert cli.main(["grasp", str(mesh_path), "--approach", "1,0", "--out", str(out)]) == 1
+
+
+def test_report_without_pybullet_says_so(body, monkeypatch):
+    """Blender's bundled wheel has no pybullet: the report leaves the verdict open and says why."""
+    from hoikit import physics
+
+    v, f = icosphere(0.04)
+    centre, normal, _ = grasp.palm_frame(body, "right")
+    g = grasp.auto_grasp(body, v + centre + normal * 0.052, f, pose=np.zeros((body.num_joints, 3)))
+    monkeypatch.setattr(physics, "available", lambda: False)
+    r = grasp.report(body, g, v + centre + normal * 0.052, f)
+    assert r["stable"] is None and "pybullet" in r["physics_problem"] and r["holds"]

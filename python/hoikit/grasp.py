@@ -160,14 +160,16 @@ def report(model, grasp: Grasp, vertices, triangles, contact_m: float = CONTACT_
     ``physics``, the thesis' stability verdict (``hoikit.physics``: the body fixed, gravity on the
     object, stable when it moves under 1 mm in 5 steps)."""
     from . import metrics
+    from . import physics as bullet
 
     verts, _ = model.forward(grasp.pose[None], betas=grasp.betas if len(grasp.betas) else None,
                              transl=np.asarray(grasp.transl, np.float32)[None])
     obj = (np.asarray(vertices, np.float32), np.asarray(triangles))
     verdict = {}
-    if physics:
-        from . import physics as bullet
-
+    if physics and not bullet.available():  # Blender's bundled wheel has no pybullet
+        verdict = {"stable": None, "stable_ratio": None, "object_displacement_mm": None,
+                   "physics_problem": f"pybullet is not installed (pip install {bullet.PYBULLET_REQUIREMENT})"}
+    elif physics:
         try:
             result = bullet.stability(verts[0], model.faces, *obj)
             verdict = {"stable": bool(result.stable), "stable_ratio": float(result.stable),
