@@ -48,11 +48,6 @@ def grasp_module():
     return hoikit.grasp
 
 
-def hand_joints(names, side):
-    digits = grasp_module().DIGITS
-    return [n for n in names if n == f"{side}_wrist" or (n.startswith(f"{side}_") and n[len(side) + 1:].rstrip("123") in digits)]
-
-
 def key_at_frame(armature, action_name, bone_names, quaternions, frame):
     """Keys `quaternions` (B, 4) of `bone_names` at `frame` in a copy of the armature's action
     named `action_name` (a new action when it has none); the copy becomes the active action."""
@@ -103,7 +98,7 @@ class HOIKIT_OT_auto_grasp(bpy.types.Operator):
             return {'CANCELLED'}
         except Exception as err:
             return report_failure(self, "Auto-grasp failed", err)
-        bones = hand_joints(names, side)
+        bones = grasp_module().hand_joint_names(names, side)
         quaternions = hoikit.rotations.aa_to_quat(g.pose[[names.index(b) for b in bones]].astype(np.float32))
         base = armature.animation_data.action.name if armature.animation_data and armature.animation_data.action else armature.name
         key_at_frame(armature, f"{base} grasp", bones, quaternions, context.scene.frame_current)

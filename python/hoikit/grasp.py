@@ -20,7 +20,6 @@ from .spatial import MeshIndex
 
 DIGITS = ("thumb", "index", "middle", "ring", "pinky")
 CONTACT_M = 0.002  # a digit this close to the surface touches it (the issue's 2 mm)
-MAX_START_DEPTH_M = 0.01  # a hand deeper in the object at the start is a placement mistake
 PALM_RADIUS_M = 0.03  # place_hand puts the palm over the object's material within this of its centre line
 
 
@@ -75,7 +74,7 @@ def _frame(x, y):
 
 
 def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str = "right", betas=None,
-               gap: float = 0.012):
+               gap: float = 0.012, index: MeshIndex | None = None):
     """A body pose ``(pose (J, 3), transl (3,))`` that puts the ``side`` hand ``gap`` metres in
     front of the object, coming along ``approach`` (the direction from the hand to the object),
     palm towards it, fingers across the object's longest axis. The rest of the body is its rest
@@ -105,7 +104,7 @@ def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str 
     pose = np.zeros((model.num_joints, 3), np.float64)
     pose[0] = rotations.matrix_to_aa(rot.astype(np.float32)).astype(np.float64)
     # The rest hand is not flat (the thumb stands out of the palm): back off until nothing is inside.
-    index, hand = _object_index(vertices, triangles), hand_vertices(model, side)
+    index, hand = index or _object_index(vertices, triangles), hand_vertices(model, side)
     for _ in range(20):
         depth = start_depth(model, index, hand, pose, transl, betas)
         if depth <= 0.0:
@@ -114,11 +113,16 @@ def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str 
     return pose, transl
 
 
+def hand_joint_names(names, side: str) -> list[str]:
+    """The ``side`` hand's joints among ``names``: the wrist and the digits' three joints each."""
+    return [n for n in names if n == f"{side}_wrist" or
+            (n.startswith(f"{side}_") and n[len(side) + 1:].rstrip("123") in DIGITS)]
+
+
 def hand_vertices(model, side: str) -> np.ndarray:
     """Indices of the vertices skinned to the ``side`` hand (weight ≥ 0.5 on wrist and digits)."""
     names = model.joint_names
-    joints = [k for k, n in enumerate(names) if n == f"{side}_wrist" or
-              (n.startswith(f"{side}_") and n[len(side) + 1:].rstrip("123") in DIGITS)]
+    joints = [names.index(n) for n in hand_joint_names(names, side)]
     return np.flatnonzero(np.asarray(model.weights)[:, joints].sum(axis=1) >= 0.5)
 
 
@@ -134,18 +138,15 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
                squeeze_m: float = 0.0, correctives: bool = True) -> Grasp:
     """Close the ``side`` hand of the body posed by ``pose`` (J, 3), ``transl`` and ``betas`` onto
     the object ``(vertices, triangles)``. Without ``pose`` the hand is placed first
-    (``place_hand`` along ``approach``, default −Z: coming from in front of the object)."""
+    (``place_hand`` along ``approach``, default −Z: coming from in front of the object). A hand
+    that starts more than 1 cm inside the object is refused (ValueError)."""
     index = _object_index(vertices, triangles)
     betas = np.zeros(0) if betas is None else np.asarray(betas, np.float64).ravel()
     if pose is None:
         pose, transl = place_hand(model, vertices, triangles, approach if approach is not None else (0.0, 0.0, -1.0),
-                                  side, betas if len(betas) else None)
+                                  side, betas if len(betas) else None, index=index)
     pose = np.ascontiguousarray(np.asarray(pose, np.float64).reshape(model.num_joints, 3))
     transl = np.zeros(3) if transl is None else np.asarray(transl, np.float64).reshape(3)
-    depth = start_depth(model, index, hand_vertices(model, side), pose, transl, betas)
-    if depth > MAX_START_DEPTH_M:
-        raise ValueError(f"the {side} hand starts {depth * 1e3:.0f} mm inside the object: place it outside "
-                         f"(or let place_hand do it)")
     started = time.perf_counter()
     d = _native.grasp_auto(model._m, index._native, pose, betas.tolist(), transl.tolist(), side=side, rounds=rounds,
                            contact_m=contact_m, wrist_range_rad=wrist_range_rad, squeeze_m=squeeze_m,

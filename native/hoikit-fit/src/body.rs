@@ -5,7 +5,7 @@ use std::time::Instant;
 use hoikit_core::BodyModel;
 
 use crate::limits::Limits;
-use crate::markers::{MarkerSpec, Placement};
+use crate::markers::{segment_groups, MarkerSpec, Placement};
 use crate::rig::{Rig, NONE};
 use crate::setup::{joint_rig, marker_rig, Body, RigSpec};
 use crate::subject::{fit_subject, SubjectOptions, SubjectReport, Targets};
@@ -88,11 +88,8 @@ fn own_weights(rig: &Rig, which: impl Fn(usize) -> bool) -> Vec<f64> {
 /// STRN and T10 moves spine2 and spine3 as one).
 fn chain_pairs(limits: &mut Limits, rig: &Rig, placements: &[Placement]) {
     let own = own_weights(rig, |_| true);
-    let mut segments: Vec<u16> = placements.iter().filter_map(|p| p.segment).collect();
-    segments.sort_unstable();
-    segments.dedup();
     let carried: Vec<Vec<f64>> =
-        segments.iter().map(|&s| own_weights(rig, |m| placements.get(m).and_then(|p| p.segment) == Some(s))).collect();
+        segment_groups(placements).iter().map(|group| own_weights(rig, |m| group.contains(&m))).collect();
     limits.keep_chains(|a, b| {
         own[a].min(own[b]) < CHAIN_OBSERVED || carried.iter().any(|w| w[a].min(w[b]) >= SEGMENT_CARRIES)
     });
@@ -105,18 +102,15 @@ const CHAIN_OBSERVED: f64 = 0.5;
 /// A joint carries a segment when the segment's landmarks put this much skinning weight on it.
 const SEGMENT_CARRIES: f64 = 0.1;
 
-/// The root plus the joints whose subtree carries marker weight.
-fn observed_joints(rig: &Rig) -> Vec<usize> {
+/// The root plus the joints whose subtree carries marker weight (`own`: per joint, the weight
+/// riding it itself).
+fn observed_joints(rig: &Rig, own: &[f64]) -> Vec<usize> {
     let mut w = vec![0.0; rig.num_joints()];
-    for t in &rig.targets {
-        for (p, c) in &t.points {
-            for &(k, x) in &p.infl {
-                let mut j = k;
-                while j != NONE {
-                    w[j] += x * c.abs();
-                    j = rig.parents[j];
-                }
-            }
+    for (k, &x) in own.iter().enumerate() {
+        let mut j = k;
+        while j != NONE {
+            w[j] += x;
+            j = rig.parents[j];
         }
     }
     (0..w.len()).filter(|&j| rig.parents[j] == NONE || w[j] >= OBSERVED_WEIGHT).collect()
@@ -144,8 +138,9 @@ fn check_observations(obs: &Observations, model: &BodyModel) -> Result<(), FitEr
     Ok(())
 }
 
-/// The rig spec (shape count, expression, correctives, solved joints) for these markers.
-fn rig_spec(body: &Body, opts: &BodyFitOptions, targets: &Targets, betas: &[f64]) -> Result<RigSpec, FitError> {
+/// The rig spec (shape count, expression, correctives, solved joints) for these markers, and the
+/// rig of all joints it was chosen on (for the chain prior's pairs).
+fn rig_spec(body: &Body, opts: &BodyFitOptions, targets: &Targets, betas: &[f64]) -> Result<(RigSpec, Rig), FitError> {
     let m = body.model;
     let num_expr = match (opts.expression, targets) {
         (Some(true), _) => m.num_expression,
@@ -155,11 +150,12 @@ fn rig_spec(body: &Body, opts: &BodyFitOptions, targets: &Targets, betas: &[f64]
     let num_shape = if opts.stage1 && opts.subject.fit_shape { opts.num_betas.min(m.num_betas) } else { 0 };
     let mut spec =
         RigSpec { num_shape, num_expr, correctives: opts.correctives, active: (0..m.num_joints()).collect() };
+    let probe = match targets {
+        Targets::Markers(p) => marker_rig(body, &spec, betas, p, false),
+        Targets::Joints(ids) => joint_rig(body, &spec, betas, ids),
+    };
     spec.active = match &opts.joints {
-        JointSet::Observed => observed_joints(&match targets {
-            Targets::Markers(p) => marker_rig(body, &spec, betas, p, false),
-            Targets::Joints(ids) => joint_rig(body, &spec, betas, ids),
-        }),
+        JointSet::Observed => observed_joints(&probe, &own_weights(&probe, |_| true)),
         JointSet::Only(js) => {
             if let Some(&j) = js.iter().find(|&&j| j >= m.num_joints()) {
                 return invalid(format!("joint {j} is past the model's {} joints", m.num_joints()));
@@ -171,7 +167,7 @@ fn rig_spec(body: &Body, opts: &BodyFitOptions, targets: &Targets, betas: &[f64]
             a
         }
     };
-    Ok(spec)
+    Ok((spec, probe))
 }
 
 /// Stage I then Stage II. `obs` holds one target per spec, in model coordinates (metres).
@@ -227,12 +223,9 @@ fn fit(
     }
     let body = Body::new(model);
     let mut betas = opts.betas.clone();
-    let spec = rig_spec(&body, opts, &targets, &betas)?;
+    let (spec, probe) = rig_spec(&body, opts, &targets, &betas)?;
     let mut limits = Limits::new(&model.joint_names, &body.parents, &body.joints(&betas));
-    match targets {
-        Targets::Markers(p) => chain_pairs(&mut limits, &marker_rig(&body, &spec, &betas, p, false), p),
-        Targets::Joints(ids) => chain_pairs(&mut limits, &joint_rig(&body, &spec, &betas, ids), &[]),
-    }
+    chain_pairs(&mut limits, &probe, if let Targets::Markers(p) = targets { p } else { &[] });
     // Stage II's frames count from the start, so the progress a watcher sees never goes back.
     progress.add_total(obs.frames);
     let t0 = Instant::now();

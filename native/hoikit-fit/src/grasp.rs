@@ -17,7 +17,7 @@ use glam::{DMat3, DVec3};
 use hoikit_contact::spatial::MeshIndex;
 use hoikit_core::BodyModel;
 
-use crate::geom::exp_so3;
+use crate::geom::{exp_so3, log_so3};
 use crate::limits::Limits;
 use crate::markers::Placement;
 use crate::rig::{eval_target, Chain, Kin, Rig, State, TargetLin};
@@ -79,6 +79,8 @@ const ITERATIONS_PER_ROUND: usize = 6;
 /// `NEW_DEPTH_M`.
 const MAX_HALVINGS: usize = 4;
 const NEW_DEPTH_M: f64 = 0.001; // beyond the grip
+/// A hand deeper than this in the object at the start was placed wrong: it is refused.
+const MAX_START_DEPTH_M: f64 = 0.01;
 /// While the hand is deeper than this in the object (a start inside it), it is only pushed out.
 const PULL_DEPTH_M: f64 = 0.002;
 
@@ -140,21 +142,27 @@ fn positions(rig: &Rig, s: &State) -> Vec<[f32; 3]> {
         .collect()
 }
 
-/// What the object says about the hand: per vertex its signed distance and closest surface point.
+/// The hand's vertices and what the object says about them: per vertex its signed distance
+/// (negative inside: winding number > ½, as `MeshIndex::signed_distance`) and closest surface point.
 struct Contact {
+    p: Vec<[f32; 3]>,
     sd: Vec<f64>,
     closest: Vec<DVec3>,
 }
 
-fn contact(object: &MeshIndex, p: &[[f32; 3]]) -> Contact {
-    let sd = object.signed_distances(p, f32::INFINITY).into_iter().map(f64::from).collect();
-    let closest = object
-        .closest_points(p, f32::INFINITY)
+fn contact(object: &MeshIndex, p: Vec<[f32; 3]>) -> Contact {
+    let inside = object.winding_numbers(&p);
+    let (sd, closest) = object
+        .closest_points(&p, f32::INFINITY)
         .into_iter()
-        .zip(p)
-        .map(|(c, q)| DVec3::from_array(c.map_or(*q, |c| c.point).map(f64::from)))
-        .collect();
-    Contact { sd, closest }
+        .zip(&p)
+        .zip(inside)
+        .map(|((c, q), w)| {
+            let d = c.map_or(f64::INFINITY, |c| f64::from(c.distance));
+            (if w > 0.5 { -d } else { d }, DVec3::from_array(c.map_or(*q, |c| c.point).map(f64::from)))
+        })
+        .unzip();
+    Contact { p, sd, closest }
 }
 
 impl Contact {
@@ -182,7 +190,7 @@ impl Contact {
 }
 
 /// The targets of one round: (observations, weights) per hand vertex (NaN = not a target).
-fn round_targets(hand: &Hand, c: &Contact, p: &[[f32; 3]], squeeze: f64) -> (Vec<f32>, Vec<f64>) {
+fn round_targets(hand: &Hand, c: &Contact, squeeze: f64) -> (Vec<f32>, Vec<f64>) {
     let n = hand.vertices.len();
     let (mut obs, mut weight) = (vec![f32::NAN; 3 * n], vec![0.0; n]);
     let mut set = |i: usize, x: DVec3, w: f64| {
@@ -191,7 +199,7 @@ fn round_targets(hand: &Hand, c: &Contact, p: &[[f32; 3]], squeeze: f64) -> (Vec
     };
     // `squeeze` below the surface: where a pad grips and where a pushed vertex ends.
     let grip = |i: usize| {
-        let away = DVec3::from_array(p[i].map(f64::from)) - c.closest[i];
+        let away = DVec3::from_array(c.p[i].map(f64::from)) - c.closest[i];
         c.closest[i] - away.normalize_or_zero() * squeeze * c.sd[i].signum()
     };
     for i in 0..n {
@@ -214,13 +222,13 @@ fn round_targets(hand: &Hand, c: &Contact, p: &[[f32; 3]], squeeze: f64) -> (Vec
 
 /// The pose halfway between two states (per joint along the shortest rotation; same translation).
 fn halfway(a: &State, b: &State) -> State {
-    let rot = a.rot.iter().zip(&b.rot).map(|(&ra, &rb)| ra * exp_so3(crate::geom::log_so3(&(ra.transpose() * rb)) * 0.5)).collect();
+    let rot = a.rot.iter().zip(&b.rot).map(|(&ra, &rb)| ra * exp_so3(log_so3(&(ra.transpose() * rb)) * 0.5)).collect();
     State { rot, ..b.clone() }
 }
 
 /// `r`, turned back towards `from` so that it is at most `range` (rad) from it.
 fn within(from: DMat3, r: DMat3, range: f64) -> DMat3 {
-    let rel = crate::geom::log_so3(&(from.transpose() * r));
+    let rel = log_so3(&(from.transpose() * r));
     let angle = rel.length();
     if angle <= range {
         r
@@ -267,11 +275,17 @@ pub fn auto_grasp(
     let w = Weights { sigma: 1.0, temporal: 0.0, temporal_transl: 100.0, chain: 0.0, ..Weights::default() };
     let (mut s, mut work) = (start.clone(), Work::default());
     let mut rounds = 0;
-    let mut c = contact(object, &positions(&rig, &s));
+    let mut c = contact(object, positions(&rig, &s));
+    if c.depth() > MAX_START_DEPTH_M {
+        return invalid(format!(
+            "the {} hand starts {:.0} mm inside the object: place it outside",
+            opts.side,
+            c.depth() * 1e3
+        ));
+    }
     while rounds < opts.rounds {
         rounds += 1;
-        let p = positions(&rig, &s);
-        let (obs, weight) = round_targets(&hand, &c, &p, opts.squeeze_m);
+        let (obs, weight) = round_targets(&hand, &c, opts.squeeze_m);
         let problem = Problem { rig: &rig, limits: &limits, obs: &obs, target_weight: Some(&weight), anchor: Some(&start), w };
         let before = s.clone();
         solve(&problem, &mut s, &mut work, ITERATIONS_PER_ROUND);
@@ -279,13 +293,13 @@ pub fn auto_grasp(
         s.rot[hand.wrist] = within(start.rot[hand.wrist], s.rot[hand.wrist], opts.wrist_range_rad);
         // A round's targets only see the vertices inside at its start: a step that drives
         // vertices that were outside into the object is taken back by halves.
-        let mut next = contact(object, &positions(&rig, &s));
+        let mut next = contact(object, positions(&rig, &s));
         for _ in 0..MAX_HALVINGS {
             if c.entered(&next) <= opts.squeeze_m + NEW_DEPTH_M {
                 break;
             }
             s = halfway(&before, &s);
-            next = contact(object, &positions(&rig, &s));
+            next = contact(object, positions(&rig, &s));
         }
         c = next;
         let touching = c.digit_distances(&hand).iter().filter(|&&d| d <= opts.contact_m).count();
@@ -294,7 +308,7 @@ pub fn auto_grasp(
         }
     }
     Ok(Grasp {
-        pose: s.rot.iter().map(|r| crate::geom::log_so3(r).to_array()).collect(),
+        pose: s.rot.iter().map(|r| log_so3(r).to_array()).collect(),
         digit_distance_m: c.digit_distances(&hand),
         penetration_depth_m: c.depth(),
         rounds,

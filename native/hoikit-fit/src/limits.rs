@@ -111,7 +111,6 @@ pub struct Limits {
 /// The joint pairs of the chain prior (SMPL-X names).
 const CHAINS: &[(&str, &str)] = &[("spine1", "spine2"), ("spine2", "spine3"), ("neck", "head")];
 
-
 fn split_side(name: &str) -> (Option<&'static str>, &str) {
     if let Some(n) = name.strip_prefix("left_") {
         (Some("left_"), n)

@@ -56,6 +56,11 @@ impl Placement {
         Ok(Placement { face: None, vertices: [v, v, v], bary: [1.0, 0.0, 0.0], offset_m: off, segment: spec.segment, free: spec.free })
     }
 
+    /// The rest position of the placement on a mesh's corners `x` (each pushed along its normal).
+    pub fn on_corners(&self, x: &[glam::DVec3; 3]) -> glam::DVec3 {
+        x[0] * self.bary[0] + x[1] * self.bary[1] + x[2] * self.bary[2]
+    }
+
     /// The corner with the largest weight.
     pub fn vertex(&self) -> u32 {
         let k = (0..3).max_by(|&a, &b| self.bary[a].total_cmp(&self.bary[b])).unwrap_or(0);
@@ -73,4 +78,12 @@ impl Placement {
         let bary = tri.map(|u| if u == v { 1.0 } else { 0.0 });
         Placement { face: Some(f), vertices: tri, bary, ..self.clone() }
     }
+}
+
+/// The marker indices of each layout segment (in the order of the segments' numbers).
+pub fn segment_groups(placements: &[Placement]) -> Vec<Vec<usize>> {
+    let mut ids: Vec<u16> = placements.iter().filter_map(|p| p.segment).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    ids.iter().map(|&s| (0..placements.len()).filter(|&m| placements[m].segment == Some(s)).collect()).collect()
 }

@@ -10,7 +10,7 @@ use rayon::prelude::*;
 
 use crate::geom::kabsch;
 use crate::limits::Limits;
-use crate::markers::Placement;
+use crate::markers::{segment_groups, Placement};
 use crate::rig::{eval_target, Chain, Kin, Rig, State, TargetLin, NONE};
 use crate::setup::{joint_rig, marker_rig, Body, RigSpec};
 use crate::solve::{add_regularisers, apply_step, at_b, geman_mcclure, gram, Normal, Problem, Weights, Work};
@@ -100,6 +100,8 @@ struct Ctx<'a> {
     opts: &'a SubjectOptions,
     /// Template-space rest position of each marker, for the placement prior.
     init: Vec<DVec3>,
+    /// The layout segments with 3 or more landmarks (marker indices) and their turn at `init`.
+    turns: Vec<(Vec<usize>, Turn)>,
     /// Joint targets instead of markers (then nothing slides).
     joints: Option<&'a [usize]>,
     /// Multiplier of the shape and placement priors, and the frame weights (both annealed).
@@ -206,7 +208,7 @@ impl Ctx<'_> {
             for (m, pl) in u.placements.iter().enumerate() {
                 let k = if pl.free { self.opts.placement_prior } else { self.opts.landmark_prior } * self.prior_scale;
                 let x = self.template_corners(pl);
-                let e = (x[0] * pl.bary[0] + x[1] * pl.bary[1] + x[2] * pl.bary[2] - self.init[m]) * k;
+                let e = (pl.on_corners(&x) - self.init[m]) * k;
                 let d = [(x[1] - x[0]) * k, (x[2] - x[0]) * k];
                 cost += e.length_squared();
                 let c = ns + 2 * m;
@@ -229,14 +231,13 @@ impl Ctx<'_> {
     fn segment_turns(&self, u: &Unknowns, k: f64, h: &mut DMatrix<f64>, g: &mut DVector<f64>) -> f64 {
         let ns = self.spec.num_shape;
         let mut cost = 0.0;
-        for seg in segments(&u.placements) {
-            let Some(turn) = Turn::new(&seg.iter().map(|&m| self.init[m]).collect::<Vec<_>>()) else { continue };
+        for (seg, turn) in &self.turns {
             let mut omega = DVec3::ZERO;
             let mut cols = Vec::with_capacity(2 * seg.len());
             for (i, &m) in seg.iter().enumerate() {
                 let pl = &u.placements[m];
                 let x = self.template_corners(pl);
-                let e = x[0] * pl.bary[0] + x[1] * pl.bary[1] + x[2] * pl.bary[2] - self.init[m];
+                let e = pl.on_corners(&x) - self.init[m];
                 omega += turn.of(i, e) * k;
                 cols.push((ns + 2 * m, turn.of(i, x[1] - x[0]) * k));
                 cols.push((ns + 2 * m + 1, turn.of(i, x[2] - x[0]) * k));
@@ -360,17 +361,6 @@ impl Turn {
     fn of(&self, i: usize, e: DVec3) -> DVec3 {
         self.inv * self.arms[i].cross(e)
     }
-}
-
-/// Marker indices of each layout segment with 3 or more landmarks.
-fn segments(placements: &[Placement]) -> Vec<Vec<usize>> {
-    let mut ids: Vec<u16> = placements.iter().filter_map(|p| p.segment).collect();
-    ids.sort_unstable();
-    ids.dedup();
-    ids.iter()
-        .map(|&s| (0..placements.len()).filter(|&m| placements[m].segment == Some(s)).collect::<Vec<_>>())
-        .filter(|seg| seg.len() >= 3)
-        .collect()
 }
 
 fn outer(a: DVec3, b: DVec3) -> DMat3 {
@@ -603,6 +593,7 @@ impl Phase<'_> {
             limits: self.limits,
             opts,
             init: vec![],
+            turns: vec![],
             joints: self.joints,
             prior_scale: 1.0,
             weights,
@@ -611,6 +602,11 @@ impl Phase<'_> {
             slide: opts.fit_placement,
         };
         ctx.init = placements.iter().map(|p| body.rest_position(&[], p)).collect();
+        ctx.turns = segment_groups(&placements)
+            .into_iter()
+            .filter(|group| group.len() >= 3)
+            .filter_map(|group| Some((group.clone(), Turn::new(&group.iter().map(|&m| ctx.init[m]).collect::<Vec<_>>())?)))
+            .collect();
         let mut u = Unknowns { betas, placements, states: poses.unwrap_or_default() };
         if u.states.is_empty() {
             // Each frame starts cold; the frames solved so far join the seeds.
