@@ -181,32 +181,37 @@ def test_gravity_along_other_axes():
         pytest.approx(2 * FALL_5, rel=1e-9)
 
 
-def test_concave_object_is_decomposed_once_and_lies_on_its_surface(capfd):
+def test_concave_object_is_a_shell_of_pieces_on_its_surface(capfd):
+    """A closed concave object collides as small convex pieces of its surface near the hand, each
+    reaching inwards but never out of the object (V-HACD's hulls bridged concavities by up to 9 mm)."""
     physics.clear_cache()
     ell = prism([(0, 0), (0.04, 0), (0.04, 0.02), (0.02, 0.02), (0.02, 0.04), (0, 0.04)], 0.0, 0.04, star=3)
     d = physics.decompose(*ell)
-    assert d.method == "vhacd" and d.num_hulls >= 2 and d.closed
+    assert d.method == "shell" and d.num_hulls == 0 and d.closed
     assert d.volume_m3 == pytest.approx(3 * 0.02 * 0.02 * 0.04, rel=1e-12)  # 48 cm³, from the mesh
     assert physics.decompose(*ell) is d  # cached
     turned = moved(ell, BLENDER.T, (0.3, 0.1, -0.2))
     assert physics.decompose(*turned) is d  # the same mesh moved rigidly
-    # vhacd's voxel hulls stand ~1 voxel proud of the surface; the refitted hulls lie within the L
-    # and together cover its whole surface
-    pts = np.vstack(d.hulls)
-    assert (pts >= -1e-6).all() and (pts <= 0.04 + 1e-6).all()
-    assert not ((pts[:, 0] > 0.02 + 1e-6) & (pts[:, 2] > 0.02 + 1e-6)).any()
+    # a "hand" plate in the L's inner corner: the pieces there lie within the L (its notch, x and
+    # z above 2 cm, stays empty), reach at most 4 mm in, and cover the surface near the plate
+    plate = quad([0.03, 0.02, 0.03], [0.02, 0, 0], [0, 0, 0.02])
+    pieces = physics._shell(ell[0].astype(float), ell[1], *plate, 0.006, 0.004, 0.02)
+    pts = np.vstack(pieces)
+    assert (pts >= -1e-9).all() and (pts <= 0.04 + 1e-9).all()
+    assert not ((pts[:, 0] > 0.02 + 1e-9) & (pts[:, 2] > 0.02 + 1e-9)).any()
     g = np.linspace(0, 1, 9)
     surface = np.array([p for p in _grid_on_mesh(*ell, g)])
+    near = np.linalg.norm(np.maximum(np.abs(surface - [0.03, 0.02, 0.03]) - [0.01, 0, 0.01], 0), axis=1) < 0.01
     inside = np.zeros(len(surface), bool)
-    for h in d.hulls:
+    for h in pieces:
         inside |= _in_hull(h, surface, 1e-6)
-    assert inside.all()
+    assert inside[near].all()
     # on the floor: stable; lifted 1 cm: falls
     floor = quad([0.02, 0, 0.02], [0.1, 0, 0], [0, 0, 0.1])
     assert physics.stability(*floor, *ell).stable
     assert physics.stability(*floor, ell[0] + [0, 0.01, 0], ell[1]).displacement_m == pytest.approx(FALL_5, rel=1e-6)
     out, _ = capfd.readouterr()
-    assert out == ""  # vhacd's and Bullet's prints stay off stdout
+    assert out == ""  # Bullet's prints stay off stdout
 
 
 def test_convex_object_is_its_own_hull_with_exact_mass():

@@ -47,6 +47,10 @@ RIGID_TOLERANCE_M = 1e-4  # per-frame object vertices must be one rigid motion o
 VHACD_RESOLUTION = 100_000  # vhacd's own defaults, except concavity (pybullet passes 0.001)
 VHACD_CONCAVITY = 0.001
 VHACD_MAX_HULL_VERTICES = 64
+PATCH_M = 0.015  # the fixed mesh is split into static patches this size (one contact manifold each)
+SHELL_CELL_M = 0.006  # the side of a closed object's convex pieces near the hand (_shell)
+SHELL_THICKNESS_M = 0.004  # how far they reach inwards (at most)
+NEAR_M = 0.02  # fixed triangles this far from the object's box are left out of the simulation
 
 _pb = None
 
@@ -129,7 +133,7 @@ class Decomposition:
     """The object's collision geometry and mass properties, in the coordinates of ``vertices``."""
     vertices: np.ndarray  # (O, 3) float64 reference vertices
     faces: np.ndarray  # (T, 3) int64
-    method: str  # "convex" (the mesh is its own hull) or "vhacd"
+    method: str  # "convex" (its own hull), "shell" (closed: hulls per frame, _shell) or "vhacd" (open)
     hulls: tuple  # of (n_i, 3) float64 points: each collision hull is their convex hull
     closed: bool  # the (welded) mesh is closed and consistently oriented
     volume_m3: float
@@ -569,6 +573,9 @@ def _build_decomposition(v, f, resolution, concavity, max_hull_vertices, key) ->
     if convex:
         hulls = (v[used].copy(),)
         method = "convex"
+    elif closed:  # its collision shell is built per frame, where the hand is (_shell)
+        hulls = ()
+        method = "shell"
     else:
         pb = _pybullet()
         with _quiet():
@@ -589,7 +596,7 @@ def _build_decomposition(v, f, resolution, concavity, max_hull_vertices, key) ->
                 raise ValueError(f"the object is degenerate: its convex hulls enclose {volume:.3g} m³")
             centre = sum(vo * ce for vo, ce in zip(vols, cents)) / volume
             cov = sum(co + vo * np.outer(ce - centre, ce - centre) for vo, ce, co in zip(vols, cents, covs))
-    hulls = _hull_vertices(_pybullet(), hulls)
+    hulls = _hull_vertices(_pybullet(), hulls) if hulls else hulls
     moments, axes = _principal(volume, cov)
     return Decomposition(vertices=v.copy(), faces=f.copy(), method=method, hulls=hulls,
                          closed=closed,
@@ -613,6 +620,85 @@ def _depth_in_closed(hand_v, hand_f, points, max_penetration_m: float) -> float:
     if not inside.any():
         return 0.0
     return float(-sd[inside].min())  # -inf distance (deeper than the search) gives inf
+
+
+def _vertex_normals(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    tri = x[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    out = np.zeros_like(x)
+    for k in range(3):
+        np.add.at(out, faces[:, k], n)
+    length = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.divide(out, length, out=np.zeros_like(out), where=length > 0)
+
+
+def _shell(x, faces, hand_v, hand_f, cell_m: float, thick_m: float, near_m: float) -> list:
+    """A closed object's surface near the hand as convex pieces: per ``cell_m`` cell, the hull of
+    its triangles and of their corners moved up to ``thick_m`` inwards.
+
+    A convex decomposition of the whole object (V-HACD) bridges its concavities and stood up to
+    9 mm proud of a power drill's handle, right where the fingers wrap. A shell of small pieces
+    keeps the surface within a cell's sagitta (0.1 mm for 6 mm on a 35 mm radius), and is thick
+    enough for the ≤ 2 mm the fingers may press in; the inward step shrinks where the object is
+    thinner (it must stay inside). Only triangles within ``near_m`` of the hand can touch it in
+    5 steps; the mass properties are the whole mesh's, from the decomposition."""
+    from .spatial import MeshIndex
+    origin = x.mean(axis=0)
+    lo, hi = x.min(axis=0) - near_m, x.max(axis=0) + near_m
+    hand = MeshIndex((hand_v - origin).astype(np.float32), hand_f, within=(lo - origin, hi - origin))
+    centres = x[faces].mean(axis=1) - origin
+    near = np.isfinite(hand.closest_points(centres.astype(np.float32), near_m).distances)
+    if not near.any():
+        return []
+    solid = MeshIndex((x - origin).astype(np.float32), faces)
+    normals = _vertex_normals(x, faces)
+    patch = faces[near]
+    used = np.unique(patch)
+    p, n = x[used] - origin, normals[used]
+    inner, step = p.copy(), np.zeros(len(used))
+    for t in (thick_m, thick_m / 2, thick_m / 4, thick_m / 8):
+        for sign in (1.0, -1.0):  # the winding may be either way; the inside is where sd < 0
+            q = p - sign * t * n
+            ok = (step == 0) & (solid.signed_distances(q.astype(np.float32), 2 * t) <= -0.5 * t)
+            inner[ok], step[ok] = q[ok], t
+    where = np.full(len(x), -1)
+    where[used] = np.arange(len(used))
+    cells = np.floor(centres[near] / cell_m).astype(np.int64)
+    _, label = np.unique(cells, axis=0, return_inverse=True)
+    label = label.reshape(-1)
+    pieces = []
+    for k in range(int(label.max()) + 1):
+        ids = where[np.unique(patch[label == k])]
+        pieces.append(np.concatenate([p[ids], inner[ids][step[ids] > 0]]) + origin)
+    return pieces
+
+
+def x0_box(d: Decomposition, R, t) -> tuple:
+    """The object's bounding box where it starts (world)."""
+    x = d.vertices @ R.T + t
+    return x.min(axis=0), x.max(axis=0)
+
+
+def _patches(hand_v, hand_f, box, size_m: float, near_m: float):
+    """The fixed mesh's triangles near the object, in patches of about ``size_m``.
+
+    Bullet keeps at most 4 contact points per pair of bodies, so one hand mesh touching a convex
+    object keeps 4 contacts, often all on one side of it, and the grasp's opposing contacts are
+    dropped. One static body per patch gives each patch its own 4. Triangles farther than
+    ``near_m`` from the object's starting box cannot be reached in 5 steps and are left out.
+    """
+    lo, hi = box[0] - near_m, box[1] + near_m
+    tri = hand_v[hand_f]
+    near = ((tri.max(axis=1) >= lo) & (tri.min(axis=1) <= hi)).all(axis=1)
+    faces = hand_f[near]
+    if not len(faces):
+        return
+    cells = np.floor(hand_v[faces].mean(axis=1) / size_m).astype(np.int64)
+    _, label = np.unique(cells, axis=0, return_inverse=True)
+    for k in range(int(label.max()) + 1):
+        pf = faces[label.reshape(-1) == k]
+        used, local = np.unique(pf, return_inverse=True)
+        yield hand_v[used], local.reshape(-1, 3)
 
 
 class _Session:
@@ -645,8 +731,8 @@ class _Session:
                 self._dir = None
         return False
 
-    def hull_file(self, d: Decomposition, local_hulls) -> str:
-        path = self._files.get(d.key + str(id(d)))
+    def hull_file(self, key: str, local_hulls) -> str:
+        path = self._files.get(key)
         if path is None:
             if self._dir is None:
                 self._dir = tempfile.TemporaryDirectory(prefix="hoikit-physics-")
@@ -661,7 +747,7 @@ class _Session:
                     fh.write("".join(f"v {x:.12g} {y:.12g} {z:.12g}\n" for x, y, z in h))
                     fh.write("".join(f"f {a} {b} {c}\n" for a, b, c in fan + base))
                     base += len(h)
-            self._files[d.key + str(id(d))] = path
+            self._files[key] = path
         return path
 
     def call(self, what: str, fn, *args, **kwargs):
@@ -678,29 +764,37 @@ class _Session:
              useSplitImpulse=0, contactERP=p.contact_erp, erp=p.contact_erp, frictionERP=p.contact_erp,
              enableConeFriction=1, deterministicOverlappingPairs=1, restitutionVelocityThreshold=0.0)
         call("setting gravity", pb.setGravity, *p.gravity)
-        hand_shape = call("building the hand's triangle mesh", pb.createCollisionShape, pb.GEOM_MESH,
-                          vertices=hand_v.tolist(), indices=hand_f.reshape(-1).tolist(),
-                          flags=pb.GEOM_FORCE_CONCAVE_TRIMESH)
-        if hand_shape < 0:
-            raise PhysicsError("pybullet could not build the hand's triangle mesh")
-        hand = call("creating the hand body", pb.createMultiBody, baseMass=0.0,
-                    baseCollisionShapeIndex=hand_shape)
-        call("setting the hand's contact properties", pb.changeDynamics, hand, -1,
-             lateralFriction=p.friction, restitution=p.restitution, rollingFriction=0.0,
-             spinningFriction=0.0, collisionMargin=p.margin_m)
+        hands = []
+        for pv, pf in _patches(hand_v, hand_f, x0_box(d, R, t), PATCH_M, NEAR_M):
+            shape = call("building the hand's triangle mesh", pb.createCollisionShape, pb.GEOM_MESH,
+                         vertices=pv.tolist(), indices=pf.reshape(-1).tolist(),
+                         flags=pb.GEOM_FORCE_CONCAVE_TRIMESH)
+            if shape < 0:
+                raise PhysicsError("pybullet could not build the hand's triangle mesh")
+            hand = call("creating the hand body", pb.createMultiBody, baseMass=0.0, baseCollisionShapeIndex=shape)
+            call("setting the hand's contact properties", pb.changeDynamics, hand, -1,
+                 lateralFriction=p.friction, restitution=p.restitution, rollingFriction=0.0,
+                 spinningFriction=0.0, collisionMargin=p.margin_m)
+            hands.append(hand)
 
         # the object in its principal frame: base pose = centre of mass, principal axes
-        local = [(h - d.centre) @ d.axes for h in d.hulls]
-        if d.method == "convex":
+        rot0 = R @ d.axes
+        pos0 = R @ d.centre + t
+        if d.method == "shell":
+            world = _shell(d.vertices @ R.T + t, d.faces, hand_v, hand_f, SHELL_CELL_M, SHELL_THICKNESS_M, NEAR_M)
+            local, key = [(h - pos0) @ rot0 for h in world], f"shell{len(self._files)}"
+        else:
+            local, key = [(h - d.centre) @ d.axes for h in d.hulls], d.key + str(id(d))
+        if not local:  # no object surface near the hand: it touches nothing and falls
+            shape = call("building the object's point", pb.createCollisionShape, pb.GEOM_SPHERE, radius=1e-4)
+        elif d.method == "convex":
             shape = call("building the object's convex hull", pb.createCollisionShape, pb.GEOM_MESH,
                          vertices=local[0].tolist())
         else:
-            shape = call("loading the object's convex decomposition", pb.createCollisionShape,
-                         pb.GEOM_MESH, fileName=self.hull_file(d, local))
+            shape = call("loading the object's convex pieces", pb.createCollisionShape,
+                         pb.GEOM_MESH, fileName=self.hull_file(key, local))
         if shape < 0:
             raise PhysicsError("pybullet could not build the object's collision shape")
-        rot0 = R @ d.axes
-        pos0 = R @ d.centre + t
         mass = d.volume_m3 * p.density
         obj = call("creating the object body", pb.createMultiBody, baseMass=mass,
                    baseCollisionShapeIndex=shape, basePosition=pos0.tolist(),
@@ -711,8 +805,8 @@ class _Session:
              linearDamping=0.0, angularDamping=0.0, collisionMargin=p.margin_m,
              activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING)
 
-        pts = call("measuring the initial overlap", pb.getClosestPoints, obj, hand, 0.0)
-        pen = max([0.0] + [-float(c[8]) for c in (pts or ())])
+        pts = [c for h in hands for c in (call("measuring the initial overlap", pb.getClosestPoints, obj, h, 0.0) or ())]
+        pen = max([0.0] + [-float(c[8]) for c in pts])
         q = (d.vertices - d.centre) @ d.axes  # object vertices in the body frame
         x0 = q @ rot0.T + pos0
         pen = max(pen, _depth_in_closed(hand_v, hand_f, x0, p.max_penetration_m))
