@@ -189,8 +189,15 @@ impl Contact {
     }
 }
 
+/// What the hand closes onto: the nearest surface (auto-grasp) or given points per hand vertex
+/// (the contacts a swap transfers), as (index into `Hand::vertices`, target point).
+enum Goal<'a> {
+    Surface,
+    Points(&'a [(usize, DVec3)]),
+}
+
 /// The targets of one round: (observations, weights) per hand vertex (NaN = not a target).
-fn round_targets(hand: &Hand, c: &Contact, squeeze: f64) -> (Vec<f32>, Vec<f64>) {
+fn round_targets(hand: &Hand, c: &Contact, squeeze: f64, goal: &Goal) -> (Vec<f32>, Vec<f64>) {
     let n = hand.vertices.len();
     let (mut obs, mut weight) = (vec![f32::NAN; 3 * n], vec![0.0; n]);
     let mut set = |i: usize, x: DVec3, w: f64| {
@@ -209,6 +216,14 @@ fn round_targets(hand: &Hand, c: &Contact, squeeze: f64) -> (Vec<f32>, Vec<f64>)
     }
     if c.depth() > squeeze + PULL_DEPTH_M {
         return (obs, weight); // out of the object first, then close
+    }
+    if let Goal::Points(points) = goal {
+        for &(i, x) in points.iter() {
+            if c.sd[i] >= -(squeeze + PUSH_TOLERANCE_M) {
+                set(i, x, PULL);
+            }
+        }
+        return (obs, weight);
     }
     for digit in 0..DIGITS.len() {
         let mut pads: Vec<usize> = (0..n).filter(|&i| hand.part[i] == Some((digit, 3)) && c.sd[i] >= -squeeze).collect();
@@ -237,6 +252,83 @@ fn within(from: DMat3, r: DMat3, range: f64) -> DMat3 {
     }
 }
 
+/// One hand's solver: its vertices as targets of the body rig, its joints free.
+struct HandSolver {
+    hand: Hand,
+    rig: Rig,
+    limits: Limits,
+}
+
+impl HandSolver {
+    fn new(model: &BodyModel, body: &Body, betas: &[f64], opts: &GraspOptions) -> Result<HandSolver, FitError> {
+        let hand = Hand::of(model, &opts.side)?;
+        let active: Vec<usize> = hand.joints.iter().copied().filter(|&j| opts.wrist_range_rad > 0.0 || j != hand.wrist).collect();
+        let spec = RigSpec { num_shape: 0, num_expr: 0, correctives: opts.correctives, active };
+        let placements: Vec<Placement> = hand
+            .vertices
+            .iter()
+            .map(|&v| Placement { face: None, vertices: [v; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.0, segment: None, free: false })
+            .collect();
+        let rig = marker_rig(body, &spec, betas, &placements, false);
+        let limits = Limits::new(&model.joint_names, &body.parents, &body.joints(betas));
+        Ok(HandSolver { hand, rig, limits })
+    }
+
+    /// ICP rounds from `start` towards `goal`; `w` holds the translation (and, for a swap, the
+    /// captured pose). Returns the state, its contact and the rounds taken.
+    fn close(&self, object: &MeshIndex, start: &State, goal: &Goal, w: Weights, opts: &GraspOptions) -> (State, Contact, usize) {
+        let (hand, rig) = (&self.hand, &self.rig);
+        let (mut s, mut work) = (start.clone(), Work::default());
+        let mut c = contact(object, positions(rig, &s));
+        let mut rounds = 0;
+        while rounds < opts.rounds {
+            rounds += 1;
+            let (obs, weight) = round_targets(hand, &c, opts.squeeze_m, goal);
+            let problem = Problem { rig, limits: &self.limits, obs: &obs, target_weight: Some(&weight), anchor: Some(start), w };
+            let before = s.clone();
+            solve(&problem, &mut s, &mut work, ITERATIONS_PER_ROUND);
+            s.transl = start.transl;
+            s.rot[hand.wrist] = within(start.rot[hand.wrist], s.rot[hand.wrist], opts.wrist_range_rad);
+            // A round's targets only see the vertices inside at its start: a step that drives
+            // vertices that were outside into the object is taken back by halves.
+            let mut next = contact(object, positions(rig, &s));
+            for _ in 0..MAX_HALVINGS {
+                if c.entered(&next) <= opts.squeeze_m + NEW_DEPTH_M {
+                    break;
+                }
+                s = halfway(&before, &s);
+                next = contact(object, positions(rig, &s));
+            }
+            c = next;
+            let touching = c.digit_distances(hand).iter().filter(|&&d| d <= opts.contact_m).count();
+            if matches!(goal, Goal::Surface) && touching == DIGITS.len() && c.depth() <= opts.squeeze_m + PUSH_TOLERANCE_M {
+                break;
+            }
+        }
+        (s, c, rounds)
+    }
+
+    fn grasp(&self, s: &State, c: &Contact, rounds: usize) -> Grasp {
+        Grasp {
+            pose: s.rot.iter().map(|r| log_so3(r).to_array()).collect(),
+            digit_distance_m: c.digit_distances(&self.hand),
+            penetration_depth_m: c.depth(),
+            rounds,
+        }
+    }
+}
+
+fn state_of(pose: &[[f64; 3]], transl: [f64; 3]) -> State {
+    State { rot: pose.iter().map(|&a| exp_so3(DVec3::from_array(a))).collect(), transl: DVec3::from_array(transl), expr: vec![] }
+}
+
+fn check_pose(model: &BodyModel, pose: &[[f64; 3]], transl: &[f64; 3]) -> Result<(), FitError> {
+    if pose.len() != model.num_joints() || pose.iter().flatten().chain(transl).any(|x| !x.is_finite()) {
+        return invalid(format!("the pose needs {} finite joint rotations and a finite translation", model.num_joints()));
+    }
+    Ok(())
+}
+
 /// Closes the `opts.side` hand of `model`, posed by `pose` (local axis-angle per joint),
 /// `betas` and `transl` (model coordinates, as `hoikit_core::lbs::forward` takes them), onto
 /// `object` (a mesh in the same coordinates; its inside, by winding number, decides penetration,
@@ -249,33 +341,14 @@ pub fn auto_grasp(
     object: &MeshIndex,
     opts: &GraspOptions,
 ) -> Result<Grasp, FitError> {
-    if pose.len() != model.num_joints() || pose.iter().flatten().chain(&transl).any(|x| !x.is_finite()) {
-        return invalid(format!("the pose needs {} finite joint rotations and a finite translation", model.num_joints()));
-    }
+    check_pose(model, pose, &transl)?;
     if object.is_empty() {
         return invalid("the object has no triangles");
     }
-    let hand = Hand::of(model, &opts.side)?;
     let body = Body::new(model);
-    let active: Vec<usize> = hand.joints.iter().copied().filter(|&j| opts.wrist_range_rad > 0.0 || j != hand.wrist).collect();
-    let spec = RigSpec { num_shape: 0, num_expr: 0, correctives: opts.correctives, active };
-    let placements: Vec<Placement> = hand
-        .vertices
-        .iter()
-        .map(|&v| Placement { face: None, vertices: [v; 3], bary: [1.0, 0.0, 0.0], offset_m: 0.0, segment: None, free: false })
-        .collect();
-    let rig = marker_rig(&body, &spec, betas, &placements, false);
-    let limits = Limits::new(&model.joint_names, &body.parents, &body.joints(betas));
-    let start = State {
-        rot: pose.iter().map(|&a| exp_so3(DVec3::from_array(a))).collect(),
-        transl: DVec3::from_array(transl),
-        expr: vec![],
-    };
-    // The anchor holds the translation (the body stays); the joints are free but for the priors.
-    let w = Weights { sigma: 1.0, temporal: 0.0, temporal_transl: 100.0, chain: 0.0, ..Weights::default() };
-    let (mut s, mut work) = (start.clone(), Work::default());
-    let mut rounds = 0;
-    let mut c = contact(object, positions(&rig, &s));
+    let solver = HandSolver::new(model, &body, betas, opts)?;
+    let start = state_of(pose, transl);
+    let c = contact(object, positions(&solver.rig, &start));
     if c.depth() > MAX_START_DEPTH_M {
         return invalid(format!(
             "the {} hand starts {:.0} mm inside the object: place it outside",
@@ -283,34 +356,111 @@ pub fn auto_grasp(
             c.depth() * 1e3
         ));
     }
-    while rounds < opts.rounds {
-        rounds += 1;
-        let (obs, weight) = round_targets(&hand, &c, opts.squeeze_m);
-        let problem = Problem { rig: &rig, limits: &limits, obs: &obs, target_weight: Some(&weight), anchor: Some(&start), w };
-        let before = s.clone();
-        solve(&problem, &mut s, &mut work, ITERATIONS_PER_ROUND);
-        s.transl = start.transl;
-        s.rot[hand.wrist] = within(start.rot[hand.wrist], s.rot[hand.wrist], opts.wrist_range_rad);
-        // A round's targets only see the vertices inside at its start: a step that drives
-        // vertices that were outside into the object is taken back by halves.
-        let mut next = contact(object, positions(&rig, &s));
-        for _ in 0..MAX_HALVINGS {
-            if c.entered(&next) <= opts.squeeze_m + NEW_DEPTH_M {
-                break;
-            }
-            s = halfway(&before, &s);
-            next = contact(object, positions(&rig, &s));
+    // The anchor holds the translation (the body stays); the joints are free but for the priors.
+    let w = Weights { sigma: 1.0, temporal: 0.0, temporal_transl: 100.0, chain: 0.0, ..Weights::default() };
+    let (s, c, rounds) = solver.close(object, &start, &Goal::Surface, w, opts);
+    Ok(solver.grasp(&s, &c, rounds))
+}
+
+/// One frame of a prop swap (`resolve_frames`).
+#[derive(Clone, Debug)]
+pub struct SwapFrame {
+    /// The captured body: local axis-angle per joint and translation (model coordinates).
+    pub pose: Vec<[f64; 3]>,
+    pub transl: [f64; 3],
+    /// The replacement's rigid motion, `v_world = rotation · v_mesh + translation` (rows).
+    pub rotation: [[f64; 3]; 3],
+    pub translation: [f64; 3],
+    /// Per side of `SwapOptions::sides`: (model vertex, where it should be, in the mesh's frame).
+    /// A side without targets keeps its captured pose.
+    pub targets: Vec<Vec<(u32, [f64; 3])>>,
+}
+
+#[derive(Clone, Debug)]
+pub struct SwapOptions {
+    pub sides: Vec<String>,
+    /// Per-round solver settings (side ignored); `rounds` is per frame.
+    pub grasp: GraspOptions,
+    /// How strongly the hand stays at its captured pose (m per rad, as the pose prior).
+    pub stay: f64,
+}
+
+impl Default for SwapOptions {
+    fn default() -> Self {
+        SwapOptions { sides: vec!["right".into(), "left".into()], grasp: GraspOptions { rounds: 6, ..GraspOptions::default() }, stay: 0.02 }
+    }
+}
+
+/// The body of one frame expressed in the object's frame (so one index of the replacement serves
+/// every frame): the root turned by `Rᵀ` about the world origin, which moves the pelvis joint.
+fn into_object_frame(f: &SwapFrame, pelvis: DVec3) -> State {
+    let r = DMat3::from_cols_array_2d(&f.rotation).transpose(); // rows given: this is R
+    let mut s = state_of(&f.pose, f.transl);
+    s.rot[0] = r.transpose() * s.rot[0];
+    s.transl = r.transpose() * (pelvis + s.transl - DVec3::from_array(f.translation)) - pelvis;
+    s
+}
+
+/// Re-solves the hands of every frame of a take onto a replacement prop (`object`, in its own
+/// frame): each side's vertices reach their transferred targets, nothing penetrates, and the hand
+/// stays near its captured pose. Frames are independent (parallel); the temporal ramps and
+/// smoothing around the grasps are the caller's. Returns each frame's pose with only the hands'
+/// joints changed.
+pub fn resolve_frames(
+    model: &BodyModel,
+    betas: &[f64],
+    object: &MeshIndex,
+    frames: &[SwapFrame],
+    opts: &SwapOptions,
+) -> Result<Vec<Vec<[f64; 3]>>, FitError> {
+    use rayon::prelude::*;
+    if object.is_empty() {
+        return invalid("the replacement has no triangles");
+    }
+    let body = Body::new(model);
+    let pelvis = body.joints(betas)[0];
+    let solvers: Vec<HandSolver> = opts
+        .sides
+        .iter()
+        .map(|side| HandSolver::new(model, &body, betas, &GraspOptions { side: side.clone(), ..opts.grasp.clone() }))
+        .collect::<Result<_, _>>()?;
+    let slots: Vec<Vec<Option<usize>>> = solvers
+        .iter()
+        .map(|h| {
+            let mut slot = vec![None; model.num_vertices()];
+            h.hand.vertices.iter().enumerate().for_each(|(i, &v)| slot[v as usize] = Some(i));
+            slot
+        })
+        .collect();
+    for (k, f) in frames.iter().enumerate() {
+        check_pose(model, &f.pose, &f.transl).map_err(|e| FitError::Invalid(format!("frame {k}: {e}")))?;
+        if f.targets.len() != solvers.len() {
+            return invalid(format!("frame {k}: targets for {} sides, expected {}", f.targets.len(), solvers.len()));
         }
-        c = next;
-        let touching = c.digit_distances(&hand).iter().filter(|&&d| d <= opts.contact_m).count();
-        if touching == DIGITS.len() && c.depth() <= opts.squeeze_m + PUSH_TOLERANCE_M {
-            break;
+        for (side, t) in f.targets.iter().enumerate() {
+            if let Some(&(v, _)) = t.iter().find(|(v, p)| slots[side].get(*v as usize).copied().flatten().is_none() || p.iter().any(|x| !x.is_finite())) {
+                return invalid(format!("frame {k}: vertex {v} is not on the {} hand, or its target is not finite", opts.sides[side]));
+            }
         }
     }
-    Ok(Grasp {
-        pose: s.rot.iter().map(|r| log_so3(r).to_array()).collect(),
-        digit_distance_m: c.digit_distances(&hand),
-        penetration_depth_m: c.depth(),
-        rounds,
-    })
+    let w = Weights { sigma: 1.0, temporal: opts.stay, temporal_transl: 100.0, chain: 0.0, ..Weights::default() };
+    Ok(frames
+        .par_iter()
+        .map(|f| {
+            let start = into_object_frame(f, pelvis);
+            let mut pose = f.pose.clone();
+            for (side, h) in solvers.iter().enumerate() {
+                if f.targets[side].is_empty() {
+                    continue;
+                }
+                let points: Vec<(usize, DVec3)> =
+                    f.targets[side].iter().map(|&(v, p)| (slots[side][v as usize].unwrap(), DVec3::from_array(p))).collect();
+                let (s, _, _) = h.close(object, &start, &Goal::Points(&points), w, &opts.grasp);
+                for &j in &h.hand.joints {
+                    pose[j] = log_so3(&s.rot[j]).to_array();
+                }
+            }
+            pose
+        })
+        .collect())
 }

@@ -1,7 +1,7 @@
 //! Auto-grasp (`hoikit_fit::grasp`): argument conversion only.
 use super::{array, value_err, PyModel};
 use crate::spatial::PyMeshIndex;
-use hoikit_fit::grasp::{auto_grasp, GraspOptions};
+use hoikit_fit::grasp::{auto_grasp, resolve_frames, GraspOptions, SwapFrame, SwapOptions};
 use numpy::{PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -45,6 +45,73 @@ fn grasp_auto<'py>(
     Ok(d)
 }
 
+fn rows_of<'a>(a: &'a PyReadonlyArrayDyn<'_, f64>, what: &str, tail: &[usize]) -> PyResult<(usize, &'a [f64])> {
+    let sh = a.shape();
+    if sh.len() != tail.len() + 1 || &sh[1..] != tail {
+        return Err(value_err(format!("{what} must have shape (F, {tail:?}), got {sh:?}")));
+    }
+    Ok((sh[0], a.as_slice().map_err(|_| value_err(format!("{what} must be C-contiguous")))?))
+}
+
+/// Re-solves the hands of F frames onto a replacement (its index in its own frame): poses
+/// (F, J, 3), transls (F, 3), rotations (F, 3, 3) and translations (F, 3) of the replacement,
+/// targets: per frame, per side, (vertices (N,) u32, points (N, 3) in the mesh's frame).
+/// Returns poses (F, J, 3) with only the hands changed.
+#[pyfunction]
+#[pyo3(signature = (model, object, betas, poses, transls, rotations, translations, targets, sides,
+                    rounds = 6, stay = 0.02, wrist_range_rad = 0.0, contact_m = 0.002, correctives = true))]
+#[allow(clippy::too_many_arguments)]
+fn grasp_resolve_frames<'py>(
+    py: Python<'py>,
+    model: &Bound<'_, PyModel>,
+    object: &Bound<'_, PyMeshIndex>,
+    betas: Vec<f64>,
+    poses: PyReadonlyArrayDyn<'_, f64>,
+    transls: PyReadonlyArrayDyn<'_, f64>,
+    rotations: PyReadonlyArrayDyn<'_, f64>,
+    translations: PyReadonlyArrayDyn<'_, f64>,
+    targets: Vec<Vec<(Vec<u32>, Vec<[f64; 3]>)>>,
+    sides: Vec<String>,
+    rounds: usize,
+    stay: f64,
+    wrist_range_rad: f64,
+    contact_m: f64,
+    correctives: bool,
+) -> PyResult<Bound<'py, numpy::PyArrayDyn<f32>>> {
+    let j = model.get().inner.num_joints();
+    let (n, p) = rows_of(&poses, "poses", &[j, 3])?;
+    let (n1, t) = rows_of(&transls, "transls", &[3])?;
+    let (n2, r) = rows_of(&rotations, "rotations", &[3, 3])?;
+    let (n3, o) = rows_of(&translations, "translations", &[3])?;
+    if [n1, n2, n3, targets.len()].iter().any(|&k| k != n) {
+        return Err(value_err(format!("frame counts differ: poses {n}, transls {n1}, rotations {n2}, translations {n3}, targets {}", targets.len())));
+    }
+    let mut frames = Vec::with_capacity(n);
+    for (k, per_side) in targets.into_iter().enumerate() {
+        let mut side_targets = Vec::new();
+        for (vs, ps) in per_side {
+            if vs.len() != ps.len() {
+                return Err(value_err(format!("frame {k}: {} target vertices but {} points", vs.len(), ps.len())));
+            }
+            side_targets.push(vs.into_iter().zip(ps).collect());
+        }
+        let rr = &r[9 * k..9 * k + 9];
+        frames.push(SwapFrame {
+            pose: p[3 * j * k..3 * j * (k + 1)].chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+            transl: [t[3 * k], t[3 * k + 1], t[3 * k + 2]],
+            rotation: [[rr[0], rr[1], rr[2]], [rr[3], rr[4], rr[5]], [rr[6], rr[7], rr[8]]],
+            translation: [o[3 * k], o[3 * k + 1], o[3 * k + 2]],
+            targets: side_targets,
+        });
+    }
+    let grasp = GraspOptions { rounds, contact_m, wrist_range_rad, correctives, ..GraspOptions::default() };
+    let opts = SwapOptions { sides, grasp, stay };
+    let (m, index) = (model.get().inner.clone(), object.get().inner.clone());
+    let out = py.detach(|| resolve_frames(&m, &betas, &index, &frames, &opts)).map_err(|e| value_err(e.to_string()))?;
+    array(py, out.iter().flatten().flatten().map(|&x| x as f32).collect(), vec![n, j, 3])
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(grasp_auto, m)?)
+    m.add_function(wrap_pyfunction!(grasp_auto, m)?)?;
+    m.add_function(wrap_pyfunction!(grasp_resolve_frames, m)?)
 }

@@ -1,0 +1,406 @@
+"""Prop swap (issue 11): move a captured grasp from the dummy prop onto a replacement mesh.
+
+    result = swap.swap("take.npz", replacement_vertices, replacement_faces, align="principal")
+    result.write("new_take.npz"); result.report   # per grasp frame and in total
+
+Steps (docs/swap.md): per frame and hand, the hand's vertices within ``transfer_m`` of the dummy
+and where on the dummy they touch (closest point, distance off its surface); that point mapped
+through the alignment onto the replacement's surface and put back off it by the same distance
+along the replacement's normal (a finger outside the dummy stays outside the replacement); the
+hands of the grasp frames re-solved onto those targets in Rust, in parallel (no penetration,
+joint limits, near the captured pose); the change ramped in and out around each grasp and
+smoothed in time. The body, the arms and the frames away from the prop stay as captured.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import _native, contact, grasp, metrics, rotations
+from .spatial import MeshIndex
+
+ALIGNMENTS = ("as_is", "principal", "bounds")
+TRANSFER_M = 0.004  # hand vertices this close to the dummy carry a contact over (GRAB's ε is 4.5 mm)
+CONTACT_M = grasp.CONTACT_M  # a digit within 2 mm of the prop touches it (the issue's report)
+REACHED_M = 0.003  # a transferred target counts as reached within 3 mm
+RAMP_FRAMES = 6  # frames over which the change fades in before a grasp and out after it
+SMOOTH_SIGMA = 1.0  # frames: the Gaussian over the change inside a grasp (no jitter)
+
+
+class SwapError(ValueError):
+    """Bad input to a swap (the message names the file or the problem)."""
+
+
+@dataclass
+class SwapResult:
+    take: contact.Take
+    poses: np.ndarray  # (F, J, 3) the take's poses with the hands re-solved
+    replacement_vertices: np.ndarray  # (V, 3) in the dummy's frame (aligned)
+    replacement_faces: np.ndarray
+    grasp_frames: dict  # side -> (N,) frames where that hand holds the dummy
+    report: dict = field(default_factory=dict)
+
+    def write(self, path, replacement_name: str = "replacement") -> Path:
+        t = self.take
+        return contact.write_take(path, model=_model_ref(t), poses=self.poses, trans=t.trans,
+                                  betas=t.betas if len(t.betas) else None, framerate=t.framerate,
+                                  object_vertices=self.replacement_vertices, object_faces=self.replacement_faces,
+                                  object_rotations=t.object_rotations, object_translations=t.object_translations,
+                                  object_name=replacement_name, up_axis=t.up_axis)
+
+
+def _model_ref(t: contact.Take) -> str:
+    m = t.model
+    return "open" if m == "open" else str(m)
+
+
+# ---------------------------------------------------------------------------------- alignment
+
+def _principal_axes(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c = v.mean(axis=0)
+    w, axes = np.linalg.eigh(np.cov((v - c).T))
+    axes = axes[:, ::-1]
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] = -axes[:, 2]
+    return c, axes
+
+
+def align(replacement, dummy, how: str = "as_is", offset=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """The replacement's vertices in the dummy's frame.
+
+    ``as_is``: as given (the user placed it on the dummy); ``principal``: its centroid on the
+    dummy's and its principal axes along the dummy's (of the sign choices, the turn nearest to
+    none); ``bounds``: its bounding box centred on the dummy's and scaled uniformly so that the
+    longest sides match. ``offset`` (dummy frame, metres) is added last."""
+    v = np.asarray(replacement, np.float64)
+    d = np.asarray(dummy, np.float64)
+    if how == "as_is":
+        out = v.copy()
+    elif how == "principal":
+        cv, av = _principal_axes(v)
+        cd, ad = _principal_axes(d)
+        best = None
+        for signs in ((1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)):
+            r = (ad * np.array(signs)) @ av.T
+            angle = np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))
+            if best is None or angle < best[0]:
+                best = (angle, r)
+        out = (v - cv) @ best[1].T + cd
+    elif how == "bounds":
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        dlo, dhi = d.min(axis=0), d.max(axis=0)
+        scale = (dhi - dlo).max() / max((hi - lo).max(), 1e-12)
+        out = (v - (lo + hi) / 2) * scale + (dlo + dhi) / 2
+    else:
+        raise SwapError(f"unknown alignment {how!r}; use one of {', '.join(ALIGNMENTS)}")
+    return out + np.asarray(offset, np.float64).reshape(3)
+
+
+# ------------------------------------------------------------------------------- the checks
+
+def _check_replacement(v: np.ndarray, f: np.ndarray, dummy: np.ndarray, name: str) -> MeshIndex:
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4 or not np.isfinite(v).all():
+        raise SwapError(f"{name}: the replacement needs (V, 3) finite vertices, got {v.shape}")
+    f = np.asarray(f)
+    if f.ndim != 2 or f.shape[1] != 3 or not len(f) or f.min() < 0 or f.max() >= len(v):
+        raise SwapError(f"{name}: the replacement's triangles must be (T, 3) indices into its {len(v)} vertices")
+    index = MeshIndex(v.astype(np.float32), f)
+    if not index.is_closed:
+        raise SwapError(f"{name}: the replacement mesh is open or non-manifold; a swap needs a closed mesh "
+                        "(its inside decides penetration): close its holes first")
+    size, dsize = np.ptp(v, axis=0).max(), np.ptp(dummy, axis=0).max()
+    if size < 0.005:
+        raise SwapError(f"{name}: the replacement is {size * 1e3:.1f} mm across: too small for a hand (units?)")
+    if size > 2.0:
+        raise SwapError(f"{name}: the replacement is {size:.1f} m across: too large for a hand prop (units?)")
+    gap = np.linalg.norm(v.mean(axis=0) - dummy.mean(axis=0))
+    if gap > max(size, dsize):
+        raise SwapError(f"{name}: the replacement's centre is {gap:.2f} m from the dummy's, more than either is "
+                        "across: align it to the dummy (align='principal' or 'bounds', or move it)")
+    return index
+
+
+# ------------------------------------------------------------------------------ the transfer
+
+def _normals(index_v: np.ndarray, faces: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    t = index_v[faces[tri]]
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+
+
+def _outward(index: MeshIndex, points: np.ndarray, normals: np.ndarray, step: float = 1e-4) -> np.ndarray:
+    """Face normals turned to point out of the mesh (whatever its winding)."""
+    sd = index.signed_distances((points + step * normals).astype(np.float32), 10 * step)
+    return np.where((sd < 0)[:, None], -normals, normals)
+
+
+@dataclass
+class _Transfer:
+    vertices: np.ndarray  # (N,) model vertices
+    points: np.ndarray  # (N, 3) targets in the object's frame
+    dummy_points: np.ndarray  # (N, 3) where they touched the dummy
+
+
+def _transfer(local: np.ndarray, verts_ids: np.ndarray, dummy: MeshIndex, dummy_v, dummy_f,
+              rep: MeshIndex, rep_v, rep_f, transfer_m: float) -> _Transfer:
+    """One frame and hand: its vertices near the dummy (``local``: object-frame positions of
+    ``verts_ids``) and their targets on the replacement, which is aligned in the same frame: a
+    touch point goes to the replacement's closest surface point."""
+    cp = dummy.closest_points(local.astype(np.float32), transfer_m)
+    near = np.isfinite(cp.distances)
+    if not near.any():
+        return _Transfer(np.zeros(0, np.uint32), np.zeros((0, 3)), np.zeros((0, 3)))
+    p, at = local[near], cp.points[near].astype(np.float64)
+    n_d = _outward(dummy, at, _normals(dummy_v, dummy_f, cp.triangles[near]))
+    off = np.maximum(np.einsum("ij,ij->i", p - at, n_d), 0.0)  # off the surface, outside only
+    rc = rep.closest_points(at.astype(np.float32))
+    on = rc.points.astype(np.float64)
+    n_r = _outward(rep, on, _normals(rep_v, rep_f, rc.triangles))
+    return _Transfer(verts_ids[near].astype(np.uint32), on + n_r * off[:, None], at)
+
+
+def _holds(local_digits: list, index: MeshIndex, contact_m: float) -> tuple[bool, list]:
+    d = [float(index.closest_points(x.astype(np.float32), contact_m).distances.min()) if len(x) else np.inf
+         for x in local_digits]
+    touching = [name for name, x in zip(grasp.DIGITS, d) if x <= contact_m]
+    return ("thumb" in touching and len(touching) >= 2), touching
+
+
+def _digit_vertices(model, side: str) -> list[np.ndarray]:
+    names = model.joint_names
+    dominant = np.asarray(model.weights).argmax(axis=1)
+    return [np.flatnonzero(np.isin(dominant, [names.index(f"{side}_{d}{k}") for k in (2, 3)])) for d in grasp.DIGITS]
+
+
+def _windows(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Runs of True as (first, last)."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1))
+
+
+def _ramp_weights(mask: np.ndarray, ramp: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame, how much of the change applies (1 in a grasp, fading over ``ramp`` frames
+    around it) and which grasp frame's change it takes (the nearest)."""
+    frames = len(mask)
+    grasp_idx = np.flatnonzero(mask)
+    weight, source = np.zeros(frames), np.full(frames, -1)
+    if not len(grasp_idx):
+        return weight, source
+    for f in range(frames):
+        k = grasp_idx[np.abs(grasp_idx - f).argmin()]
+        dist = abs(int(k) - f)
+        if dist <= ramp:
+            x = 1.0 - dist / (ramp + 1)
+            weight[f], source[f] = x * x * (3 - 2 * x), k
+    return weight, source
+
+
+def _gaussian_smooth(x: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
+    """Smooth (F, ...) along frames within each run of ``mask`` (edges by renormalising)."""
+    if sigma <= 0:
+        return x
+    out = x.copy()
+    r = int(np.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    for a, b in _windows(mask):
+        seg = x[a:b + 1]
+        acc, norm = np.zeros_like(seg), np.zeros(len(seg))
+        for o, w in zip(range(-r, r + 1), k):
+            lo, hi = max(0, -o), min(len(seg), len(seg) - o)
+            if lo < hi:
+                acc[lo:hi] += w * seg[lo + o:hi + o]
+                norm[lo:hi] += w
+        out[a:b + 1] = acc / norm.reshape((-1,) + (1,) * (seg.ndim - 1))
+    return out
+
+
+# ------------------------------------------------------------------------------------- swap
+
+def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how: str = "as_is",
+         offset=(0.0, 0.0, 0.0), sides=("right", "left"), transfer_m: float = TRANSFER_M,
+         rounds: int = 6, stay: float = 0.02, ramp_frames: int = RAMP_FRAMES, smooth_sigma: float = SMOOTH_SIGMA,
+         physics: bool = True, physics_every: int = 1, progress=None, name: str = "replacement") -> SwapResult:
+    """Swap the take's dummy prop for the replacement (``align_how``: see ``align``).
+
+    ``progress(done, total) -> bool``: called between stages and chunks of frames; returning
+    False cancels (``SwapError('cancelled')``, nothing written). ``physics_every``: judge every
+    k-th grasp frame in the physics check (1 = all). Raises SwapError for bad input."""
+    started = time.perf_counter()
+    take = take if isinstance(take, contact.Take) else contact.read_take(take)
+    model = take.resolve_model(model)
+    betas = np.asarray(take.betas, np.float64)
+    dv, df = np.asarray(take.object_vertices, np.float64), np.asarray(take.object_faces, np.int64)
+    rv = align(replacement_vertices, dv, align_how, offset)
+    rf = np.asarray(replacement_faces, np.int64)
+    rep = _check_replacement(rv, rf, dv, name)
+    dummy = MeshIndex(dv.astype(np.float32), df)
+    frames = take.num_frames
+    R, T = np.asarray(take.object_rotations, np.float64), np.asarray(take.object_translations, np.float64)
+    src = np.asarray(take.poses, np.float64)
+    trans = np.asarray(take.trans, np.float64)
+
+    def tick(done, total):
+        if progress is not None and progress(done, total) is False:
+            raise SwapError("cancelled")
+
+    hand_ids = {s: grasp.hand_vertices(model, s) for s in sides}
+    digits = {s: _digit_vertices(model, s) for s in sides}
+    targets = {s: [None] * frames for s in sides}
+    held = {s: np.zeros(frames, bool) for s in sides}
+    touching_src = {s: [[] for _ in range(frames)] for s in sides}
+    chunk = 32
+    for a in range(0, frames, chunk):
+        tick(a, 2 * frames)
+        b = min(frames, a + chunk)
+        verts, _ = model.forward(src[a:b].astype(np.float32), betas=betas if len(betas) else None,
+                                 transl=trans[a:b].astype(np.float32))
+        for k, f in enumerate(range(a, b)):
+            local = (verts[k].astype(np.float64) - T[f]) @ R[f]
+            for s in sides:
+                h, touching = _holds([local[d] for d in digits[s]], dummy, CONTACT_M)
+                held[s][f], touching_src[s][f] = h, touching
+                if h:
+                    targets[s][f] = _transfer(local[hand_ids[s]], hand_ids[s], dummy, dv, df, rep, rv, rf, transfer_m)
+    if not any(m.any() for m in held.values()):
+        raise SwapError(f"{take.path}: no frame has a hand holding the dummy (thumb and a finger within "
+                        f"{CONTACT_M * 1e3:g} mm of it): nothing to swap")
+    solve = np.flatnonzero(np.logical_or.reduce([held[s] for s in sides]))
+    tick(frames, 2 * frames)
+    per_frame_targets = [[(t.vertices, t.points) if (t := targets[s][f]) is not None else
+                          (np.zeros(0, np.uint32), np.zeros((0, 3))) for s in sides] for f in solve]
+    solved = np.asarray(src, np.float32).copy()
+    t0 = time.perf_counter()
+    for a in range(0, len(solve), 64):
+        sl = solve[a:a + 64]
+        tick(frames + a * frames // max(len(solve), 1), 2 * frames)
+        out = _native.grasp_resolve_frames(
+            model._m, rep._native, betas.tolist(), np.ascontiguousarray(src[sl]), np.ascontiguousarray(trans[sl]),
+            np.ascontiguousarray(R[sl]), np.ascontiguousarray(T[sl]),
+            [[(v.tolist(), p.tolist()) for v, p in per_frame_targets[a + i]] for i in range(len(sl))],
+            list(sides), rounds=rounds, stay=stay)
+        solved[sl] = out
+    solve_seconds = time.perf_counter() - t0
+    poses = _blend(model, src, solved, held, sides, ramp_frames, smooth_sigma)
+    result = SwapResult(take, poses.astype(np.float32), rv, rf, {s: np.flatnonzero(held[s]) for s in sides})
+    result.report = _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, physics,
+                            physics_every, ramp_frames)
+    result.report.update({"alignment": align_how, "offset": [float(x) for x in offset], "replacement": name,
+                          "solve_frames": int(len(solve)), "solve_seconds": round(solve_seconds, 3),
+                          "solve_frames_per_second": round(len(solve) / max(solve_seconds, 1e-9), 1),
+                          "seconds": round(time.perf_counter() - started, 3)})
+    tick(2 * frames, 2 * frames)
+    return result
+
+
+def _blend(model, src, solved, held, sides, ramp, sigma) -> np.ndarray:
+    """The captured poses with each hand's change smoothed inside its grasps and ramped around."""
+    out = src.copy()
+    names = model.joint_names
+    for s in sides:
+        joints = [names.index(n) for n in grasp.hand_joint_names(names, s)]
+        cap = rotations.aa_to_matrix(src[:, joints].astype(np.float32)).astype(np.float64)
+        new = rotations.aa_to_matrix(solved[:, joints].astype(np.float32)).astype(np.float64)
+        delta = rotations.matrix_to_aa(np.einsum("fjki,fjkl->fjil", cap, new).astype(np.float32)).astype(np.float64)
+        delta = _gaussian_smooth(delta, held[s], sigma)
+        weight, source = _ramp_weights(held[s], ramp)
+        for f in np.flatnonzero(weight > 0):
+            d = delta[source[f]] * weight[f]
+            turn = rotations.aa_to_matrix(d.astype(np.float32)).astype(np.float64)
+            out[f, joints] = rotations.matrix_to_aa(np.einsum("jik,jkl->jil", cap[f], turn).astype(np.float32))
+    return out
+
+
+def _finger_acceleration(model, poses, sides) -> float:
+    names = model.joint_names
+    joints = [names.index(n) for s in sides for n in grasp.hand_joint_names(names, s) if not n.endswith("wrist")]
+    p = poses[:, joints]
+    if len(p) < 3:
+        return 0.0
+    return float(np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=2).mean())
+
+
+def _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, physics, every, ramp) -> dict:
+    from . import physics as bullet
+    frames = len(poses)
+    betas = np.asarray(take.betas, np.float32)
+    R, T = np.asarray(take.object_rotations, np.float64), np.asarray(take.object_translations, np.float64)
+    grasp_frames = np.flatnonzero(np.logical_or.reduce([held[s] for s in sides]))
+    near = np.zeros(frames, bool)
+    for s in sides:
+        w, _ = _ramp_weights(held[s], ramp)
+        near |= w > 0
+    per = {k: [] for k in ("frame", "penetration_depth_mm", "penetration_volume_cm3", "fingers_in_contact",
+                           "holds", "targets_reached")}
+    hand_all = np.concatenate([grasp.hand_vertices(model, s) for s in sides])
+    reached = []
+    away_change = 0.0
+    hand_verts = {}
+    for a in range(0, frames, 32):
+        b = min(frames, a + 32)
+        kw = dict(betas=betas if len(betas) else None, transl=np.asarray(take.trans[a:b], np.float32))
+        new_v, _ = model.forward(poses[a:b].astype(np.float32), **kw)
+        far = ~near[a:b]
+        if far.any():
+            old_v, _ = model.forward(src[a:b][far].astype(np.float32), **kw | {"transl": kw["transl"][far]})
+            away_change = max(away_change, float(np.linalg.norm(new_v[far][:, hand_all] - old_v[:, hand_all], axis=2).max()))
+        for k, f in enumerate(range(a, b)):
+            if f not in set(grasp_frames):
+                continue
+            local = (new_v[k].astype(np.float64) - T[f]) @ R[f]
+            hand_verts[f] = new_v[k]
+            pen = metrics.penetration(rep, local.astype(np.float32))
+            vol = metrics.penetration_volume((local.astype(np.float32), model.faces), rep)
+            touching, ok_all, ratio = [], True, []
+            for s in sides:
+                if not held[s][f]:
+                    continue
+                ok, t = _holds([local[d] for d in digits[s]], rep, CONTACT_M)
+                touching += [f"{s}_{x}" for x in t]
+                ok_all &= ok
+                tr = targets[s][f]
+                if tr is not None and len(tr.vertices):
+                    ratio.append(np.linalg.norm(local[tr.vertices.astype(np.int64)] - tr.points, axis=1) <= REACHED_M)
+            r = float(np.concatenate(ratio).mean()) if ratio else float("nan")
+            reached += ratio
+            per["frame"].append(int(f))
+            per["penetration_depth_mm"].append(round(float(pen["max"]) * 1e3, 3))
+            per["penetration_volume_cm3"].append(round(float(vol), 4))
+            per["fingers_in_contact"].append(touching)
+            per["holds"].append(bool(ok_all))
+            per["targets_reached"].append(round(r, 4))
+    stable = {"stable": None, "stable_ratio": None}
+    if physics and not bullet.available():
+        stable["physics_problem"] = f"pybullet is not installed (pip install {bullet.PYBULLET_REQUIREMENT})"
+    elif physics:
+        judged = grasp_frames[::max(1, int(every))]
+        gravity = (0.0, -9.81, 0.0) if take.up_axis == "y" else (0.0, 0.0, -9.81)
+        seq = bullet.stability_over_frames(np.stack([hand_verts[f] for f in judged]), model.faces, rv, rf,
+                                           rotations=R[judged], translations=T[judged], gravity=gravity)
+        stable = {"stable_frames": [int(f) for f in judged], "stable": [bool(x) for x in seq.stable],
+                  "stable_ratio": float(seq.stable_ratio),
+                  "object_displacement_mm": [round(float(x) * 1e3, 3) for x in seq.displacement_m]}
+    all_reached = np.concatenate(reached) if reached else np.zeros(0, bool)
+    holds = np.array(per["holds"], bool)
+    return {"kind": "swap", "frames": frames, "grasp_frames": int(len(grasp_frames)),
+            "per_frame": per, **stable,
+            "penetration_depth_mm": max(per["penetration_depth_mm"], default=0.0),
+            "penetration_volume_cm3": max(per["penetration_volume_cm3"], default=0.0),
+            "contact_ratio": float(holds.mean()) if len(holds) else None,
+            "targets_within_3mm": float(all_reached.mean()) if len(all_reached) else None,
+            "finger_acceleration_source": _finger_acceleration(model, src, sides),
+            "finger_acceleration": _finger_acceleration(model, poses, sides),
+            "away_frames_change_mm": round(away_change * 1e3, 4),
+            "largest_finger_change_deg": _largest_change(model, src, poses, sides)}
+
+
+def _largest_change(model, src, poses, sides) -> float:
+    names = model.joint_names
+    joints = [names.index(n) for s in sides for n in grasp.hand_joint_names(names, s)]
+    a = rotations.aa_to_matrix(src[:, joints].astype(np.float32)).astype(np.float64)
+    b = rotations.aa_to_matrix(poses[:, joints].astype(np.float32)).astype(np.float64)
+    rel = np.einsum("fjki,fjkl->fjil", a, b)
+    cos = np.clip((np.trace(rel, axis1=2, axis2=3) - 1) / 2, -1, 1)
+    return round(float(np.degrees(np.arccos(cos)).max()), 3)

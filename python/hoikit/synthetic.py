@@ -1,0 +1,147 @@
+"""A synthetic pick-and-carry take (issue 11's swap tests and benchmark, and a demo of *Swap prop*).
+
+The open body walks up to a box standing in front of its right hand, closes the hand on it with
+an auto-grasp, lifts it, carries it for ``carry_s`` seconds, puts it down, opens the hand and walks
+on. Everything is built from the body model and the grasp solver, nothing is keyed by hand:
+
+    take = synthetic.pick_and_carry()        # dict of write_take's arguments
+    contact.write_take("carry.npz", **take)
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import grasp
+
+
+def box_mesh(size) -> tuple[np.ndarray, np.ndarray]:
+    """A closed box centred on the origin, triangles counter-clockwise seen from outside,
+    each face split into a 6 × 6 grid (so the contact module sees its vertices)."""
+    size = np.asarray(size, np.float64) / 2
+    verts, faces = [], []
+    n = 6
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            u, w = [(axis + 1) % 3, (axis + 2) % 3][:: int(sign)]
+            g = np.linspace(-1.0, 1.0, n + 1)
+            base = len(verts)
+            for a in g:
+                for b in g:
+                    p = np.zeros(3)
+                    p[axis], p[u], p[w] = sign, a, b
+                    verts.append(p * size)
+            for i in range(n):
+                for j in range(n):
+                    k = base + i * (n + 1) + j
+                    faces += [[k, k + n + 1, k + n + 2], [k, k + n + 2, k + 1]]
+    v, f = np.array(verts), np.array(faces, np.int64)
+    # one orientation for all: outward normals
+    tri = v[f]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    flip = np.einsum("ij,ij->i", normal, tri.mean(axis=1)) < 0
+    f[flip] = f[flip][:, ::-1]
+    return v, f
+
+
+def _walk(model, frames: int, phase0: float = 0.0) -> np.ndarray:
+    """(frames, J, 3) hip and knee swings of a walk (1 step per 0.5 s at 30 fps)."""
+    names = model.joint_names
+    pose = np.zeros((frames, model.num_joints, 3))
+    t = phase0 + np.arange(frames) * (2 * np.pi / 30.0)
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        pose[:, names.index(f"{side}_hip"), 0] = 0.35 * sign * np.sin(t)
+        pose[:, names.index(f"{side}_knee"), 0] = 0.5 * np.maximum(0.0, sign * np.sin(t + 1.2))
+    return pose
+
+
+def _smooth(n: int) -> np.ndarray:
+    x = np.linspace(0.0, 1.0, n)
+    return x * x * (3 - 2 * x)
+
+
+def pick_and_carry(model=None, size=(0.06, 0.14, 0.06), side: str = "right", fps: float = 30.0,
+                   carry_s: float = 3.0, walk_m: float = 0.6, lift_m: float = 0.08) -> dict:
+    """The take's arrays (``contact.write_take`` keywords; object embedded, model "open").
+
+    Phases, at ``fps``: approach (1 s, walking ``walk_m``), close the hand (0.33 s), lift and carry
+    (``carry_s``, walking 1.5 ``walk_m``), put down (the last 0.33 s of the carry), open the hand
+    (0.33 s), walk on (1 s). The box stands with its long side across the fingers."""
+    from . import open_body
+    model = model or open_body()
+    box_v, box_f = box_mesh(size)
+    centre, normal, fingers = grasp.palm_frame(model, side)
+    long_axis = np.cross(normal, fingers)
+    rot = np.stack([fingers, long_axis, normal], axis=1)  # box x across the palm, y along it
+    # the box axes: its size[1] (long) along long_axis, size[0] along fingers, size[2] along normal
+    rest_centre = centre + normal * (size[2] / 2 + 0.012)
+    zero, hand_v = np.zeros((model.num_joints, 3)), grasp.hand_vertices(model, side)
+    for _ in range(20):  # the rest thumb stands out of the palm: move the box off until clear
+        world_box = box_v @ rot.T + rest_centre
+        depth = grasp.start_depth(model, grasp.MeshIndex(world_box.astype(np.float32), box_f), hand_v, zero, np.zeros(3))
+        if depth <= 0.0:
+            break
+        rest_centre = rest_centre + normal * (depth + 0.002)
+    closed = grasp.auto_grasp(model, world_box, box_f, pose=np.zeros((model.num_joints, 3)), side=side)
+    hand = [model.joint_names.index(n) for n in grasp.hand_joint_names(model.joint_names, side)]
+
+    n_walk, n_close, n_carry = int(fps), int(fps / 3), int(carry_s * fps)
+    frames = 2 * n_walk + 2 * n_close + n_carry
+    pose = _walk(model, frames)
+    forward = np.array([0.0, 0.0, 1.0])
+    # body travel: approach, stand while closing, carry walking, stand while opening, walk on
+    speed = np.zeros(frames)
+    speed[:n_walk] = walk_m / n_walk
+    speed[n_walk + n_close:n_walk + n_close + n_carry] = 1.5 * walk_m / n_carry
+    speed[frames - n_walk:] = walk_m / n_walk
+    pose[speed == 0] = 0.0
+    travel = np.concatenate([[0.0], np.cumsum(speed)[:-1]])
+    trans = travel[:, None] * forward - walk_m * forward
+    # fingers: open, closing, closed through the carry, opening, open
+    amount = np.zeros(frames)
+    a, b = n_walk, n_walk + n_close
+    amount[a:b] = _smooth(n_close)
+    amount[b:b + n_carry] = 1.0
+    amount[b + n_carry:b + n_carry + n_close] = _smooth(n_close)[::-1]
+    pose[:, hand] = amount[:, None, None] * closed.pose[hand].astype(np.float64)
+    # lift and lower by the shoulder (the box follows the palm rigidly while it is held)
+    shoulder = model.joint_names.index(f"{side}_shoulder")
+    lift = np.zeros(frames)
+    lift[b:b + n_close] = _smooth(n_close)
+    lift[b + n_close:b + n_carry - n_close] = 1.0
+    lift[b + n_carry - n_close:b + n_carry] = _smooth(n_close)[::-1]
+    pose[:, shoulder] = lift[:, None] * _raise(model, side, shoulder, lift_m)
+    palm = _palm_vertices(model, side)
+    verts, _ = model.forward(pose.astype(np.float32), transl=trans.astype(np.float32))
+    obj_r = np.repeat(rot[None], frames, axis=0)
+    obj_t = np.repeat(rest_centre[None], frames, axis=0)
+    ref = verts[b][palm].astype(np.float64)
+    for f in range(b, b + n_carry):
+        r, t = _rigid(ref, verts[f][palm].astype(np.float64))
+        obj_r[f], obj_t[f] = r @ rot, r @ rest_centre + t
+    obj_r[b + n_carry:], obj_t[b + n_carry:] = obj_r[b + n_carry - 1], obj_t[b + n_carry - 1]
+    return {"model": "open", "poses": pose.astype(np.float32), "trans": trans.astype(np.float32),
+            "object_vertices": box_v, "object_faces": box_f, "object_name": "box",
+            "object_rotations": obj_r, "object_translations": obj_t, "framerate": fps}
+
+
+def _palm_vertices(model, side: str) -> np.ndarray:
+    wrist = model.joint_names.index(f"{side}_wrist")
+    return np.flatnonzero(np.asarray(model.weights)[:, wrist] > 0.9)
+
+
+def _raise(model, side: str, shoulder: int, lift_m: float) -> np.ndarray:
+    """The shoulder's axis-angle about the body's forward axis that raises the hand by ``lift_m``."""
+    joints = model.joints_rest().astype(np.float64)
+    wrist = joints[model.joint_names.index(f"{side}_wrist")]
+    arm = wrist - joints[shoulder]
+    angle = lift_m / np.hypot(arm[0], arm[1])
+    return np.array([0.0, 0.0, angle if arm[0] > 0 else -angle])
+
+
+def _rigid(a: np.ndarray, b: np.ndarray):
+    """(R, t) with b ≈ R a + t (Kabsch)."""
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    u, _, vt = np.linalg.svd((b - cb).T @ (a - ca))
+    d = np.sign(np.linalg.det(u @ vt))
+    r = u @ np.diag([1.0, 1.0, d]) @ vt
+    return r, cb - r @ ca
