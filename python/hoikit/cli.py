@@ -267,6 +267,45 @@ def _add_grasp_verb(verbs) -> None:
     g.set_defaults(run=_grasp)
 
 
+def _swap(args) -> int:
+    """hoikit swap: move a take's grasps from its dummy prop onto a replacement mesh."""
+    from . import mesh, swap
+
+    vertices, triangles = mesh.load_mesh(args.replacement, args.node)
+    offset = [float(x) for x in args.offset.split(",")]
+    if len(offset) != 3:
+        raise ValueError(f"--offset {args.offset!r}: give X,Y,Z")
+    result = swap.swap(args.take, vertices, triangles, model=args.model, align_how=args.align, offset=offset,
+                       physics=not args.no_physics, physics_every=args.physics_every, name=Path(args.replacement).name)
+    result.write(args.out, Path(args.replacement).stem)
+    r = result.report
+    if args.report:
+        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.report).write_text(json.dumps({"take": str(args.take), **r}, indent=1, allow_nan=False))
+    stable = "not judged" if r.get("stable_ratio") is None else f"{r['stable_ratio']:.0%} stable"
+    print(f"{r['grasp_frames']} grasp frames swapped onto {Path(args.replacement).name}: penetration "
+          f"≤ {r['penetration_depth_mm']:.1f} mm / {r['penetration_volume_cm3']:.2f} cm³, contact ratio "
+          f"{r['contact_ratio']:.2f}, {stable} ({r['seconds']:.1f} s)")
+    return 0
+
+
+def _add_swap_verb(verbs) -> None:
+    from .swap import ALIGNMENTS
+
+    g = verbs.add_parser("swap", help="prop swap: the take's grasps moved from the dummy onto a replacement mesh")
+    g.add_argument("take", metavar="TAKE", help="a hoikit take .npz or a GRAB sequence (docs/take-format.md)")
+    g.add_argument("--replacement", required=True, metavar="MESH", help="closed OBJ, glTF or GLB, metres, in the dummy's frame")
+    g.add_argument("--node", default=None, help="glTF node (default: the whole scene)")
+    g.add_argument("--model", default=None, help="'open' or an SMPL-X .npz (default: the take's)")
+    g.add_argument("--align", choices=ALIGNMENTS, default="as_is", help="how the replacement sits on the dummy (docs/swap.md)")
+    g.add_argument("--offset", default="0,0,0", help="moves the aligned replacement, X,Y,Z metres in the dummy's frame")
+    g.add_argument("--no-physics", action="store_true", help="skip the Bullet stability check")
+    g.add_argument("--physics-every", type=int, default=1, help="judge every k-th grasp frame (default 1: all)")
+    g.add_argument("--out", required=True, metavar="NEW_TAKE.npz")
+    g.add_argument("--report", metavar="REPORT.json")
+    g.set_defaults(run=_swap)
+
+
 def _output_args(parser) -> None:
     parser.add_argument("--out", required=True, metavar="RESULT.npz")
     parser.add_argument("--report", metavar="REPORT.json", help="frames, frames/s, errors in mm, flagged frames")
@@ -367,6 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_fit_verbs(verbs)
     _add_compare_verb(verbs)
     _add_grasp_verb(verbs)
+    _add_swap_verb(verbs)
     return p
 
 

@@ -26,8 +26,9 @@ ALIGNMENTS = ("as_is", "principal", "bounds")
 TRANSFER_M = 0.004  # hand vertices this close to the dummy carry a contact over (GRAB's ε is 4.5 mm)
 CONTACT_M = grasp.CONTACT_M  # a digit within 2 mm of the prop touches it (the issue's report)
 REACHED_M = 0.003  # a transferred target counts as reached within 3 mm
-RAMP_FRAMES = 6  # frames over which the change fades in before a grasp and out after it
-SMOOTH_SIGMA = 1.0  # frames: the Gaussian over the change inside a grasp (no jitter)
+RAMP_FRAMES = 10  # frames over which the change fades in before a grasp and out after it
+KEY_ROUNDS = 40  # rounds for each grasp's key frame (the others start from it)
+SMOOTH_SIGMA = 2.0  # frames: the Gaussian over the change inside a grasp (no jitter)
 
 
 class SwapError(ValueError):
@@ -68,12 +69,28 @@ def _principal_axes(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, axes
 
 
-def align(replacement, dummy, how: str = "as_is", offset=(0.0, 0.0, 0.0)) -> np.ndarray:
+def _axis_turns():
+    """The 24 rotations that map the coordinate axes onto each other (signed permutations, det +1)."""
+    import itertools
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            m = np.zeros((3, 3))
+            m[list(perm), range(3)] = signs
+            if np.linalg.det(m) > 0:
+                yield m
+
+
+def _surface_gap(v: np.ndarray, faces, dummy: np.ndarray) -> float:
+    """Mean distance of the dummy's vertices to the surface of the mesh ``(v, faces)``."""
+    return float(MeshIndex(v.astype(np.float32), faces).closest_points(dummy.astype(np.float32)).distances.mean())
+
+
+def align(replacement, dummy, how: str = "as_is", offset=(0.0, 0.0, 0.0), replacement_faces=None) -> np.ndarray:
     """The replacement's vertices in the dummy's frame.
 
     ``as_is``: as given (the user placed it on the dummy); ``principal``: its centroid on the
-    dummy's and its principal axes along the dummy's (of the sign choices, the turn nearest to
-    none); ``bounds``: its bounding box centred on the dummy's and scaled uniformly so that the
+    dummy's and its principal axes along the dummy's, of the 24 ways to pair them the one whose
+    surface lies nearest the dummy's vertices (needs ``replacement_faces``); ``bounds``: its bounding box centred on the dummy's and scaled uniformly so that the
     longest sides match. ``offset`` (dummy frame, metres) is added last."""
     v = np.asarray(replacement, np.float64)
     d = np.asarray(dummy, np.float64)
@@ -82,13 +99,8 @@ def align(replacement, dummy, how: str = "as_is", offset=(0.0, 0.0, 0.0)) -> np.
     elif how == "principal":
         cv, av = _principal_axes(v)
         cd, ad = _principal_axes(d)
-        best = None
-        for signs in ((1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)):
-            r = (ad * np.array(signs)) @ av.T
-            angle = np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))
-            if best is None or angle < best[0]:
-                best = (angle, r)
-        out = (v - cv) @ best[1].T + cd
+        out = min(((v - cv) @ (ad @ turn @ av.T).T + cd for turn in _axis_turns()),
+                  key=lambda x: _surface_gap(x, replacement_faces, d))
     elif how == "bounds":
         lo, hi = v.min(axis=0), v.max(axis=0)
         dlo, dhi = d.min(axis=0), d.max(axis=0)
@@ -181,20 +193,32 @@ def _windows(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1))
 
 
-def _ramp_weights(mask: np.ndarray, ramp: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per frame, how much of the change applies (1 in a grasp, fading over ``ramp`` frames
-    around it) and which grasp frame's change it takes (the nearest)."""
+def _ramp_weights(mask: np.ndarray, ramp: int, hand_pose: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame, how much of the change applies (1 in a grasp, fading out over ``ramp`` frames
+    around it) and which grasp frame's change it takes (the nearest).
+
+    Where the captured hand moves in the ramp (closing on the dummy, opening after it), the fade
+    follows that motion, so the change rides on the captured closing instead of adding a second
+    acceleration to it; a still hand fades by time (smoothstep)."""
     frames = len(mask)
     grasp_idx = np.flatnonzero(mask)
     weight, source = np.zeros(frames), np.full(frames, -1)
     if not len(grasp_idx):
         return weight, source
     for f in range(frames):
-        k = grasp_idx[np.abs(grasp_idx - f).argmin()]
-        dist = abs(int(k) - f)
+        k = int(grasp_idx[np.abs(grasp_idx - f).argmin()])
+        dist = abs(k - f)
         if dist <= ramp:
             x = 1.0 - dist / (ramp + 1)
             weight[f], source[f] = x * x * (3 - 2 * x), k
+    if hand_pose is not None:
+        flat = hand_pose.reshape(frames, -1)
+        for f in np.flatnonzero((weight > 0) & ~mask):
+            k = source[f]
+            end = int(np.clip(k + (ramp + 1) * np.sign(f - k), 0, frames - 1))
+            span = np.linalg.norm(flat[end] - flat[k])
+            if span > 0.05:  # rad: the captured hand moves here
+                weight[f] = float(np.clip(1.0 - np.linalg.norm(flat[f] - flat[k]) / span, 0.0, 1.0))
     return weight, source
 
 
@@ -221,7 +245,7 @@ def _gaussian_smooth(x: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarra
 
 def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how: str = "as_is",
          offset=(0.0, 0.0, 0.0), sides=("right", "left"), transfer_m: float = TRANSFER_M,
-         rounds: int = 6, stay: float = 0.02, ramp_frames: int = RAMP_FRAMES, smooth_sigma: float = SMOOTH_SIGMA,
+         rounds: int = 6, stay: float = 0.01, ramp_frames: int = RAMP_FRAMES, smooth_sigma: float = SMOOTH_SIGMA,
          physics: bool = True, physics_every: int = 1, progress=None, name: str = "replacement") -> SwapResult:
     """Swap the take's dummy prop for the replacement (``align_how``: see ``align``).
 
@@ -233,8 +257,8 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
     model = take.resolve_model(model)
     betas = np.asarray(take.betas, np.float64)
     dv, df = np.asarray(take.object_vertices, np.float64), np.asarray(take.object_faces, np.int64)
-    rv = align(replacement_vertices, dv, align_how, offset)
     rf = np.asarray(replacement_faces, np.int64)
+    rv = align(replacement_vertices, dv, align_how, offset, rf)
     rep = _check_replacement(rv, rf, dv, name)
     dummy = MeshIndex(dv.astype(np.float32), df)
     frames = take.num_frames
@@ -273,15 +297,25 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
                           (np.zeros(0, np.uint32), np.zeros((0, 3))) for s in sides] for f in solve]
     solved = np.asarray(src, np.float32).copy()
     t0 = time.perf_counter()
+    # Each grasp's middle frame first, with many rounds (the replacement may need the fingers far
+    # from where they held the dummy); every frame of that grasp then starts from its solution.
+    windows = _windows(np.isin(np.arange(frames), solve))
+    keys = np.array([(a + b) // 2 for a, b in windows])
+    window_of = np.concatenate([np.full(b - a + 1, k) for k, (a, b) in enumerate(windows)])
+
+    def run(rows, n_rounds, init=None):  # rows: frames, all in `solve`
+        return _native.grasp_resolve_frames(
+            model._m, rep._native, betas.tolist(), np.ascontiguousarray(src[rows]), np.ascontiguousarray(trans[rows]),
+            np.ascontiguousarray(R[rows]), np.ascontiguousarray(T[rows]),
+            [[(v.tolist(), p.tolist()) for v, p in per_frame_targets[i]] for i in np.searchsorted(solve, rows)],
+            list(sides), rounds=n_rounds, stay=stay, init=init)
+
+    key_pose = run(keys, KEY_ROUNDS).astype(np.float64)
+    start_of = key_pose[window_of]
     for a in range(0, len(solve), 64):
         sl = solve[a:a + 64]
         tick(frames + a * frames // max(len(solve), 1), 2 * frames)
-        out = _native.grasp_resolve_frames(
-            model._m, rep._native, betas.tolist(), np.ascontiguousarray(src[sl]), np.ascontiguousarray(trans[sl]),
-            np.ascontiguousarray(R[sl]), np.ascontiguousarray(T[sl]),
-            [[(v.tolist(), p.tolist()) for v, p in per_frame_targets[a + i]] for i in range(len(sl))],
-            list(sides), rounds=rounds, stay=stay)
-        solved[sl] = out
+        solved[sl] = run(sl, rounds, np.ascontiguousarray(start_of[a:a + 64]))
     solve_seconds = time.perf_counter() - t0
     poses = _blend(model, src, solved, held, sides, ramp_frames, smooth_sigma)
     result = SwapResult(take, poses.astype(np.float32), rv, rf, {s: np.flatnonzero(held[s]) for s in sides})
@@ -305,7 +339,7 @@ def _blend(model, src, solved, held, sides, ramp, sigma) -> np.ndarray:
         new = rotations.aa_to_matrix(solved[:, joints].astype(np.float32)).astype(np.float64)
         delta = rotations.matrix_to_aa(np.einsum("fjki,fjkl->fjil", cap, new).astype(np.float32)).astype(np.float64)
         delta = _gaussian_smooth(delta, held[s], sigma)
-        weight, source = _ramp_weights(held[s], ramp)
+        weight, source = _ramp_weights(held[s], ramp, src[:, joints])
         for f in np.flatnonzero(weight > 0):
             d = delta[source[f]] * weight[f]
             turn = rotations.aa_to_matrix(d.astype(np.float32)).astype(np.float64)

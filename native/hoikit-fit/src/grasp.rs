@@ -277,6 +277,11 @@ impl HandSolver {
     /// ICP rounds from `start` towards `goal`; `w` holds the translation (and, for a swap, the
     /// captured pose). Returns the state, its contact and the rounds taken.
     fn close(&self, object: &MeshIndex, start: &State, goal: &Goal, w: Weights, opts: &GraspOptions) -> (State, Contact, usize) {
+        self.close_from(object, start, start, goal, w, opts)
+    }
+
+    /// `close` from `start`, held by the priors near `anchor` (same translation).
+    fn close_from(&self, object: &MeshIndex, start: &State, anchor: &State, goal: &Goal, w: Weights, opts: &GraspOptions) -> (State, Contact, usize) {
         let (hand, rig) = (&self.hand, &self.rig);
         let (mut s, mut work) = (start.clone(), Work::default());
         let mut c = contact(object, positions(rig, &s));
@@ -284,11 +289,11 @@ impl HandSolver {
         while rounds < opts.rounds {
             rounds += 1;
             let (obs, weight) = round_targets(hand, &c, opts.squeeze_m, goal);
-            let problem = Problem { rig, limits: &self.limits, obs: &obs, target_weight: Some(&weight), anchor: Some(start), w };
+            let problem = Problem { rig, limits: &self.limits, obs: &obs, target_weight: Some(&weight), anchor: Some(anchor), w };
             let before = s.clone();
             solve(&problem, &mut s, &mut work, ITERATIONS_PER_ROUND);
-            s.transl = start.transl;
-            s.rot[hand.wrist] = within(start.rot[hand.wrist], s.rot[hand.wrist], opts.wrist_range_rad);
+            s.transl = anchor.transl;
+            s.rot[hand.wrist] = within(anchor.rot[hand.wrist], s.rot[hand.wrist], opts.wrist_range_rad);
             // A round's targets only see the vertices inside at its start: a step that drives
             // vertices that were outside into the object is taken back by halves.
             let mut next = contact(object, positions(rig, &s));
@@ -374,6 +379,9 @@ pub struct SwapFrame {
     /// Per side of `SwapOptions::sides`: (model vertex, where it should be, in the mesh's frame).
     /// A side without targets keeps its captured pose.
     pub targets: Vec<Vec<(u32, [f64; 3])>>,
+    /// Where the solve starts (the whole pose; only the hands' joints are read), e.g. a solved
+    /// neighbour: the hands still stay near `pose`. None starts from `pose`.
+    pub init: Option<Vec<[f64; 3]>>,
 }
 
 #[derive(Clone, Debug)]
@@ -434,6 +442,9 @@ pub fn resolve_frames(
         .collect();
     for (k, f) in frames.iter().enumerate() {
         check_pose(model, &f.pose, &f.transl).map_err(|e| FitError::Invalid(format!("frame {k}: {e}")))?;
+        if f.init.as_ref().is_some_and(|p| p.len() != model.num_joints() || p.iter().flatten().any(|x| !x.is_finite())) {
+            return invalid(format!("frame {k}: the start pose needs {} finite joint rotations", model.num_joints()));
+        }
         if f.targets.len() != solvers.len() {
             return invalid(format!("frame {k}: targets for {} sides, expected {}", f.targets.len(), solvers.len()));
         }
@@ -447,7 +458,11 @@ pub fn resolve_frames(
     Ok(frames
         .par_iter()
         .map(|f| {
-            let start = into_object_frame(f, pelvis);
+            let anchor = into_object_frame(f, pelvis);
+            let mut start = anchor.clone();
+            if let Some(init) = &f.init {
+                solvers.iter().flat_map(|h| &h.hand.joints).for_each(|&j| start.rot[j] = exp_so3(DVec3::from_array(init[j])));
+            }
             let mut pose = f.pose.clone();
             for (side, h) in solvers.iter().enumerate() {
                 if f.targets[side].is_empty() {
@@ -455,7 +470,7 @@ pub fn resolve_frames(
                 }
                 let points: Vec<(usize, DVec3)> =
                     f.targets[side].iter().map(|&(v, p)| (slots[side][v as usize].unwrap(), DVec3::from_array(p))).collect();
-                let (s, _, _) = h.close(object, &start, &Goal::Points(&points), w, &opts.grasp);
+                let (s, _, _) = h.close_from(object, &start, &anchor, &Goal::Points(&points), w, &opts.grasp);
                 for &j in &h.hand.joints {
                     pose[j] = log_so3(&s.rot[j]).to_array();
                 }

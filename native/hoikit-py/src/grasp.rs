@@ -59,7 +59,7 @@ fn rows_of<'a>(a: &'a PyReadonlyArrayDyn<'_, f64>, what: &str, tail: &[usize]) -
 /// Returns poses (F, J, 3) with only the hands changed.
 #[pyfunction]
 #[pyo3(signature = (model, object, betas, poses, transls, rotations, translations, targets, sides,
-                    rounds = 6, stay = 0.02, wrist_range_rad = 0.0, contact_m = 0.002, correctives = true))]
+                    rounds = 6, stay = 0.02, wrist_range_rad = 0.0, contact_m = 0.002, correctives = true, init = None))]
 #[allow(clippy::too_many_arguments)]
 fn grasp_resolve_frames<'py>(
     py: Python<'py>,
@@ -77,9 +77,20 @@ fn grasp_resolve_frames<'py>(
     wrist_range_rad: f64,
     contact_m: f64,
     correctives: bool,
+    init: Option<PyReadonlyArrayDyn<'_, f64>>,
 ) -> PyResult<Bound<'py, numpy::PyArrayDyn<f32>>> {
     let j = model.get().inner.num_joints();
     let (n, p) = rows_of(&poses, "poses", &[j, 3])?;
+    let init = match &init {
+        Some(a) => {
+            let (ni, x) = rows_of(a, "init", &[j, 3])?;
+            if ni != n {
+                return Err(value_err(format!("init has {ni} frames, poses {n}")));
+            }
+            Some(x)
+        }
+        None => None,
+    };
     let (n1, t) = rows_of(&transls, "transls", &[3])?;
     let (n2, r) = rows_of(&rotations, "rotations", &[3, 3])?;
     let (n3, o) = rows_of(&translations, "translations", &[3])?;
@@ -102,6 +113,7 @@ fn grasp_resolve_frames<'py>(
             rotation: [[rr[0], rr[1], rr[2]], [rr[3], rr[4], rr[5]], [rr[6], rr[7], rr[8]]],
             translation: [o[3 * k], o[3 * k + 1], o[3 * k + 2]],
             targets: side_targets,
+            init: init.map(|x| x[3 * j * k..3 * j * (k + 1)].chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()),
         });
     }
     let grasp = GraspOptions { rounds, contact_m, wrist_range_rad, correctives, ..GraspOptions::default() };
