@@ -1,0 +1,60 @@
+#!/usr/bin/env python3
+"""Prop-swap benchmark (run by hand): frames per second of the hands' re-solve (both sides asked
+for) on the synthetic pick-and-carry take swapped onto the YCB mustard bottle (15 728 triangles),
+against issue 11's target of ≥ 60 frames/s on 2 cores. The machine is shared and noisy, so the
+open body's forward pass is timed in the same run and the re-solve is also given in forward
+passes per frame.
+
+    .venv/bin/python scripts/bench_swap.py [--repeat 2]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "python"))
+
+import hoikit  # noqa: E402
+from hoikit import contact, mesh, swap, synthetic  # noqa: E402
+
+TARGET_FPS = 60.0
+
+
+def forward_seconds(model, repeat: int) -> float:
+    pose = np.zeros((1, model.num_joints, 3), np.float32)
+    model.forward(pose)
+    started = time.perf_counter()
+    for _ in range(repeat * 20):
+        model.forward(pose)
+    return (time.perf_counter() - started) / (repeat * 20)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=2, help="runs (the best is kept)")
+    args = parser.parse_args(argv)
+    model = hoikit.open_body()
+    base = forward_seconds(model, args.repeat)
+    v, f = mesh.load_mesh(REPO / "tests" / "data" / "meshes" / "ycb_006_mustard_bottle.obj")
+    with tempfile.TemporaryDirectory() as d:
+        take = contact.write_take(os.path.join(d, "carry.npz"), **synthetic.pick_and_carry(model))
+        runs = [swap.swap(take, v, f, align_how="principal", physics=False).report for _ in range(args.repeat)]
+    best = max(runs, key=lambda r: r["solve_frames_per_second"])
+    fps = best["solve_frames_per_second"]
+    print(f"prop: mustard bottle, {len(f)} triangles; {best['solve_frames']} frames re-solved, sides right+left, "
+          f"{os.cpu_count()} cores")
+    print(f"open body forward pass (same run): {base * 1e3:.2f} ms")
+    print(f"re-solve: {fps:.1f} frames/s = {1.0 / fps / base:.1f} forward passes per frame "
+          f"(target ≥ {TARGET_FPS:.0f} frames/s: {'met' if fps >= TARGET_FPS else 'NOT met'}, ratio {fps / TARGET_FPS:.2f})")
+    print(f"whole swap incl. transfer and report: {best['seconds']:.2f} s for {best['frames']} frames")
+
+
+if __name__ == "__main__":
+    main()
