@@ -170,9 +170,13 @@ def test_gravity_along_other_axes():
         assert r.stable is stable
         if not stable:
             assert r.displacement_m == pytest.approx(FALL_5, rel=1e-9)
-    # gravity along +X, parallel to the floor: nothing presses the cube on it, so it slides freely
+    # gravity along +X, parallel to the floor: nothing presses the cube on it, so it is not held
+    # (with the prior methods' friction of 9 the floor's 10 µm margin contact tips it as it goes:
+    # its centre moves 1.72 mm, its far corner 2.51 mm, nearly the free fall)
     r = physics.stability(*FLOOR, *CUBE, gravity=(G, 0, 0))
-    assert not r.stable and r.displacement_m == pytest.approx(FALL_5, rel=0.01)  # 2.549 mm
+    assert not r.stable and r.max_vertex_displacement_m == pytest.approx(FALL_5, rel=0.02)
+    assert physics.stability(*FLOOR, *CUBE, gravity=(G, 0, 0), friction=0.8).displacement_m == \
+        pytest.approx(FALL_5, rel=0.01)  # skin-like friction: it slides freely
     # gravity up: the floor holds nothing
     up = physics.stability(*FLOOR, *CUBE, gravity=(0, G, 0))
     assert not up.stable and up.displacement_m == pytest.approx(FALL_5, rel=1e-6)

@@ -103,10 +103,11 @@ def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str 
     transl = target - pelvis - rot @ (palm - pelvis)
     pose = np.zeros((model.num_joints, 3), np.float64)
     pose[0] = rotations.matrix_to_aa(rot.astype(np.float32)).astype(np.float64)
-    # The rest hand is not flat (the thumb stands out of the palm): back off until nothing is inside.
-    index, hand = index or _object_index(vertices, triangles), hand_vertices(model, side)
+    # The rest hand is not flat (the thumb stands out of the palm): back off until nothing is
+    # inside, the forearm included (the grasp only moves the hand).
+    index, body = index or _object_index(vertices, triangles), np.arange(model.num_vertices)
     for _ in range(20):
-        depth = start_depth(model, index, hand, pose, transl, betas)
+        depth = start_depth(model, index, body, pose, transl, betas)
         if depth <= 0.0:
             break
         transl = transl - a * (depth + 0.002)
@@ -135,7 +136,7 @@ def start_depth(model, index: MeshIndex, hand, pose, transl, betas=None) -> floa
 
 def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, side: str = "right", approach=None,
                rounds: int = 40, contact_m: float = CONTACT_M, wrist_range_rad: float = 0.15,
-               squeeze_m: float = 0.0, correctives: bool = True) -> Grasp:
+               squeeze_m: float = 0.0003, correctives: bool = True) -> Grasp:
     """Close the ``side`` hand of the body posed by ``pose`` (J, 3), ``transl`` and ``betas`` onto
     the object ``(vertices, triangles)``. Without ``pose`` the hand is placed first
     (``place_hand`` along ``approach``, default −Z: coming from in front of the object). A hand

@@ -37,10 +37,10 @@ THRESHOLD_M = 0.001  # thesis: "moves less than 1 mm"
 GRAVITY = (0.0, -9.81, 0.0)  # model axes are Y up
 TIMESTEP = 1.0 / 240.0  # Bullet's default step; the thesis gives none
 DENSITY = 1000.0  # kg/m³, solid plastic/wood/water-filled; the thesis gives none
-FRICTION = 0.8  # skin on dry plastic/wood/metal (measured 0.4–1.2); the thesis gives none
+FRICTION = 9.0  # the prior methods' hand 3 × object 3 (Bullet multiplies them); the thesis gives none
 RESTITUTION = 0.0
 MARGIN_M = 1e-5  # collision margin of both shapes (pybullet's own 1 mm is the size of the verdict)
-SOLVER_ITERATIONS = 50  # pybullet's default, set explicitly
+SOLVER_ITERATIONS = 150  # the prior methods' (pybullet's default is 50)
 CONTACT_ERP = 0.2  # Baumgarte factor of contacts: penetration is what squeezes a static hand's grasp
 MAX_PENETRATION_M = 0.01  # an object starting deeper than this inside the hand is not simulated
 RIGID_TOLERANCE_M = 1e-4  # per-frame object vertices must be one rigid motion of the reference
@@ -112,18 +112,20 @@ def _pybullet():
 class StabilityResult:
     """One frame's verdict. Lengths in metres, angles in degrees."""
     stable: bool  # displacement_m < threshold_m (False when the frame has a problem)
-    displacement_m: float  # max over the object's vertices, from the simulated rigid motion; NaN if not simulated
+    displacement_m: float  # of the object's centre (mean of its vertices), as the prior methods measure; NaN if not simulated
     rotation_deg: float  # rotation angle of the simulated rigid motion; NaN if not simulated
     translation_m: float  # displacement of the centre of mass; NaN if not simulated
     penetration_m: float  # deepest initial overlap of the object's hulls with the hand (≥ 0)
     steps: int
     threshold_m: float
     problem: str | None = None  # why the frame was not simulated (e.g. deep penetration)
+    max_vertex_displacement_m: float = float("nan")  # the farthest-moving vertex (a stricter reading)
 
     def to_dict(self) -> dict:
         nan = lambda x: None if not math.isfinite(x) else float(x)  # noqa: E731
         return {"stable": bool(self.stable), "displacement_mm": nan(self.displacement_m * 1e3),
                 "rotation_deg": nan(self.rotation_deg), "translation_mm": nan(self.translation_m * 1e3),
+                "max_vertex_displacement_mm": nan(self.max_vertex_displacement_m * 1e3),
                 "penetration_mm": nan(self.penetration_m * 1e3), "steps": self.steps,
                 "threshold_mm": self.threshold_m * 1e3, "problem": self.problem}
 
@@ -826,11 +828,13 @@ class _Session:
         if not (np.isfinite(pos1).all() and np.isfinite(rot1).all()):
             raise PhysicsError("the simulation diverged (the object's pose is not finite)")
         x1 = q @ rot1.T + pos1
-        disp = float(np.linalg.norm(x1 - x0, axis=1).max())
+        centre = q.mean(axis=0)
+        disp = float(np.linalg.norm(centre @ rot1.T + pos1 - (centre @ rot0.T + pos0)))
         rel = rot1 @ rot0.T
         angle = math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(rel) - 1.0) / 2.0))))
-        return StabilityResult(bool(disp < p.threshold_m), disp, angle,
-                               float(np.linalg.norm(pos1 - pos0)), pen, p.steps, p.threshold_m)
+        return StabilityResult(bool(disp < p.threshold_m), disp, angle, float(np.linalg.norm(pos1 - pos0)), pen,
+                               p.steps, p.threshold_m,
+                               max_vertex_displacement_m=float(np.linalg.norm(x1 - x0, axis=1).max()))
 
 
 def stability(hand_vertices, hand_faces, object_vertices, object_faces, *, steps: int = STEPS,

@@ -167,11 +167,25 @@ def _transfer(local: np.ndarray, verts_ids: np.ndarray, dummy: MeshIndex, dummy_
         return _Transfer(np.zeros(0, np.uint32), np.zeros((0, 3)), np.zeros((0, 3)))
     p, at = local[near], cp.points[near].astype(np.float64)
     n_d = _outward(dummy, at, _normals(dummy_v, dummy_f, cp.triangles[near]))
-    off = np.maximum(np.einsum("ij,ij->i", p - at, n_d), 0.0)  # off the surface, outside only
+    # the vertex's offset from its touch point, outside only (a pressed vertex targets the surface)
+    off = (p - at) * (np.einsum("ij,ij->i", p - at, n_d) > 0)[:, None]
     rc = rep.closest_points(at.astype(np.float32))
     on = rc.points.astype(np.float64)
     n_r = _outward(rep, on, _normals(rep_v, rep_f, rc.triangles))
-    return _Transfer(verts_ids[near].astype(np.uint32), on + n_r * off[:, None], at)
+    return _Transfer(verts_ids[near].astype(np.uint32), on + _turn(n_d, n_r, off), at)
+
+
+def _turn(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Each x turned by the smallest rotation taking unit a onto unit b (row by row), so an offset
+    keeps its angle to the surface's normal from the dummy to the replacement."""
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis, axis=1), np.einsum("ij,ij->i", a, b)
+    k = np.divide(axis, s[:, None], out=np.zeros_like(axis), where=s[:, None] > 1e-12)
+    kx = np.cross(k, x)
+    out = x * c[:, None] + kx * s[:, None] + k * np.einsum("ij,ij->i", k, x)[:, None] * (1 - c)[:, None]
+    flip = (s <= 1e-12) & (c < 0)  # opposite normals: the offset mirrored through the surface
+    out[flip] = x[flip] - 2 * a[flip] * np.einsum("ij,ij->i", a[flip], x[flip])[:, None]
+    return out
 
 
 def _holds(local_digits: list, index: MeshIndex, contact_m: float) -> tuple[bool, list]:

@@ -46,7 +46,7 @@ pub struct GraspOptions {
 
 impl Default for GraspOptions {
     fn default() -> Self {
-        GraspOptions { side: "right".into(), rounds: 40, contact_m: 0.002, wrist_range_rad: 0.15, squeeze_m: 0.0, correctives: true }
+        GraspOptions { side: "right".into(), rounds: 40, contact_m: 0.002, wrist_range_rad: 0.15, squeeze_m: SQUEEZE_M, correctives: true }
     }
 }
 
@@ -68,13 +68,21 @@ impl Grasp {
     }
 }
 
+/// How far the pads press in by default (m): with the hand fixed, as in the thesis' physics
+/// check, only pressure holds an object against gravity.
+pub const SQUEEZE_M: f64 = 0.0003;
 /// Vertices deeper than the grip by this much are pushed back to it (m).
 const PUSH_TOLERANCE_M: f64 = 0.0005;
+/// After the closing, push-only rounds bring every vertex to within this of the grip (m).
+const CLEAN_TOLERANCE_M: f64 = 0.0002;
+const CLEAN_ROUNDS: usize = 16;
 const PUSH: f64 = 30.0;
 const PULL: f64 = 1.0;
 /// Pad vertices pulled per digit: the ones nearest the object.
 const PULLED_PER_DIGIT: usize = 3;
 const ITERATIONS_PER_ROUND: usize = 6;
+/// Rounds after which a grasp with the thumb and two fingers pressed stops waiting for the rest.
+const SETTLE_ROUNDS: usize = 12;
 /// Step halvings per round when a step pushes outside vertices into the object deeper than
 /// `NEW_DEPTH_M`.
 const MAX_HALVINGS: usize = 4;
@@ -179,6 +187,19 @@ impl Contact {
         d
     }
 
+    /// Per digit, the signed distance of its two outer segments' deepest vertex (negative inside).
+    fn digit_signed(&self, hand: &Hand) -> [f64; 5] {
+        let mut d = [f64::INFINITY; 5];
+        for (i, p) in hand.part.iter().enumerate() {
+            if let Some((digit, seg)) = *p {
+                if seg >= 2 {
+                    d[digit] = d[digit].min(self.sd[i]);
+                }
+            }
+        }
+        d
+    }
+
     fn depth(&self) -> f64 {
         self.sd.iter().fold(0.0f64, |m, &x| m.max(-x))
     }
@@ -197,29 +218,40 @@ enum Goal<'a> {
 }
 
 /// The targets of one round: (observations, weights) per hand vertex (NaN = not a target).
-fn round_targets(hand: &Hand, c: &Contact, squeeze: f64, goal: &Goal) -> (Vec<f32>, Vec<f64>) {
+fn round_targets(hand: &Hand, c: &Contact, squeeze: f64, goal: Option<&Goal>, tolerance: f64) -> (Vec<f32>, Vec<f64>) {
     let n = hand.vertices.len();
     let (mut obs, mut weight) = (vec![f32::NAN; 3 * n], vec![0.0; n]);
     let mut set = |i: usize, x: DVec3, w: f64| {
         obs[3 * i..3 * i + 3].copy_from_slice(&x.as_vec3().to_array());
         weight[i] = w;
     };
-    // `squeeze` below the surface: where a pad grips and where a pushed vertex ends.
-    let grip = |i: usize| {
+    // Only the fingertips press in (`squeeze` below the surface): the pressure sits where the
+    // digits oppose each other, and the rest of the hand stays out (less volume inside).
+    let allowed = |i: usize| if matches!(hand.part[i], Some((_, 3))) { squeeze } else { 0.0 };
+    let grip = |i: usize, depth: f64| {
         let away = DVec3::from_array(c.p[i].map(f64::from)) - c.closest[i];
-        c.closest[i] - away.normalize_or_zero() * squeeze * c.sd[i].signum()
+        c.closest[i] - away.normalize_or_zero() * depth * c.sd[i].signum()
     };
     for i in 0..n {
-        if c.sd[i] < -(squeeze + PUSH_TOLERANCE_M) {
-            set(i, grip(i), PUSH);
+        if c.sd[i] < -(allowed(i) + tolerance) {
+            set(i, grip(i, allowed(i)), PUSH);
         }
     }
+    let Some(goal) = goal else {
+        // only out of the object: every other vertex held where it is (the prior would open the hand)
+        for i in 0..n {
+            if c.sd[i] >= -(allowed(i) + tolerance) {
+                set(i, DVec3::from_array(c.p[i].map(f64::from)), PULL);
+            }
+        }
+        return (obs, weight);
+    };
     if c.depth() > squeeze + PULL_DEPTH_M {
         return (obs, weight); // out of the object first, then close
     }
     if let Goal::Points(points) = goal {
         for &(i, x) in points.iter() {
-            if c.sd[i] >= -(squeeze + PUSH_TOLERANCE_M) {
+            if c.sd[i] >= -(allowed(i) + PUSH_TOLERANCE_M) {
                 set(i, x, PULL);
             }
         }
@@ -229,10 +261,19 @@ fn round_targets(hand: &Hand, c: &Contact, squeeze: f64, goal: &Goal) -> (Vec<f3
         let mut pads: Vec<usize> = (0..n).filter(|&i| hand.part[i] == Some((digit, 3)) && c.sd[i] >= -squeeze).collect();
         pads.sort_by(|&a, &b| c.sd[a].total_cmp(&c.sd[b]));
         for &i in pads.iter().take(PULLED_PER_DIGIT) {
-            set(i, grip(i), PULL);
+            set(i, grip(i, squeeze), PULL);
         }
     }
     (obs, weight)
+}
+
+/// The grasp is done: every digit touches (within `contact_m`, or, with a squeeze, pressed in by
+/// half of it: a pad that only comes near holds nothing in the physics check); after
+/// `SETTLE_ROUNDS`, the thumb and two fingers suffice (the others may not reach).
+fn seated(signed: &[f64; 5], opts: &GraspOptions, rounds: usize) -> bool {
+    let limit = if opts.squeeze_m > 0.0 { -0.5 * opts.squeeze_m } else { opts.contact_m };
+    let pressed = signed.iter().filter(|&&d| d <= limit).count();
+    pressed == DIGITS.len() || (rounds >= SETTLE_ROUNDS && signed[0] <= limit && pressed >= 3)
 }
 
 /// The pose halfway between two states (per joint along the shortest rotation; same translation).
@@ -288,29 +329,46 @@ impl HandSolver {
         let mut rounds = 0;
         while rounds < opts.rounds {
             rounds += 1;
-            let (obs, weight) = round_targets(hand, &c, opts.squeeze_m, goal);
-            let problem = Problem { rig, limits: &self.limits, obs: &obs, target_weight: Some(&weight), anchor: Some(anchor), w };
-            let before = s.clone();
-            solve(&problem, &mut s, &mut work, ITERATIONS_PER_ROUND);
-            s.transl = anchor.transl;
-            s.rot[hand.wrist] = within(anchor.rot[hand.wrist], s.rot[hand.wrist], opts.wrist_range_rad);
-            // A round's targets only see the vertices inside at its start: a step that drives
-            // vertices that were outside into the object is taken back by halves.
-            let mut next = contact(object, positions(rig, &s));
-            for _ in 0..MAX_HALVINGS {
-                if c.entered(&next) <= opts.squeeze_m + NEW_DEPTH_M {
-                    break;
-                }
-                s = halfway(&before, &s);
-                next = contact(object, positions(rig, &s));
-            }
-            c = next;
-            let touching = c.digit_distances(hand).iter().filter(|&&d| d <= opts.contact_m).count();
-            if matches!(goal, Goal::Surface) && touching == DIGITS.len() && c.depth() <= opts.squeeze_m + PUSH_TOLERANCE_M {
+            c = self.round(object, anchor, &mut s, &mut work, &c, Some(goal), PUSH_TOLERANCE_M, w, opts);
+            if matches!(goal, Goal::Surface) && seated(&c.digit_signed(hand), opts, rounds) && c.depth() <= opts.squeeze_m + PUSH_TOLERANCE_M {
                 break;
             }
         }
+        // The pulls may leave a vertex up to PUSH_TOLERANCE_M + NEW_DEPTH_M deeper than the grip:
+        // a few rounds that only push bring the whole hand to within CLEAN_TOLERANCE_M of it.
+        for _ in 0..if matches!(goal, Goal::Surface) { CLEAN_ROUNDS } else { 0 } {
+            if c.depth() <= opts.squeeze_m + CLEAN_TOLERANCE_M {
+                break;
+            }
+            rounds += 1;
+            c = self.round(object, anchor, &mut s, &mut work, &c, None, CLEAN_TOLERANCE_M, w, opts);
+        }
         (s, c, rounds)
+    }
+
+    /// One ICP round from `s` (whose contact is `c`): targets, a few solver iterations, the
+    /// translation and wrist held, halved back while it drives outside vertices in. Returns the new contact.
+    #[allow(clippy::too_many_arguments)]
+    fn round(&self, object: &MeshIndex, anchor: &State, s: &mut State, work: &mut Work, c: &Contact, goal: Option<&Goal>,
+             tolerance: f64, w: Weights, opts: &GraspOptions) -> Contact {
+        let (hand, rig) = (&self.hand, &self.rig);
+        let (obs, weight) = round_targets(hand, c, opts.squeeze_m, goal, tolerance);
+        let problem = Problem { rig, limits: &self.limits, obs: &obs, target_weight: Some(&weight), anchor: Some(anchor), w };
+        let before = s.clone();
+        solve(&problem, s, work, ITERATIONS_PER_ROUND);
+        s.transl = anchor.transl;
+        s.rot[hand.wrist] = within(anchor.rot[hand.wrist], s.rot[hand.wrist], opts.wrist_range_rad);
+        // A round's targets only see the vertices inside at its start: a step that drives
+        // vertices that were outside into the object is taken back by halves.
+        let mut next = contact(object, positions(rig, s));
+        for _ in 0..MAX_HALVINGS {
+            if c.entered(&next) <= opts.squeeze_m + NEW_DEPTH_M {
+                break;
+            }
+            *s = halfway(&before, s);
+            next = contact(object, positions(rig, s));
+        }
+        next
     }
 
     fn grasp(&self, s: &State, c: &Contact, rounds: usize) -> Grasp {
@@ -395,7 +453,7 @@ pub struct SwapOptions {
 
 impl Default for SwapOptions {
     fn default() -> Self {
-        SwapOptions { sides: vec!["right".into(), "left".into()], grasp: GraspOptions { rounds: 6, ..GraspOptions::default() }, stay: 0.02 }
+        SwapOptions { sides: vec!["right".into(), "left".into()], grasp: GraspOptions { rounds: 6, ..GraspOptions::default() }, stay: 0.01 }
     }
 }
 

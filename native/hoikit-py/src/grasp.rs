@@ -11,7 +11,7 @@ use pyo3::types::PyDict;
 /// "rounds"}.
 #[pyfunction]
 #[pyo3(signature = (model, object, pose, betas, transl, side = "right", rounds = 40, contact_m = 0.002,
-                    wrist_range_rad = 0.15, squeeze_m = 0.0, correctives = true))]
+                    wrist_range_rad = 0.15, squeeze_m = hoikit_fit::grasp::SQUEEZE_M, correctives = true))]
 #[allow(clippy::too_many_arguments)]
 fn grasp_auto<'py>(
     py: Python<'py>,
