@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
-"""Prop-swap benchmark (run by hand): frames per second of the hands' re-solve (both sides asked
-for) on the synthetic pick-and-carry take swapped onto the YCB mustard bottle (15 728 triangles),
-against issue 11's target of ≥ 60 frames/s on 2 cores. The machine is shared and noisy, so the
+"""Prop-swap benchmark (run by hand): frames per second of the re-solve of both hands on the
+synthetic pick-and-carry take swapped onto the YCB mustard bottle (15 728 triangles), against
+issue 11's target of ≥ 60 frames/s on 2 cores. The synthetic take carries the box in one hand, so
+the same take is built once per hand (right, then left) and both hands' solve times are added
+per frame. The machine is shared and noisy, so the
 open body's forward pass is timed in the same run and the re-solve is also given in forward
 passes per frame.
 
@@ -43,17 +45,22 @@ def main(argv=None):
     model = hoikit.open_body()
     base = forward_seconds(model, args.repeat)
     v, f = mesh.load_mesh(REPO / "tests" / "data" / "meshes" / "ycb_006_mustard_bottle.obj")
+    seconds, frames, whole = 0.0, 0, 0.0
     with tempfile.TemporaryDirectory() as d:
-        take = contact.write_take(os.path.join(d, "carry.npz"), **synthetic.pick_and_carry(model))
-        runs = [swap.swap(take, v, f, align_how="principal", physics=False).report for _ in range(args.repeat)]
-    best = max(runs, key=lambda r: r["solve_frames_per_second"])
-    fps = best["solve_frames_per_second"]
-    print(f"prop: mustard bottle, {len(f)} triangles; {best['solve_frames']} frames re-solved, sides right+left, "
-          f"{os.cpu_count()} cores")
+        for side in ("right", "left"):
+            take = contact.write_take(os.path.join(d, f"carry_{side}.npz"), **synthetic.pick_and_carry(model, side=side))
+            runs = [swap.swap(take, v, f, align_how="principal", physics=False).report for _ in range(args.repeat)]
+            best = max(runs, key=lambda r: r["solve_frames_per_second"])
+            seconds += best["solve_seconds"]
+            frames = best["solve_frames"]
+            whole += best["seconds"]
+            print(f"{side} hand: {best['solve_frames']} frames re-solved at {best['solve_frames_per_second']:.1f} frames/s")
+    fps = frames / seconds
+    print(f"prop: mustard bottle, {len(f)} triangles; {os.cpu_count()} cores")
     print(f"open body forward pass (same run): {base * 1e3:.2f} ms")
-    print(f"re-solve: {fps:.1f} frames/s = {1.0 / fps / base:.1f} forward passes per frame "
+    print(f"re-solve, both hands: {fps:.1f} frames/s = {1.0 / fps / base:.1f} forward passes per frame "
           f"(target ≥ {TARGET_FPS:.0f} frames/s: {'met' if fps >= TARGET_FPS else 'NOT met'}, ratio {fps / TARGET_FPS:.2f})")
-    print(f"whole swap incl. transfer and report: {best['seconds']:.2f} s for {best['frames']} frames")
+    print(f"whole swaps incl. transfer and report: {whole:.2f} s for both takes")
 
 
 if __name__ == "__main__":

@@ -259,10 +259,11 @@ def _gaussian_smooth(x: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarra
 
 def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how: str = "as_is",
          offset=(0.0, 0.0, 0.0), sides=("right", "left"), transfer_m: float = TRANSFER_M,
-         rounds: int = 6, stay: float = 0.01, ramp_frames: int = RAMP_FRAMES, smooth_sigma: float = SMOOTH_SIGMA,
+         rounds: int = 6, stay: float = 0.01, wrist_range_rad: float = 0.0, ramp_frames: int = RAMP_FRAMES, smooth_sigma: float = SMOOTH_SIGMA,
          physics: bool = True, physics_every: int = 1, progress=None, name: str = "replacement") -> SwapResult:
     """Swap the take's dummy prop for the replacement (``align_how``: see ``align``).
 
+    ``wrist_range_rad``: how far the wrists may turn (0: the arms stay as captured).
     ``progress(done, total) -> bool``: called between stages and chunks of frames; returning
     False cancels (``SwapError('cancelled')``, nothing written). ``physics_every``: judge every
     k-th grasp frame in the physics check (1 = all). Raises SwapError for bad input."""
@@ -322,7 +323,7 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
             model._m, rep._native, betas.tolist(), np.ascontiguousarray(src[rows]), np.ascontiguousarray(trans[rows]),
             np.ascontiguousarray(R[rows]), np.ascontiguousarray(T[rows]),
             [[(v.tolist(), p.tolist()) for v, p in per_frame_targets[i]] for i in np.searchsorted(solve, rows)],
-            list(sides), rounds=n_rounds, stay=stay, init=init)
+            list(sides), rounds=n_rounds, stay=stay, init=init, wrist_range_rad=wrist_range_rad)
 
     key_pose = run(keys, KEY_ROUNDS).astype(np.float64)
     start_of = key_pose[window_of]

@@ -76,6 +76,10 @@ const PUSH_TOLERANCE_M: f64 = 0.0005;
 /// After the closing, push-only rounds bring every vertex to within this of the grip (m).
 const CLEAN_TOLERANCE_M: f64 = 0.0002;
 const CLEAN_ROUNDS: usize = 16;
+/// How far the closest points are searched: an open hand's fingertips lie up to ~6 cm from the
+/// object; a swap needs only the vertices inside it or about to be.
+const SURFACE_RADIUS_M: f32 = 0.15;
+const POINTS_RADIUS_M: f32 = 0.012;
 const PUSH: f64 = 30.0;
 const PULL: f64 = 1.0;
 /// Pad vertices pulled per digit: the ones nearest the object.
@@ -158,10 +162,12 @@ struct Contact {
     closest: Vec<DVec3>,
 }
 
-fn contact(object: &MeshIndex, p: Vec<[f32; 3]>) -> Contact {
+/// Closest points are searched within `radius` (m): farther vertices get ±∞ and themselves as
+/// their closest point (the search is most of a round's time, and a swap's targets are given).
+fn contact(object: &MeshIndex, p: Vec<[f32; 3]>, radius: f32) -> Contact {
     let inside = object.winding_numbers(&p);
     let (sd, closest) = object
-        .closest_points(&p, f32::INFINITY)
+        .closest_points(&p, radius)
         .into_iter()
         .zip(&p)
         .zip(inside)
@@ -325,11 +331,15 @@ impl HandSolver {
     fn close_from(&self, object: &MeshIndex, start: &State, anchor: &State, goal: &Goal, w: Weights, opts: &GraspOptions) -> (State, Contact, usize) {
         let (hand, rig) = (&self.hand, &self.rig);
         let (mut s, mut work) = (start.clone(), Work::default());
-        let mut c = contact(object, positions(rig, &s));
+        let radius = match goal {
+            Goal::Surface => SURFACE_RADIUS_M,
+            Goal::Points(_) => POINTS_RADIUS_M,
+        };
+        let mut c = contact(object, positions(rig, &s), radius);
         let mut rounds = 0;
         while rounds < opts.rounds {
             rounds += 1;
-            c = self.round(object, anchor, &mut s, &mut work, &c, Some(goal), PUSH_TOLERANCE_M, w, opts);
+            c = self.round(object, anchor, &mut s, &mut work, &c, Some(goal), (PUSH_TOLERANCE_M, radius), w, opts);
             if matches!(goal, Goal::Surface) && seated(&c.digit_signed(hand), opts, rounds) && c.depth() <= opts.squeeze_m + PUSH_TOLERANCE_M {
                 break;
             }
@@ -341,7 +351,7 @@ impl HandSolver {
                 break;
             }
             rounds += 1;
-            c = self.round(object, anchor, &mut s, &mut work, &c, None, CLEAN_TOLERANCE_M, w, opts);
+            c = self.round(object, anchor, &mut s, &mut work, &c, None, (CLEAN_TOLERANCE_M, radius), w, opts);
         }
         (s, c, rounds)
     }
@@ -350,7 +360,7 @@ impl HandSolver {
     /// translation and wrist held, halved back while it drives outside vertices in. Returns the new contact.
     #[allow(clippy::too_many_arguments)]
     fn round(&self, object: &MeshIndex, anchor: &State, s: &mut State, work: &mut Work, c: &Contact, goal: Option<&Goal>,
-             tolerance: f64, w: Weights, opts: &GraspOptions) -> Contact {
+             (tolerance, radius): (f64, f32), w: Weights, opts: &GraspOptions) -> Contact {
         let (hand, rig) = (&self.hand, &self.rig);
         let (obs, weight) = round_targets(hand, c, opts.squeeze_m, goal, tolerance);
         let problem = Problem { rig, limits: &self.limits, obs: &obs, target_weight: Some(&weight), anchor: Some(anchor), w };
@@ -360,13 +370,13 @@ impl HandSolver {
         s.rot[hand.wrist] = within(anchor.rot[hand.wrist], s.rot[hand.wrist], opts.wrist_range_rad);
         // A round's targets only see the vertices inside at its start: a step that drives
         // vertices that were outside into the object is taken back by halves.
-        let mut next = contact(object, positions(rig, s));
+        let mut next = contact(object, positions(rig, s), radius);
         for _ in 0..MAX_HALVINGS {
             if c.entered(&next) <= opts.squeeze_m + NEW_DEPTH_M {
                 break;
             }
             *s = halfway(&before, s);
-            next = contact(object, positions(rig, s));
+            next = contact(object, positions(rig, s), radius);
         }
         next
     }
@@ -411,7 +421,7 @@ pub fn auto_grasp(
     let body = Body::new(model);
     let solver = HandSolver::new(model, &body, betas, opts)?;
     let start = state_of(pose, transl);
-    let c = contact(object, positions(&solver.rig, &start));
+    let c = contact(object, positions(&solver.rig, &start), SURFACE_RADIUS_M);
     if c.depth() > MAX_START_DEPTH_M {
         return invalid(format!(
             "the {} hand starts {:.0} mm inside the object: place it outside",
