@@ -331,7 +331,7 @@ impl HandSolver {
     fn close_from(&self, object: &MeshIndex, start: &State, anchor: &State, goal: &Goal, w: Weights, opts: &GraspOptions) -> (State, Contact, usize) {
         let (hand, rig) = (&self.hand, &self.rig);
         let (mut s, mut work) = (start.clone(), Work::default());
-        let radius = match goal {
+        let mut radius = match goal {
             Goal::Surface => SURFACE_RADIUS_M,
             Goal::Points(_) => POINTS_RADIUS_M,
         };
@@ -339,6 +339,11 @@ impl HandSolver {
         let mut rounds = 0;
         while rounds < opts.rounds {
             rounds += 1;
+            if matches!(goal, Goal::Surface) {
+                // no vertex needs a search much beyond the farthest digit (a round moves less)
+                let far = c.digit_distances(hand).iter().fold(0.0f64, |m, &d| m.max(d));
+                radius = (2.0 * far + 0.01).clamp(f64::from(POINTS_RADIUS_M), f64::from(SURFACE_RADIUS_M)) as f32;
+            }
             c = self.round(object, anchor, &mut s, &mut work, &c, Some(goal), (PUSH_TOLERANCE_M, radius), w, opts);
             if matches!(goal, Goal::Surface) && seated(&c.digit_signed(hand), opts, rounds) && c.depth() <= opts.squeeze_m + PUSH_TOLERANCE_M {
                 break;
