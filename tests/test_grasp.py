@@ -134,3 +134,23 @@ def test_report_without_pybullet_says_so(body, monkeypatch):
     monkeypatch.setattr(physics, "available", lambda: False)
     r = grasp.report(body, g, v + centre + normal * 0.052, f)
     assert r["stable"] is None and "pybullet" in r["physics_problem"] and r["holds"]
+
+
+@pytest.fixture(scope="module")
+def smplx_body(tmp_path_factory):
+    """The synthetic body in the official SMPL-X file format, full size (10,475 vertices, MANO-like hands)."""
+    from hoikit.testbody import write_test_body
+
+    return hoikit.load_model(write_test_body(tmp_path_factory.mktemp("smplx") / "SMPLX_FULL.npz", size="full"))
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_auto_grasp_on_smplx_hands(smplx_body, side):
+    """Both SMPL-X hands close on a 4 cm sphere from five approaches (the left hand did not move
+    at all before the solver's damping was kept across rounds: its first steps overshot by 20 rad)."""
+    v, f = icosphere(0.04)
+    for approach in APPROACHES:
+        g = grasp.auto_grasp(smplx_body, v, f, approach=approach, side=side)
+        r = grasp.report(smplx_body, g, v, f, physics=False)
+        assert r["holds"], (approach, r["fingers_in_contact"])
+        assert r["penetration_depth_mm"] <= 2.0 and r["penetration_volume_cm3"] <= 1.95

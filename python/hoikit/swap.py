@@ -259,7 +259,7 @@ def _gaussian_smooth(x: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarra
 
 def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how: str = "as_is",
          offset=(0.0, 0.0, 0.0), sides=("right", "left"), transfer_m: float = TRANSFER_M,
-         rounds: int = 6, stay: float = 0.01, wrist_range_rad: float = 0.0, ramp_frames: int = RAMP_FRAMES, smooth_sigma: float = SMOOTH_SIGMA,
+         rounds: int = 4, stay: float = 0.01, wrist_range_rad: float = 0.0, ramp_frames: int = RAMP_FRAMES, smooth_sigma: float = SMOOTH_SIGMA,
          physics: bool = True, physics_every: int = 1, progress=None, name: str = "replacement") -> SwapResult:
     """Swap the take's dummy prop for the replacement (``align_how``: see ``align``).
 

@@ -76,6 +76,11 @@ const PUSH_TOLERANCE_M: f64 = 0.0005;
 /// After the closing, push-only rounds bring every vertex to within this of the grip (m).
 const CLEAN_TOLERANCE_M: f64 = 0.0002;
 const CLEAN_ROUNDS: usize = 16;
+const SWAP_CLEAN_TOLERANCE_M: f64 = 0.0012;
+const SWAP_CLEAN_ROUNDS: usize = 3;
+/// Every how many hand vertices one is held in place while others are pushed out (the joints
+/// are held as well by a few hundred as by all, at a fraction of the cost).
+const HOLD_STRIDE: usize = 6;
 /// How far the closest points are searched: an open hand's fingertips lie up to ~6 cm from the
 /// object; a swap needs only the vertices inside it or about to be.
 const SURFACE_RADIUS_M: f32 = 0.15;
@@ -85,6 +90,8 @@ const PULL: f64 = 1.0;
 /// Pad vertices pulled per digit: the ones nearest the object.
 const PULLED_PER_DIGIT: usize = 3;
 const ITERATIONS_PER_ROUND: usize = 6;
+/// A solver iteration turns no joint component more than this (rad).
+const MAX_STEP_RAD: f64 = 1.0;
 /// Rounds after which a grasp with the thumb and two fingers pressed stops waiting for the rest.
 const SETTLE_ROUNDS: usize = 12;
 /// Step halvings per round when a step pushes outside vertices into the object deeper than
@@ -243,18 +250,17 @@ fn round_targets(hand: &Hand, c: &Contact, squeeze: f64, goal: Option<&Goal>, to
             set(i, grip(i, allowed(i)), PUSH);
         }
     }
-    let Some(goal) = goal else {
-        // only out of the object: every other vertex held where it is (the prior would open the hand)
-        for i in 0..n {
+    // Out of the object first, then close; while only pushing, every other vertex is held where
+    // it is (the pose prior alone would open the hand again).
+    if goal.is_none() || c.depth() > squeeze + PULL_DEPTH_M {
+        for i in (0..n).step_by(HOLD_STRIDE) {
             if c.sd[i] >= -(allowed(i) + tolerance) {
                 set(i, DVec3::from_array(c.p[i].map(f64::from)), PULL);
             }
         }
         return (obs, weight);
-    };
-    if c.depth() > squeeze + PULL_DEPTH_M {
-        return (obs, weight); // out of the object first, then close
     }
+    let goal = goal.unwrap();
     if let Goal::Points(points) = goal {
         for &(i, x) in points.iter() {
             if c.sd[i] >= -(allowed(i) + PUSH_TOLERANCE_M) {
@@ -331,6 +337,9 @@ impl HandSolver {
     fn close_from(&self, object: &MeshIndex, start: &State, anchor: &State, goal: &Goal, w: Weights, opts: &GraspOptions) -> (State, Contact, usize) {
         let (hand, rig) = (&self.hand, &self.rig);
         let (mut s, mut work) = (start.clone(), Work::default());
+        if matches!(goal, Goal::Surface) {
+            work.mu = Some(1e-4);
+        }
         let mut radius = match goal {
             Goal::Surface => SURFACE_RADIUS_M,
             Goal::Points(_) => POINTS_RADIUS_M,
@@ -351,12 +360,15 @@ impl HandSolver {
         }
         // The pulls may leave a vertex up to PUSH_TOLERANCE_M + NEW_DEPTH_M deeper than the grip:
         // a few rounds that only push bring the whole hand to within CLEAN_TOLERANCE_M of it.
-        for _ in 0..if matches!(goal, Goal::Surface) { CLEAN_ROUNDS } else { 0 } {
-            if c.depth() <= opts.squeeze_m + CLEAN_TOLERANCE_M {
+        // (A swap's targets are where the captured contacts were: only deep vertices are trimmed.)
+        let (clean, clean_rounds) =
+            if matches!(goal, Goal::Surface) { (CLEAN_TOLERANCE_M, CLEAN_ROUNDS) } else { (SWAP_CLEAN_TOLERANCE_M, SWAP_CLEAN_ROUNDS) };
+        for _ in 0..clean_rounds {
+            if c.depth() <= opts.squeeze_m + clean {
                 break;
             }
             rounds += 1;
-            c = self.round(object, anchor, &mut s, &mut work, &c, None, (CLEAN_TOLERANCE_M, radius), w, opts);
+            c = self.round(object, anchor, &mut s, &mut work, &c, None, (clean, radius), w, opts);
         }
         (s, c, rounds)
     }
@@ -435,7 +447,7 @@ pub fn auto_grasp(
         ));
     }
     // The anchor holds the translation (the body stays); the joints are free but for the priors.
-    let w = Weights { sigma: 1.0, temporal: 0.0, temporal_transl: 100.0, chain: 0.0, ..Weights::default() };
+    let w = Weights { sigma: 1.0, temporal: 0.0, temporal_transl: 100.0, chain: 0.0, max_step: MAX_STEP_RAD, ..Weights::default() };
     let (s, c, rounds) = solver.close(object, &start, &Goal::Surface, w, opts);
     Ok(solver.grasp(&s, &c, rounds))
 }
@@ -468,7 +480,7 @@ pub struct SwapOptions {
 
 impl Default for SwapOptions {
     fn default() -> Self {
-        SwapOptions { sides: vec!["right".into(), "left".into()], grasp: GraspOptions { rounds: 6, ..GraspOptions::default() }, stay: 0.01 }
+        SwapOptions { sides: vec!["right".into(), "left".into()], grasp: GraspOptions { rounds: 4, ..GraspOptions::default() }, stay: 0.01 }
     }
 }
 
@@ -552,3 +564,4 @@ pub fn resolve_frames(
         })
         .collect())
 }
+

@@ -23,6 +23,10 @@ pub struct Weights {
     /// Chain prior (m/rad) on the difference of neighbouring spine rotations (and neck/head):
     /// a back bends and twists along its length, not at one joint.
     pub chain: f64,
+    /// The largest step of one iteration (rad, m): a longer one is scaled down to it. A few
+    /// targets on many joints (a grasp's pads) leave directions almost undamped, where an
+    /// unbounded step overshoots by radians and every step of a short solve is rejected.
+    pub max_step: f64,
 }
 
 impl Default for Weights {
@@ -36,6 +40,7 @@ impl Default for Weights {
             expr_prior: 0.001,
             expr_temporal: 0.001,
             chain: 0.1,
+            max_step: f64::INFINITY,
         }
     }
 }
@@ -81,6 +86,9 @@ pub struct Work {
     res: Vec<f64>,
     pub cur: Normal,
     trial: Normal,
+    /// When set, the damping a solve starts from, and where it leaves its last one: a loop of
+    /// short solves on one problem (a grasp's rounds) keeps what it learned of the scale.
+    pub mu: Option<f64>,
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -324,13 +332,17 @@ pub fn solve(p: &Problem, s: &mut State, work: &mut Work, max_iters: usize) -> S
     linearize(p, s, work, true);
     std::mem::swap(&mut work.cur, &mut work.trial);
     let mut stats = SolveStats { cost: work.cur.cost, ..Default::default() };
-    let mut mu = 1e-4;
+    let mut mu = work.mu.unwrap_or(1e-4);
     while stats.iterations < max_iters {
         stats.iterations += 1;
-        let Some(delta) = damped_step(&work.cur.h, &work.cur.g, n, mu) else {
+        let Some(mut delta) = damped_step(&work.cur.h, &work.cur.g, n, mu) else {
             mu *= 10.0;
             continue;
         };
+        let longest = delta.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if longest > p.w.max_step {
+            delta.iter_mut().for_each(|v| *v *= p.w.max_step / longest);
+        }
         let last = delta.iter().fold(0.0f64, |m, v| m.max(v.abs())) < STEP_TOL;
         let trial = apply_step(p.rig, s, &delta);
         let cost = linearize(p, &trial, work, !last);
@@ -354,6 +366,9 @@ pub fn solve(p: &Problem, s: &mut State, work: &mut Work, max_iters: usize) -> S
                 break;
             }
         }
+    }
+    if work.mu.is_some() {
+        work.mu = Some(mu);
     }
     stats
 }

@@ -59,7 +59,7 @@ fn rows_of<'a>(a: &'a PyReadonlyArrayDyn<'_, f64>, what: &str, tail: &[usize]) -
 /// Returns poses (F, J, 3) with only the hands changed.
 #[pyfunction]
 #[pyo3(signature = (model, object, betas, poses, transls, rotations, translations, targets, sides,
-                    rounds = 6, stay = 0.02, wrist_range_rad = 0.0, contact_m = 0.002, correctives = true, init = None))]
+                    rounds = 4, stay = 0.01, wrist_range_rad = 0.0, contact_m = 0.002, correctives = true, init = None))]
 #[allow(clippy::too_many_arguments)]
 fn grasp_resolve_frames<'py>(
     py: Python<'py>,
