@@ -249,14 +249,20 @@ def stored_report(context):
 
 
 def report_lines(report):
-    """The panel's lines for a stored report (also for tests: panels cannot draw headless)."""
+    """The panel's lines for a stored report, before → after (also for tests: panels cannot draw
+    headless). "Before" is the captured hands against the replacement."""
+    b = report.get("before") or {}
+    arrow = lambda key, fmt, scale=1.0: (f"{fmt.format(scale * b[key])} → " if b.get(key) is not None else "")  # noqa: E731
     lines = [f"{report['dummy']} → {report['replacement_object']}: {report['grasp_frames']} grasp frames",
              f"Action: {report['action']}",
-             f"Penetration {report['penetration_depth_mm']:.1f} mm, {report['penetration_volume_cm3']:.2f} cm³"]
+             f"Penetration {arrow('penetration_depth_mm', '{:.1f}')}{report['penetration_depth_mm']:.1f} mm, "
+             f"{arrow('penetration_volume_cm3', '{:.2f}')}{report['penetration_volume_cm3']:.2f} cm³"]
     if report["contact_ratio"] is not None:
-        lines.append(f"Holds (thumb + a finger) in {100 * report['contact_ratio']:.0f}% of grasp frames")
+        lines.append(f"Holds (thumb + a finger): {arrow('contact_ratio', '{:.0f}%', 100)}"
+                     f"{100 * report['contact_ratio']:.0f}% of grasp frames")
     if report["targets_within_3mm"] is not None:
-        lines.append(f"Contacts carried over: {100 * report['targets_within_3mm']:.0f}% within 3 mm")
+        lines.append(f"Contacts within 3 mm: {arrow('targets_within_3mm', '{:.0f}%', 100)}"
+                     f"{100 * report['targets_within_3mm']:.0f}%")
     if report.get("stable_ratio") is not None:
         lines.append(f"Physics: stable in {100 * report['stable_ratio']:.0f}% of judged frames")
     else:

@@ -99,6 +99,10 @@ def test_swap_to_other_props(body, take_path, data_dir, name):
     assert rep["finger_acceleration"] <= 1.5 * rep["finger_acceleration_source"]
     if name == "cylinder":
         assert rep["targets_within_3mm"] >= 0.8
+        # before: the captured hands against the (thicker) cylinder sink into it
+        before = rep["before"]
+        assert before["penetration_depth_mm"] > 5.0 > rep["penetration_depth_mm"]
+        assert before["targets_within_3mm"] < rep["targets_within_3mm"]
     # the new take reads back with the replacement following the dummy's motion
     out = r.write(take_path.parent / f"swapped_{name}.npz")
     back = contact.read_take(out)

@@ -371,35 +371,22 @@ def _finger_acceleration(model, poses, sides) -> float:
     return float(np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=2).mean())
 
 
-def _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, physics, every, ramp) -> dict:
-    from . import physics as bullet
-    frames = len(poses)
+def _frame_metrics(model, take, poses, frames, rep, held, targets, sides, digits) -> tuple[dict, np.ndarray, dict]:
+    """Per grasp frame of ``poses``: penetration into the replacement, digits in contact, whether
+    each holding hand holds, the share of its targets reached. Returns (per-frame lists, every
+    target's reached flag, the posed vertices by frame)."""
     betas = np.asarray(take.betas, np.float32)
     R, T = np.asarray(take.object_rotations, np.float64), np.asarray(take.object_translations, np.float64)
-    grasp_frames = np.flatnonzero(np.logical_or.reduce([held[s] for s in sides]))
-    near = np.zeros(frames, bool)
-    for s in sides:
-        w, _ = _ramp_weights(held[s], ramp)
-        near |= w > 0
     per = {k: [] for k in ("frame", "penetration_depth_mm", "penetration_volume_cm3", "fingers_in_contact",
                            "holds", "targets_reached")}
-    hand_all = np.concatenate([grasp.hand_vertices(model, s) for s in sides])
-    reached = []
-    away_change = 0.0
-    hand_verts = {}
-    for a in range(0, frames, 32):
-        b = min(frames, a + 32)
-        kw = dict(betas=betas if len(betas) else None, transl=np.asarray(take.trans[a:b], np.float32))
-        new_v, _ = model.forward(poses[a:b].astype(np.float32), **kw)
-        far = ~near[a:b]
-        if far.any():
-            old_v, _ = model.forward(src[a:b][far].astype(np.float32), **kw | {"transl": kw["transl"][far]})
-            away_change = max(away_change, float(np.linalg.norm(new_v[far][:, hand_all] - old_v[:, hand_all], axis=2).max()))
-        for k, f in enumerate(range(a, b)):
-            if f not in set(grasp_frames):
-                continue
-            local = (new_v[k].astype(np.float64) - T[f]) @ R[f]
-            hand_verts[f] = new_v[k]
+    reached, posed = [], {}
+    for a in range(0, len(frames), 32):
+        rows = frames[a:a + 32]
+        verts, _ = model.forward(poses[rows].astype(np.float32), betas=betas if len(betas) else None,
+                                 transl=np.asarray(take.trans, np.float32)[rows])
+        for k, f in enumerate(rows):
+            local = (verts[k].astype(np.float64) - T[f]) @ R[f]
+            posed[int(f)] = verts[k]
             pen = metrics.penetration(rep, local.astype(np.float32))
             vol = metrics.penetration_volume((local.astype(np.float32), model.faces), rep)
             touching, ok_all, ratio = [], True, []
@@ -412,36 +399,67 @@ def _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, 
                 tr = targets[s][f]
                 if tr is not None and len(tr.vertices):
                     ratio.append(np.linalg.norm(local[tr.vertices.astype(np.int64)] - tr.points, axis=1) <= REACHED_M)
-            r = float(np.concatenate(ratio).mean()) if ratio else float("nan")
             reached += ratio
             per["frame"].append(int(f))
             per["penetration_depth_mm"].append(round(float(pen["max"]) * 1e3, 3))
             per["penetration_volume_cm3"].append(round(float(vol), 4))
             per["fingers_in_contact"].append(touching)
             per["holds"].append(bool(ok_all))
-            per["targets_reached"].append(round(r, 4))
+            per["targets_reached"].append(round(float(np.concatenate(ratio).mean()) if ratio else float("nan"), 4))
+    return per, (np.concatenate(reached) if reached else np.zeros(0, bool)), posed
+
+
+def _summary(per: dict, reached: np.ndarray) -> dict:
+    holds = np.array(per["holds"], bool)
+    return {"penetration_depth_mm": max(per["penetration_depth_mm"], default=0.0),
+            "penetration_volume_cm3": max(per["penetration_volume_cm3"], default=0.0),
+            "contact_ratio": float(holds.mean()) if len(holds) else None,
+            "targets_within_3mm": float(reached.mean()) if len(reached) else None}
+
+
+def _away_change(model, take, src, poses, near, sides) -> float:
+    """The largest hand-vertex change (m) in the frames outside the grasps and their fades."""
+    far = np.flatnonzero(~near)
+    hand_all = np.concatenate([grasp.hand_vertices(model, s) for s in sides])
+    betas = np.asarray(take.betas, np.float32)
+    change = 0.0
+    for a in range(0, len(far), 32):
+        rows = far[a:a + 32]
+        kw = dict(betas=betas if len(betas) else None, transl=np.asarray(take.trans, np.float32)[rows])
+        new_v, _ = model.forward(poses[rows].astype(np.float32), **kw)
+        old_v, _ = model.forward(src[rows].astype(np.float32), **kw)
+        change = max(change, float(np.linalg.norm(new_v[:, hand_all] - old_v[:, hand_all], axis=2).max()))
+    return change
+
+
+def _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, physics, every, ramp) -> dict:
+    """After the swap, and before it (the captured hands against the replacement)."""
+    from . import physics as bullet
+    frames = len(poses)
+    R, T = np.asarray(take.object_rotations, np.float64), np.asarray(take.object_translations, np.float64)
+    grasp_frames = np.flatnonzero(np.logical_or.reduce([held[s] for s in sides]))
+    near = np.zeros(frames, bool)
+    for s in sides:
+        near |= _ramp_weights(held[s], ramp)[0] > 0
+    per, reached, posed = _frame_metrics(model, take, poses, grasp_frames, rep, held, targets, sides, digits)
+    before, reached0, _ = _frame_metrics(model, take, src, grasp_frames, rep, held, targets, sides, digits)
     stable = {"stable": None, "stable_ratio": None}
     if physics and not bullet.available():
         stable["physics_problem"] = f"pybullet is not installed (pip install {bullet.PYBULLET_REQUIREMENT})"
     elif physics:
         judged = grasp_frames[::max(1, int(every))]
         gravity = (0.0, -9.81, 0.0) if take.up_axis == "y" else (0.0, 0.0, -9.81)
-        seq = bullet.stability_over_frames(np.stack([hand_verts[f] for f in judged]), model.faces, rv, rf,
+        seq = bullet.stability_over_frames(np.stack([posed[int(f)] for f in judged]), model.faces, rv, rf,
                                            rotations=R[judged], translations=T[judged], gravity=gravity)
         stable = {"stable_frames": [int(f) for f in judged], "stable": [bool(x) for x in seq.stable],
                   "stable_ratio": float(seq.stable_ratio),
                   "object_displacement_mm": [round(float(x) * 1e3, 3) for x in seq.displacement_m]}
-    all_reached = np.concatenate(reached) if reached else np.zeros(0, bool)
-    holds = np.array(per["holds"], bool)
     return {"kind": "swap", "frames": frames, "grasp_frames": int(len(grasp_frames)),
-            "per_frame": per, **stable,
-            "penetration_depth_mm": max(per["penetration_depth_mm"], default=0.0),
-            "penetration_volume_cm3": max(per["penetration_volume_cm3"], default=0.0),
-            "contact_ratio": float(holds.mean()) if len(holds) else None,
-            "targets_within_3mm": float(all_reached.mean()) if len(all_reached) else None,
+            "per_frame": per, **stable, **_summary(per, reached),
+            "before": {**_summary(before, reached0), "per_frame": before},
             "finger_acceleration_source": _finger_acceleration(model, src, sides),
             "finger_acceleration": _finger_acceleration(model, poses, sides),
-            "away_frames_change_mm": round(away_change * 1e3, 4),
+            "away_frames_change_mm": round(_away_change(model, take, src, poses, near, sides) * 1e3, 4),
             "largest_finger_change_deg": _largest_change(model, src, poses, sides)}
 
 
