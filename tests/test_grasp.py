@@ -74,7 +74,8 @@ APPROACHES = [(0, 0, -1), (1, 0, 0), (-1, 0, 0), (0, -1, 0), (0.7, 0, -0.7)]
 @pytest.mark.parametrize("name, node", OBJECTS)
 def test_auto_grasp_on_real_meshes(body, data_dir, name, node):
     """Five approaches per object: no penetration beyond 2 mm and 1.95 cm³ (GRAB's captured
-    level), and most approaches hold (thumb plus two fingers within 2 mm)."""
+    level), and every approach holds (thumb plus two fingers within 2 mm), trying the placements
+    in turn where the first does not."""
     v, f = mesh.load_mesh(data_dir / MESHES / name, node)
     v = v - (v.min(axis=0) + v.max(axis=0)) / 2
     held = 0
@@ -83,7 +84,8 @@ def test_auto_grasp_on_real_meshes(body, data_dir, name, node):
         r = grasp.report(body, g, v, f, physics=False)
         assert r["penetration_depth_mm"] <= 2.0 and r["penetration_volume_cm3"] <= 1.95, (approach, r)
         held += r["holds"]
-    assert held >= 3, f"{held} of 5 approaches hold"
+        assert g.info["placement"]["candidate"] < len(grasp.PLACEMENTS)
+    assert held == 5, f"{held} of 5 approaches hold"
 
 
 def test_bad_input_is_reported(body):

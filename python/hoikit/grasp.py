@@ -20,6 +20,7 @@ from .spatial import MeshIndex
 
 DIGITS = ("thumb", "index", "middle", "ring", "pinky")
 CONTACT_M = 0.002  # a digit this close to the surface touches it (the issue's 2 mm)
+PLACEMENTS = ((0, 0.0), (1, 0.0), (0, 0.33), (0, -0.33))  # (wrap axis, palm shift / half length), tried in turn
 PALM_RADIUS_M = 0.03  # place_hand puts the palm over the object's material within this of its centre line
 
 
@@ -74,10 +75,11 @@ def _frame(x, y):
 
 
 def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str = "right", betas=None,
-               gap: float = 0.012, index: MeshIndex | None = None):
+               gap: float = 0.012, index: MeshIndex | None = None, wrap: int = 0, shift: float = 0.0):
     """A body pose ``(pose (J, 3), transl (3,))`` that puts the ``side`` hand ``gap`` metres in
     front of the object, coming along ``approach`` (the direction from the hand to the object),
-    palm towards it, fingers across the object's longest axis. The rest of the body is its rest
+    palm towards it, fingers across the object's longest axis (``wrap=1``: across the next one),
+    the palm ``shift`` metres along that axis from the centre. The rest of the body is its rest
     pose turned and moved as a whole (no arm reaching is solved)."""
     v = np.asarray(vertices, dtype=np.float64)
     a = np.asarray(approach, dtype=np.float64).reshape(3)
@@ -87,7 +89,11 @@ def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str 
     centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
     # fingers wrap the object: across its longest principal axis that is not the approach
     axes = np.linalg.eigh(np.cov((v - v.mean(axis=0)).T))[1][:, ::-1]
-    long_axis = next((x for x in axes.T if abs(x @ a) < 0.9), axes[:, 0])
+    usable = [x for x in axes.T if abs(x @ a) < 0.9] or [axes[:, 0]]
+    long_axis = usable[min(wrap, len(usable) - 1)]
+    long_axis = long_axis - a * (long_axis @ a)
+    long_axis /= np.linalg.norm(long_axis)
+    centre = centre + long_axis * shift
     fingers = np.cross(long_axis, a)
     fingers /= np.linalg.norm(fingers)
     palm, normal, rest_fingers = palm_frame(model, side, betas)
@@ -143,9 +149,30 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
     that starts more than 1 cm inside the object is refused (ValueError)."""
     index = _object_index(vertices, triangles)
     betas = np.zeros(0) if betas is None else np.asarray(betas, np.float64).ravel()
-    if pose is None:
-        pose, transl = place_hand(model, vertices, triangles, approach if approach is not None else (0.0, 0.0, -1.0),
-                                  side, betas if len(betas) else None, index=index)
+    solve = lambda p, t: _close(model, index, p, t, betas, side, rounds, contact_m, wrist_range_rad,  # noqa: E731
+                                squeeze_m, correctives)
+    if pose is not None:
+        return solve(pose, transl)
+    # No pose: placements in turn until one holds (fingers across the longest axis, across the
+    # next, the palm a third of the way to either end); the best one when none does.
+    started, best = time.perf_counter(), None
+    a = approach if approach is not None else (0.0, 0.0, -1.0)
+    half = 0.5 * float(np.ptp(np.asarray(vertices, np.float64), axis=0).max())
+    for k, (wrap, shift) in enumerate(PLACEMENTS):
+        p, t = place_hand(model, vertices, triangles, a, side, betas if len(betas) else None, index=index,
+                          wrap=wrap, shift=shift * half)
+        g = solve(p, t)
+        g.info["placement"] = {"candidate": k, "wrap": wrap, "shift_m": round(shift * half, 4)}
+        if best is None or (len(g.touching(contact_m)), -g.penetration_depth_m) > (len(best.touching(contact_m)), -best.penetration_depth_m):
+            best = g
+        if g.holds(contact_m):
+            best = g
+            break
+    best.seconds = time.perf_counter() - started
+    return best
+
+
+def _close(model, index, pose, transl, betas, side, rounds, contact_m, wrist_range_rad, squeeze_m, correctives) -> Grasp:
     pose = np.ascontiguousarray(np.asarray(pose, np.float64).reshape(model.num_joints, 3))
     transl = np.zeros(3) if transl is None else np.asarray(transl, np.float64).reshape(3)
     started = time.perf_counter()
@@ -183,4 +210,4 @@ def report(model, grasp: Grasp, vertices, triangles, contact_m: float = CONTACT_
             "holds": grasp.holds(contact_m), "contact_ratio": 1.0 if grasp.holds(contact_m) else 0.0,
             "penetration_depth_mm": float(metrics.penetration(obj, verts[0])["max"]) * 1e3,
             "penetration_volume_cm3": metrics.penetration_volume((verts[0], model.faces), obj),
-            "rounds": grasp.rounds, "seconds": round(grasp.seconds, 4)}
+            "rounds": grasp.rounds, "seconds": round(grasp.seconds, 4), "placement": grasp.info.get("placement")}
