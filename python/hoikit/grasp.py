@@ -44,6 +44,17 @@ class Grasp:
         t = self.touching(contact_m)
         return "thumb" in t and len(t) >= 3
 
+    def pressed(self) -> list[str]:
+        """The digits pressing into the object (at least half the squeeze): a digit that only
+        comes near holds nothing in the physics check."""
+        depth = -0.5 * self.info.get("squeeze_m", 0.0)
+        return [d for d, x in zip(DIGITS, self.info.get("digit_signed_m", ())) if x <= min(depth, 0.0)]
+
+    def grips(self) -> bool:
+        """Holds, and the thumb and two fingers press."""
+        p = self.pressed()
+        return self.holds() and "thumb" in p and len(p) >= 3
+
 
 def _object_index(vertices, triangles) -> MeshIndex:
     v = np.ascontiguousarray(vertices, dtype=np.float32)
@@ -153,7 +164,7 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
                                 squeeze_m, correctives)
     if pose is not None:
         return solve(pose, transl)
-    # No pose: placements in turn until one holds (fingers across the longest axis, across the
+    # No pose: placements in turn until one grips (fingers across the longest axis, across the
     # next, the palm a third of the way to either end); the best one when none does.
     started, best = time.perf_counter(), None
     a = approach if approach is not None else (0.0, 0.0, -1.0)
@@ -163,10 +174,11 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
                           wrap=wrap, shift=shift * half)
         g = solve(p, t)
         g.info["placement"] = {"candidate": k, "wrap": wrap, "shift_m": round(shift * half, 4)}
-        if best is None or (len(g.touching(contact_m)), -g.penetration_depth_m) > (len(best.touching(contact_m)), -best.penetration_depth_m):
+        score = lambda x: (x.grips(), x.holds(contact_m), len(x.pressed()), len(x.touching(contact_m)),  # noqa: E731
+                           -x.penetration_depth_m)
+        if best is None or score(g) > score(best):
             best = g
-        if g.holds(contact_m):
-            best = g
+        if g.grips():
             break
     best.seconds = time.perf_counter() - started
     return best
@@ -180,7 +192,8 @@ def _close(model, index, pose, transl, betas, side, rounds, contact_m, wrist_ran
                            contact_m=contact_m, wrist_range_rad=wrist_range_rad, squeeze_m=squeeze_m,
                            correctives=correctives)
     return Grasp(np.asarray(d["pose"], np.float32), betas, transl, side, np.asarray(d["digit_distance_m"]),
-                 float(d["penetration_depth_m"]), int(d["rounds"]), time.perf_counter() - started)
+                 float(d["penetration_depth_m"]), int(d["rounds"]), time.perf_counter() - started,
+                 {"digit_signed_m": [float(x) for x in d["digit_signed_m"]], "squeeze_m": float(squeeze_m)})
 
 
 def report(model, grasp: Grasp, vertices, triangles, contact_m: float = CONTACT_M, physics: bool = True) -> dict:

@@ -56,6 +56,8 @@ pub struct Grasp {
     pub pose: Vec<[f64; 3]>,
     /// Per digit (`DIGITS` order), the smallest distance of its two outer segments to the surface (m).
     pub digit_distance_m: [f64; 5],
+    /// The same, signed: negative where the digit presses into the object.
+    pub digit_signed_m: [f64; 5],
     /// The deepest hand vertex inside the object (m, 0 when none is).
     pub penetration_depth_m: f64,
     pub rounds: usize,
@@ -402,6 +404,7 @@ impl HandSolver {
         Grasp {
             pose: s.rot.iter().map(|r| log_so3(r).to_array()).collect(),
             digit_distance_m: c.digit_distances(&self.hand),
+            digit_signed_m: c.digit_signed(&self.hand),
             penetration_depth_m: c.depth(),
             rounds,
         }
