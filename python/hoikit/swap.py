@@ -28,6 +28,7 @@ CONTACT_M = grasp.CONTACT_M  # a digit within 2 mm of the prop touches it (the i
 REACHED_M = 0.003  # a transferred target counts as reached within 3 mm
 RAMP_FRAMES = 10  # frames over which the change fades in before a grasp and out after it
 KEY_ROUNDS = 40  # rounds for each grasp's key frame (the others start from it)
+PHYSICS_CHUNK = 8  # grasp frames per physics call (progress and cancel between calls)
 SMOOTH_SIGMA = 2.0  # frames: the Gaussian over the change inside a grasp (no jitter)
 
 
@@ -292,7 +293,7 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
     touching_src = {s: [[] for _ in range(frames)] for s in sides}
     chunk = 32
     for a in range(0, frames, chunk):
-        tick(a, 2 * frames)
+        tick(a, 3 * frames)
         b = min(frames, a + chunk)
         verts, _ = model.forward(src[a:b].astype(np.float32), betas=betas if len(betas) else None,
                                  transl=trans[a:b].astype(np.float32))
@@ -307,7 +308,7 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
         raise SwapError(f"{take.path}: no frame has a hand holding the dummy (thumb and a finger within "
                         f"{CONTACT_M * 1e3:g} mm of it): nothing to swap")
     solve = np.flatnonzero(np.logical_or.reduce([held[s] for s in sides]))
-    tick(frames, 2 * frames)
+    tick(frames, 3 * frames)
     per_frame_targets = [[(t.vertices, t.points) if (t := targets[s][f]) is not None else
                           (np.zeros(0, np.uint32), np.zeros((0, 3))) for s in sides] for f in solve]
     solved = np.asarray(src, np.float32).copy()
@@ -329,18 +330,20 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
     start_of = key_pose[window_of]
     for a in range(0, len(solve), 64):
         sl = solve[a:a + 64]
-        tick(frames + a * frames // max(len(solve), 1), 2 * frames)
+        tick(frames + a * frames // max(len(solve), 1), 3 * frames)
         solved[sl] = run(sl, rounds, np.ascontiguousarray(start_of[a:a + 64]))
     solve_seconds = time.perf_counter() - t0
     poses = _blend(model, src, solved, held, sides, ramp_frames, smooth_sigma)
     result = SwapResult(take, poses.astype(np.float32), rv, rf, {s: np.flatnonzero(held[s]) for s in sides})
+    tick(2 * frames, 3 * frames)
     result.report = _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, physics,
-                            physics_every, ramp_frames)
+                            physics_every, ramp_frames, lambda done, total: tick(2 * frames + done * frames // max(total, 1),
+                                                                                3 * frames))
     result.report.update({"alignment": align_how, "offset": [float(x) for x in offset], "replacement": name,
                           "solve_frames": int(len(solve)), "solve_seconds": round(solve_seconds, 3),
                           "solve_frames_per_second": round(len(solve) / max(solve_seconds, 1e-9), 1),
                           "seconds": round(time.perf_counter() - started, 3)})
-    tick(2 * frames, 2 * frames)
+    tick(3 * frames, 3 * frames)
     return result
 
 
@@ -432,8 +435,9 @@ def _away_change(model, take, src, poses, near, sides) -> float:
     return change
 
 
-def _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, physics, every, ramp) -> dict:
-    """After the swap, and before it (the captured hands against the replacement)."""
+def _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, physics, every, ramp, tick) -> dict:
+    """After the swap, and before it (the captured hands against the replacement). ``tick(done,
+    total)`` between chunks of the physics check (it may raise to cancel)."""
     from . import physics as bullet
     frames = len(poses)
     R, T = np.asarray(take.object_rotations, np.float64), np.asarray(take.object_translations, np.float64)
@@ -449,11 +453,16 @@ def _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, 
     elif physics:
         judged = grasp_frames[::max(1, int(every))]
         gravity = (0.0, -9.81, 0.0) if take.up_axis == "y" else (0.0, 0.0, -9.81)
-        seq = bullet.stability_over_frames(np.stack([posed[int(f)] for f in judged]), model.faces, rv, rf,
-                                           rotations=R[judged], translations=T[judged], gravity=gravity)
-        stable = {"stable_frames": [int(f) for f in judged], "stable": [bool(x) for x in seq.stable],
-                  "stable_ratio": float(seq.stable_ratio),
-                  "object_displacement_mm": [round(float(x) * 1e3, 3) for x in seq.displacement_m]}
+        results = []
+        for a in range(0, len(judged), PHYSICS_CHUNK):  # in chunks: progress and cancel between them
+            tick(a, len(judged))
+            rows = judged[a:a + PHYSICS_CHUNK]
+            results += bullet.stability_over_frames(np.stack([posed[int(f)] for f in rows]), model.faces, rv, rf,
+                                                    rotations=R[rows], translations=T[rows], gravity=gravity).results
+        ok = np.array([r.stable for r in results], bool)
+        stable = {"stable_frames": [int(f) for f in judged], "stable": [bool(x) for x in ok],
+                  "stable_ratio": float(ok.mean()) if len(ok) else None,
+                  "object_displacement_mm": [round(float(r.displacement_m) * 1e3, 3) for r in results]}
     return {"kind": "swap", "frames": frames, "grasp_frames": int(len(grasp_frames)),
             "per_frame": per, **stable, **_summary(per, reached),
             "before": {**_summary(before, reached0), "per_frame": before},
