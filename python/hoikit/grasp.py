@@ -148,7 +148,10 @@ def start_depth(model, index: MeshIndex, hand, pose, transl, betas=None) -> floa
     """How deep (m) the posed hand's deepest vertex is inside the object (0 when none is)."""
     verts, _ = model.forward(np.asarray(pose, np.float32)[None], betas=None if betas is None or not len(betas) else betas,
                              transl=np.asarray(transl, np.float32)[None])
-    return float(max(0.0, -index.signed_distances(verts[0][hand]).min()))
+    p = verts[0][hand]
+    lo, hi = index.bounds
+    p = p[((p >= lo) & (p <= hi)).all(axis=1)]  # only these can be inside (most of a body is far)
+    return float(max(0.0, -index.signed_distances(p).min())) if len(p) else 0.0
 
 
 def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, side: str = "right", approach=None,
@@ -160,8 +163,8 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
     that starts more than 1 cm inside the object is refused (ValueError)."""
     index = _object_index(vertices, triangles)
     betas = np.zeros(0) if betas is None else np.asarray(betas, np.float64).ravel()
-    solve = lambda p, t: _close(model, index, p, t, betas, side, rounds, contact_m, wrist_range_rad,  # noqa: E731
-                                squeeze_m, correctives)
+    solve = lambda p, t, n=rounds: _close(model, index, p, t, betas, side, n, contact_m, wrist_range_rad,  # noqa: E731
+                                          squeeze_m, correctives)
     if pose is not None:
         return solve(pose, transl)
     # No pose: placements in turn until one grips (fingers across the longest axis, across the
@@ -172,7 +175,7 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
     for k, (wrap, shift) in enumerate(PLACEMENTS):
         p, t = place_hand(model, vertices, triangles, a, side, betas if len(betas) else None, index=index,
                           wrap=wrap, shift=shift * half)
-        g = solve(p, t)
+        g = solve(p, t, rounds if k == 0 else max(1, rounds // 2))  # the fallbacks get half the rounds
         g.info["placement"] = {"candidate": k, "wrap": wrap, "shift_m": round(shift * half, 4)}
         score = lambda x: (x.grips(), x.holds(contact_m), len(x.pressed()), len(x.touching(contact_m)),  # noqa: E731
                            -x.penetration_depth_m)

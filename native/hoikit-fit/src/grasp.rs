@@ -96,6 +96,9 @@ const ITERATIONS_PER_ROUND: usize = 6;
 const MAX_STEP_RAD: f64 = 1.0;
 /// Rounds after which a grasp with the thumb and two fingers pressed stops waiting for the rest.
 const SETTLE_ROUNDS: usize = 12;
+/// A grasp whose digits' summed gap shrank by less than STALL_GAIN_M in STALL_ROUNDS rounds stops.
+const STALL_ROUNDS: usize = 6;
+const STALL_GAIN_M: f64 = 0.0005;
 /// Step halvings per round when a step pushes outside vertices into the object deeper than
 /// `NEW_DEPTH_M`.
 const MAX_HALVINGS: usize = 4;
@@ -348,6 +351,7 @@ impl HandSolver {
         };
         let mut c = contact(object, positions(rig, &s), radius);
         let mut rounds = 0;
+        let (mut best_gap, mut improved) = (f64::INFINITY, 0);
         while rounds < opts.rounds {
             rounds += 1;
             if matches!(goal, Goal::Surface) {
@@ -356,7 +360,18 @@ impl HandSolver {
                 radius = (2.0 * far + 0.01).clamp(f64::from(POINTS_RADIUS_M), f64::from(SURFACE_RADIUS_M)) as f32;
             }
             c = self.round(object, anchor, &mut s, &mut work, &c, Some(goal), (PUSH_TOLERANCE_M, radius), w, opts);
-            if matches!(goal, Goal::Surface) && seated(&c.digit_signed(hand), opts, rounds) && c.depth() <= opts.squeeze_m + PUSH_TOLERANCE_M {
+            if !matches!(goal, Goal::Surface) {
+                continue;
+            }
+            let signed = c.digit_signed(hand);
+            if seated(&signed, opts, rounds) && c.depth() <= opts.squeeze_m + PUSH_TOLERANCE_M {
+                break;
+            }
+            // stalled: the digits have come no closer for a while (the caller may try another placement)
+            let gap: f64 = signed.iter().map(|d| d.max(0.0)).sum();
+            if gap < best_gap - STALL_GAIN_M {
+                (best_gap, improved) = (gap, rounds);
+            } else if rounds >= SETTLE_ROUNDS && rounds - improved >= STALL_ROUNDS {
                 break;
             }
         }
