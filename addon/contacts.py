@@ -18,7 +18,7 @@ from bpy_extras.io_utils import ExportHelper
 
 from . import models, rig
 from .importers import PROP_TEMPLATE
-from .operators import report_failure
+from .operators import end_modal_job, report_failure, start_modal_job
 
 HEATMAP = "hoikit_contact_heatmap"
 FRAME = "hoikit_contact_frame"
@@ -272,12 +272,7 @@ class HOIKIT_OT_compute_contacts(bpy.types.Operator):
         except ERRORS as err:
             self.report({'ERROR'}, f"Could not compute contacts: {err}")
             return {'CANCELLED'}
-        self.job = None
-        wm = context.window_manager
-        self.timer = wm.event_timer_add(TIMER_SECONDS, window=context.window)
-        wm.progress_begin(0, 2 * len(self.capture.frames))
-        wm.modal_handler_add(self)
-        return {'RUNNING_MODAL'}
+        return start_modal_job(self, context, 2 * len(self.capture.frames), TIMER_SECONDS)
 
     def modal(self, context, event):
         if event.type == 'ESC':
@@ -323,13 +318,7 @@ class HOIKIT_OT_compute_contacts(bpy.types.Operator):
             context.workspace.status_text_set(f"hoikit contacts: {what} {steps % n or n}/{n} (Esc cancels)")
 
     def stop(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self.timer)
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
-        if self.job is None:
-            self.capture.restore_frame()
+        end_modal_job(self, context)
 
     def finish(self, capture, result):
         try:

@@ -115,6 +115,28 @@ class BodyOperator:
             return report_failure(self, f"{self.bl_label} failed on {armature.name}", err)
 
 
+def start_modal_job(operator, context, total, timer_seconds):
+    """A modal job's start: no job yet, a timer to poll it, a progress bar of ``total`` steps."""
+    operator.job = None
+    wm = context.window_manager
+    operator.timer = wm.event_timer_add(timer_seconds, window=context.window)
+    wm.progress_begin(0, total)
+    wm.modal_handler_add(operator)
+    return {'RUNNING_MODAL'}
+
+
+def end_modal_job(operator, context):
+    """A modal job's end (*Compute contacts*, *Swap prop*): its timer, progress bar and status text
+    go, and the frame the scene was on comes back when no job was started yet."""
+    wm = context.window_manager
+    wm.event_timer_remove(operator.timer)
+    wm.progress_end()
+    if context.workspace is not None:
+        context.workspace.status_text_set(None)
+    if operator.job is None:
+        operator.capture.restore_frame()
+
+
 def report_failure(operator, what, err):
     """An ERROR report for the user; the traceback goes to the console for bug reports."""
     traceback.print_exc()

@@ -20,7 +20,7 @@ from mathutils import Matrix
 
 from . import contacts, keyframes, models, rig
 from .importers import PROP_TEMPLATE
-from .operators import report_failure
+from .operators import end_modal_job, report_failure, start_modal_job
 
 PROP_REPORT = "hoikit_swap_report"  # JSON of the last swap (body mesh object)
 CONSTRAINT = "hoikit swap"
@@ -312,12 +312,7 @@ class HOIKIT_OT_swap_prop(bpy.types.Operator):
             self.capture = SwapCapture(context)
         except ERRORS as err:
             return self.fail(context, err)
-        self.job = None
-        wm = context.window_manager
-        self.timer = wm.event_timer_add(TIMER_SECONDS, window=context.window)
-        wm.progress_begin(0, 1000)
-        wm.modal_handler_add(self)
-        return {'RUNNING_MODAL'}
+        return start_modal_job(self, context, 1000, TIMER_SECONDS)
 
     def modal(self, context, event):
         if event.type == 'ESC':
@@ -365,13 +360,7 @@ class HOIKIT_OT_swap_prop(bpy.types.Operator):
             context.workspace.status_text_set(f"hoikit swap: {what} {100 * fraction:.0f}% (Esc cancels)")
 
     def stop(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self.timer)
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
-        if self.job is None:
-            self.capture.restore_frame()
+        end_modal_job(self, context)
 
     def fail(self, context, err):
         settings = context.scene.hoikit_swap

@@ -15,7 +15,6 @@ import argparse
 import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,19 +22,13 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "python"))
 
+sys.path.insert(0, str(REPO / "scripts"))
+
 import hoikit  # noqa: E402
+from bench_grasp import forward_seconds  # noqa: E402
 from hoikit import contact, mesh, swap, synthetic  # noqa: E402
 
 TARGET_FPS = 60.0
-
-
-def forward_seconds(model, repeat: int) -> float:
-    pose = np.zeros((1, model.num_joints, 3), np.float32)
-    model.forward(pose)
-    started = time.perf_counter()
-    for _ in range(repeat * 20):
-        model.forward(pose)
-    return (time.perf_counter() - started) / (repeat * 20)
 
 
 def main(argv=None):

@@ -30,13 +30,18 @@ OBJECTS = [("ycb_006_mustard_bottle.obj", None), ("ycb_011_banana.obj", None), (
 def hand_and_object(model, g, vertices, triangles, side):
     """One mesh of the posed hand (the vertices skinned to it) and the object."""
     verts, _ = model.forward(g.pose[None], transl=np.asarray(g.transl, np.float32)[None])
+    return hand_with(model, verts[0], vertices, triangles, side)
+
+
+def hand_with(model, body_vertices, vertices, triangles, side):
+    """The hand's part of posed body vertices and a mesh, joined into one mesh."""
     keep = np.zeros(model.num_vertices, bool)
     keep[grasp.hand_vertices(model, side)] = True
     faces = model.faces[keep[model.faces].all(axis=1)]
     used = np.unique(faces)
     remap = np.full(model.num_vertices, -1)
     remap[used] = np.arange(len(used))
-    return (np.concatenate([verts[0][used], vertices]),
+    return (np.concatenate([body_vertices[used], vertices]),
             np.concatenate([remap[faces], np.asarray(triangles) + len(used)]))
 
 

@@ -21,21 +21,15 @@ sys.path.insert(0, str(REPO / "python"))
 sys.path.insert(0, str(REPO / "scripts"))
 
 import hoikit  # noqa: E402
-from hoikit import contact, grasp, mesh, swap, synthetic  # noqa: E402
+from hoikit import contact, mesh, swap, synthetic  # noqa: E402
 from make_layouts import Panel, render  # noqa: E402
+from render_grasp import hand_with  # noqa: E402
 
 
 def hand_and_prop(model, pose, trans, rot, tr, prop_v, prop_f, side="right"):
     """The posed hand and the prop in the prop's own frame (one mesh)."""
     verts, _ = model.forward(np.asarray(pose, np.float32)[None], transl=np.asarray(trans, np.float32)[None])
-    local = (verts[0].astype(np.float64) - tr) @ rot
-    keep = np.zeros(model.num_vertices, bool)
-    keep[grasp.hand_vertices(model, side)] = True
-    faces = model.faces[keep[model.faces].all(axis=1)]
-    used = np.unique(faces)
-    remap = np.full(model.num_vertices, -1)
-    remap[used] = np.arange(len(used))
-    return np.concatenate([local[used], prop_v]), np.concatenate([remap[faces], np.asarray(prop_f) + len(used)])
+    return hand_with(model, (verts[0].astype(np.float64) - tr) @ rot, prop_v, prop_f, side)
 
 
 def main(argv=None):

@@ -21,6 +21,7 @@ from .spatial import MeshIndex
 DIGITS = ("thumb", "index", "middle", "ring", "pinky")
 CONTACT_M = 0.002  # a digit this close to the surface touches it (the issue's 2 mm)
 PLACEMENTS = ((0, 0.0), (1, 0.0), (0, 0.33), (0, -0.33))  # (wrap axis, palm shift / half length), tried in turn
+PALM_GAP_M = 0.012  # place_hand puts the palm this far in front of the object
 PALM_RADIUS_M = 0.03  # place_hand puts the palm over the object's material within this of its centre line
 
 
@@ -86,7 +87,7 @@ def _frame(x, y):
 
 
 def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str = "right", betas=None,
-               gap: float = 0.012, index: MeshIndex | None = None, wrap: int = 0, shift: float = 0.0):
+               gap: float = PALM_GAP_M, index: MeshIndex | None = None, wrap: int = 0, shift: float = 0.0):
     """A body pose ``(pose (J, 3), transl (3,))`` that puts the ``side`` hand ``gap`` metres in
     front of the object, coming along ``approach`` (the direction from the hand to the object),
     palm towards it, fingers across the object's longest axis (``wrap=1``: across the next one),

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import grasp
+from .physics import _kabsch
 
 
 def box_mesh(size) -> tuple[np.ndarray, np.ndarray]:
@@ -116,7 +117,7 @@ def pick_and_carry(model=None, size=(0.06, 0.14, 0.06), side: str = "right", fps
     obj_t = np.repeat(rest_centre[None], frames, axis=0)
     ref = verts[b][palm].astype(np.float64)
     for f in range(b, b + n_carry):
-        r, t = _rigid(ref, verts[f][palm].astype(np.float64))
+        r, t, _ = _kabsch(ref, verts[f][palm].astype(np.float64))
         obj_r[f], obj_t[f] = r @ rot, r @ rest_centre + t
     obj_r[b + n_carry:], obj_t[b + n_carry:] = obj_r[b + n_carry - 1], obj_t[b + n_carry - 1]
     return {"model": "open", "poses": pose.astype(np.float32), "trans": trans.astype(np.float32),
@@ -136,12 +137,3 @@ def _raise(model, side: str, shoulder: int, lift_m: float) -> np.ndarray:
     arm = wrist - joints[shoulder]
     angle = lift_m / np.hypot(arm[0], arm[1])
     return np.array([0.0, 0.0, angle if arm[0] > 0 else -angle])
-
-
-def _rigid(a: np.ndarray, b: np.ndarray):
-    """(R, t) with b ≈ R a + t (Kabsch)."""
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    u, _, vt = np.linalg.svd((b - cb).T @ (a - ca))
-    d = np.sign(np.linalg.det(u @ vt))
-    r = u @ np.diag([1.0, 1.0, d]) @ vt
-    return r, cb - r @ ca
