@@ -61,11 +61,12 @@ class ContactSettings(bpy.types.PropertyGroup):
 class Capture:
     """What the annotation needs, read frame by frame from the scene."""
 
-    def __init__(self, context):
+    def __init__(self, context, obj=None):
+        """`obj`: the object to read (default: the Contacts panel's)."""
         scene = context.scene
         self.scene = scene
         self.armature, self.body = rig.find_body(context.active_object)
-        self.object = scene.hoikit_contacts.object
+        self.object = obj if obj is not None else scene.hoikit_contacts.object
         if self.armature is None or self.body is None:
             raise ValueError("select a hoikit body")
         if self.object is None or self.object.type != 'MESH':

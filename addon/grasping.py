@@ -51,21 +51,13 @@ def grasp_module():
 def key_at_frame(armature, action_name, bone_names, quaternions, frame):
     """Keys `quaternions` (B, 4) of `bone_names` at `frame` in a copy of the armature's action
     named `action_name` (a new action when it has none); the copy becomes the active action."""
-    data = armature.animation_data or armature.animation_data_create()
-    captured, slot = data.action, data.action_slot if keyframes.SLOTTED_ACTIONS else None
-    if captured is not None:
-        data.action = captured.copy()
-        data.action.name = action_name
-        if slot is not None:
-            data.action_slot = data.action.slots[slot.identifier]
-    else:
-        keyframes.ensure_action(armature, action_name)
+    action, _, _ = keyframes.activate_copy(armature, action_name)
     keyframes.insert_channels(armature, frame, [
         keyframes.Channel(keyframes.pose_bone_path(name, "rotation_quaternion"), i, q[i], name)
         for name, q in zip(bone_names, quaternions) for i in range(4)])
     for name, q in zip(bone_names, quaternions):
         armature.pose.bones[name].rotation_quaternion = [float(x) for x in q]
-    return data.action
+    return action
 
 
 class HOIKIT_OT_auto_grasp(bpy.types.Operator):

@@ -54,6 +54,31 @@ def ensure_action(id_data, name):
     return animation_data.action
 
 
+def activate_copy(id_data, name):
+    """A copy of the ID's action named `name` (a new empty one when it has none) made its active
+    action, on the same slot; the captured action is left as it was. Returns (copy, captured,
+    captured slot): enough to take it back (`restore_action`)."""
+    data = id_data.animation_data or id_data.animation_data_create()
+    captured, slot = data.action, data.action_slot if SLOTTED_ACTIONS else None
+    action = captured.copy() if captured is not None else bpy.data.actions.new(name)
+    action.name = name
+    data.action = action
+    if slot is not None:
+        data.action_slot = action.slots[slot.identifier]
+    return action, captured, slot
+
+
+def restore_action(id_data, action, captured, slot, had_animation_data=True):
+    """Undoes `activate_copy`: the captured action (and slot) back, the copy removed."""
+    data = id_data.animation_data
+    data.action = captured
+    if slot is not None:
+        data.action_slot = slot
+    bpy.data.actions.remove(action)
+    if not had_animation_data:
+        id_data.animation_data_clear()
+
+
 def _curve_collections(action, id_data):
     """(fcurves, groups) where this ID's curves live: its slot's channelbag, or the action."""
     if not SLOTTED_ACTIONS:

@@ -19,7 +19,6 @@ from bpy.props import BoolProperty, EnumProperty, FloatVectorProperty, IntProper
 from mathutils import Matrix
 
 from . import contacts, keyframes, models, rig
-from .importers import PROP_TEMPLATE
 from .operators import end_modal_job, report_failure, start_modal_job
 
 PROP_REPORT = "hoikit_swap_report"  # JSON of the last swap (body mesh object)
@@ -64,23 +63,11 @@ class SwapCapture(contacts.Capture):
     the replacement in the dummy's frame."""
 
     def __init__(self, context):
-        # contacts.Capture.__init__ with the dummy as the object: its pointer is another setting.
-        scene = context.scene
-        settings = scene.hoikit_swap
-        self.scene = scene
-        self.armature, self.body = rig.find_body(context.active_object)
-        if self.armature is None or self.body is None:
+        if None in rig.find_body(context.active_object):
             raise ValueError("select a hoikit body")
-        self.object, self.replacement = chosen_meshes(settings)
-        self.model = models.model_of(self.armature)
-        template = self.armature.get(PROP_TEMPLATE)
-        if template:
-            self.model = self.model.with_template(template)
-        self.names = self.model.joint_names
-        self.frames = list(range(scene.frame_start, scene.frame_end + 1))
-        self.frame_before = scene.frame_current
-        self.vertices, self.faces = contacts.mesh_arrays(self.object.data)
-        self.quaternions, self.locations, self.armature_world, self.object_world = [], [], [], []
+        settings = context.scene.hoikit_swap
+        dummy, self.replacement = chosen_meshes(settings)
+        super().__init__(context, dummy)
         self.replacement_vertices, self.replacement_faces, self.dummy_scale = in_dummy_frame(self.object, self.replacement)
         self.settings = {"align_how": settings.align.lower(), "offset": tuple(settings.offset),
                          "physics": settings.physics, "physics_every": settings.physics_every}
@@ -179,14 +166,9 @@ def key_swapped_hands(capture, result, undo):
     _, grasp, animation = hoikit_modules()
     armature = capture.armature
     had_data = armature.animation_data is not None
-    data = armature.animation_data or armature.animation_data_create()
-    captured, slot = data.action, data.action_slot if keyframes.SLOTTED_ACTIONS else None
-    action = captured.copy() if captured is not None else bpy.data.actions.new(armature.name)
-    action.name = f"{captured.name if captured is not None else armature.name} swap"
-    undo.append(lambda: restore_action(armature, had_data, captured, slot, action))
-    data.action = action
-    if slot is not None:
-        data.action_slot = action.slots[slot.identifier]
+    base = armature.animation_data.action.name if had_data and armature.animation_data.action else armature.name
+    action, captured, slot = keyframes.activate_copy(armature, f"{base} swap")
+    undo.append(lambda: keyframes.restore_action(armature, action, captured, slot, had_data))
     names = capture.names
     for side, frames in result.grasp_frames.items():
         if len(frames):
@@ -194,16 +176,6 @@ def key_swapped_hands(capture, result, undo):
             rotations = animation.key_quaternions_from_aa(result.poses[:, [names.index(b) for b in bones]])
             keyframes.key_bone_rotations(armature, capture.frames, bones, rotations)
     return action
-
-
-def restore_action(armature, had_data, captured, slot, action):
-    data = armature.animation_data
-    data.action = captured
-    if slot is not None:
-        data.action_slot = slot
-    bpy.data.actions.remove(action)
-    if not had_data:
-        armature.animation_data_clear()
 
 
 def follow_dummy(capture, result, undo):
