@@ -138,6 +138,14 @@ def hand_joint_names(names, side: str) -> list[str]:
             (n.startswith(f"{side}_") and n[len(side) + 1:].rstrip("123") in DIGITS)]
 
 
+def digit_vertices(model, side: str) -> list[np.ndarray]:
+    """Per digit (DIGITS order), the vertices whose dominant joint is its middle or end segment
+    (the Rust solver's "two outer segments")."""
+    names = model.joint_names
+    dominant = np.asarray(model.weights).argmax(axis=1)
+    return [np.flatnonzero(np.isin(dominant, [names.index(f"{side}_{d}{k}") for k in (2, 3)])) for d in DIGITS]
+
+
 def hand_vertices(model, side: str) -> np.ndarray:
     """Indices of the vertices skinned to the ``side`` hand (weight ≥ 0.5 on wrist and digits)."""
     names = model.joint_names

@@ -675,7 +675,7 @@ def _shell(x, faces, hand_v, hand_f, cell_m: float, thick_m: float, near_m: floa
     return pieces
 
 
-def x0_box(d: Decomposition, R, t) -> tuple:
+def _start_box(d: Decomposition, R, t) -> tuple:
     """The object's bounding box where it starts (world)."""
     x = d.vertices @ R.T + t
     return x.min(axis=0), x.max(axis=0)
@@ -767,7 +767,7 @@ class _Session:
              enableConeFriction=1, deterministicOverlappingPairs=1, restitutionVelocityThreshold=0.0)
         call("setting gravity", pb.setGravity, *p.gravity)
         hands = []
-        for pv, pf in _patches(hand_v, hand_f, x0_box(d, R, t), PATCH_M, NEAR_M):
+        for pv, pf in _patches(hand_v, hand_f, _start_box(d, R, t), PATCH_M, NEAR_M):
             shape = call("building the hand's triangle mesh", pb.createCollisionShape, pb.GEOM_MESH,
                          vertices=pv.tolist(), indices=pf.reshape(-1).tolist(),
                          flags=pb.GEOM_FORCE_CONCAVE_TRIMESH)

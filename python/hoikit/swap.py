@@ -196,12 +196,6 @@ def _holds(local_digits: list, index: MeshIndex, contact_m: float) -> tuple[bool
     return ("thumb" in touching and len(touching) >= 2), touching
 
 
-def _digit_vertices(model, side: str) -> list[np.ndarray]:
-    names = model.joint_names
-    dominant = np.asarray(model.weights).argmax(axis=1)
-    return [np.flatnonzero(np.isin(dominant, [names.index(f"{side}_{d}{k}") for k in (2, 3)])) for d in grasp.DIGITS]
-
-
 def _windows(mask: np.ndarray) -> list[tuple[int, int]]:
     """Runs of True as (first, last)."""
     edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
@@ -287,7 +281,7 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
             raise SwapError("cancelled")
 
     hand_ids = {s: grasp.hand_vertices(model, s) for s in sides}
-    digits = {s: _digit_vertices(model, s) for s in sides}
+    digits = {s: grasp.digit_vertices(model, s) for s in sides}
     targets = {s: [None] * frames for s in sides}
     held = {s: np.zeros(frames, bool) for s in sides}
     touching_src = {s: [[] for _ in range(frames)] for s in sides}

@@ -54,9 +54,8 @@ impl Default for GraspOptions {
 pub struct Grasp {
     /// Local axis-angle of every joint (the start pose with the hand's joints changed).
     pub pose: Vec<[f64; 3]>,
-    /// Per digit (`DIGITS` order), the smallest distance of its two outer segments to the surface (m).
-    pub digit_distance_m: [f64; 5],
-    /// The same, signed: negative where the digit presses into the object.
+    /// Per digit (`DIGITS` order), the signed distance of its two outer segments' deepest vertex
+    /// to the surface (m): negative where the digit presses into the object.
     pub digit_signed_m: [f64; 5],
     /// The deepest hand vertex inside the object (m, 0 when none is).
     pub penetration_depth_m: f64,
@@ -66,7 +65,7 @@ pub struct Grasp {
 impl Grasp {
     /// The digits that touch the object (within `contact_m`).
     pub fn touching(&self, contact_m: f64) -> Vec<&'static str> {
-        DIGITS.iter().zip(&self.digit_distance_m).filter(|(_, &d)| d <= contact_m).map(|(&n, _)| n).collect()
+        DIGITS.iter().zip(&self.digit_signed_m).filter(|(_, &d)| d <= contact_m).map(|(&n, _)| n).collect()
     }
 }
 
@@ -192,19 +191,6 @@ fn contact(object: &MeshIndex, p: Vec<[f32; 3]>, radius: f32) -> Contact {
 }
 
 impl Contact {
-    /// Per digit, the distance of its two outer segments to the object (0 when inside).
-    fn digit_distances(&self, hand: &Hand) -> [f64; 5] {
-        let mut d = [f64::INFINITY; 5];
-        for (i, p) in hand.part.iter().enumerate() {
-            if let Some((digit, seg)) = *p {
-                if seg >= 2 {
-                    d[digit] = d[digit].min(self.sd[i].max(0.0));
-                }
-            }
-        }
-        d
-    }
-
     /// Per digit, the signed distance of its two outer segments' deepest vertex (negative inside).
     fn digit_signed(&self, hand: &Hand) -> [f64; 5] {
         let mut d = [f64::INFINITY; 5];
@@ -356,7 +342,7 @@ impl HandSolver {
             rounds += 1;
             if matches!(goal, Goal::Surface) {
                 // no vertex needs a search much beyond the farthest digit (a round moves less)
-                let far = c.digit_distances(hand).iter().fold(0.0f64, |m, &d| m.max(d));
+                let far = c.digit_signed(hand).iter().fold(0.0f64, |m, &d| m.max(d));
                 radius = (2.0 * far + 0.01).clamp(f64::from(POINTS_RADIUS_M), f64::from(SURFACE_RADIUS_M)) as f32;
             }
             c = self.round(object, anchor, &mut s, &mut work, &c, Some(goal), (PUSH_TOLERANCE_M, radius), w, opts);
@@ -418,7 +404,6 @@ impl HandSolver {
     fn grasp(&self, s: &State, c: &Contact, rounds: usize) -> Grasp {
         Grasp {
             pose: s.rot.iter().map(|r| log_so3(r).to_array()).collect(),
-            digit_distance_m: c.digit_distances(&self.hand),
             digit_signed_m: c.digit_signed(&self.hand),
             penetration_depth_m: c.depth(),
             rounds,

@@ -39,7 +39,7 @@ fn grasp_auto<'py>(
     let d = PyDict::new(py);
     let j = g.pose.len();
     d.set_item("pose", array(py, g.pose.iter().flatten().map(|&x| x as f32).collect(), vec![j, 3])?)?;
-    d.set_item("digit_distance_m", g.digit_distance_m.to_vec())?;
+    d.set_item("digit_distance_m", g.digit_signed_m.iter().map(|x| x.max(0.0)).collect::<Vec<_>>())?;
     d.set_item("digit_signed_m", g.digit_signed_m.to_vec())?;
     d.set_item("penetration_depth_m", g.penetration_depth_m)?;
     d.set_item("rounds", g.rounds)?;
