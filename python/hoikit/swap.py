@@ -29,6 +29,7 @@ REACHED_M = 0.003  # a transferred target counts as reached within 3 mm
 RAMP_FRAMES = 10  # frames over which the change fades in before a grasp and out after it
 KEY_ROUNDS = 40  # rounds for each grasp's key frame (the others start from it)
 PHYSICS_CHUNK = 8  # grasp frames per physics call (progress and cancel between calls)
+RAMP_SIGMA = 2.0  # frames: the Gaussian over the fingers' motion in the ramps (_smooth_ramps)
 SMOOTH_SIGMA = 2.0  # frames: the Gaussian over the change inside a grasp (no jitter)
 
 
@@ -356,7 +357,29 @@ def _blend(model, src, solved, held, sides, ramp, sigma) -> np.ndarray:
             d = delta[source[f]] * weight[f]
             turn = rotations.aa_to_matrix(d.astype(np.float32)).astype(np.float64)
             out[f, joints] = rotations.matrix_to_aa(np.einsum("jik,jkl->jil", cap[f], turn).astype(np.float32))
+        fingers = [j for j in joints if not names[j].endswith("wrist")]
+        out[:, fingers] = _smooth_ramps(out[:, fingers], weight > 0, held[s], RAMP_SIGMA)
     return out
+
+
+def _smooth_ramps(x: np.ndarray, changed: np.ndarray, held: np.ndarray, sigma: float) -> np.ndarray:
+    """(F, ...) smoothed along frames in the ramps (changed, not held), fading to none at both
+    ends of each ramp: the grasp frames and the frames away from the prop stay as they are.
+
+    A replacement that the fingers must close further on makes the same captured closing
+    travel further in the same frames; spreading it over the ramp keeps the finger
+    acceleration at the source's."""
+    ramp = changed & ~held
+    if sigma <= 0 or not ramp.any():
+        return x
+    smooth = _gaussian_smooth(x, np.ones(len(x), bool), sigma)
+    taper = np.zeros(len(x))
+    for a, b in _windows(ramp):
+        k = np.arange(a, b + 1)
+        t = np.clip(np.minimum(k - a + 1, b + 1 - k) / (0.5 * (b - a + 2)), 0.0, 1.0)
+        taper[a:b + 1] = t * t * (3 - 2 * t)
+    shape = (-1,) + (1,) * (x.ndim - 1)
+    return x * (1 - taper.reshape(shape)) + smooth * taper.reshape(shape)
 
 
 def _finger_acceleration(model, poses, sides) -> float:
