@@ -28,6 +28,47 @@ pub enum Value {
     /// Insertion order is kept (dict and `OrderedDict` alike).
     Dict(Vec<(Value, Value)>),
     Array(NdArray),
+    /// A PyTorch tensor of a checkpoint ([`load_torch`]): where its data lies, not the data.
+    Tensor(TensorRef),
+}
+
+/// A tensor of a `torch.save` file: a view (`offset`, `shape`, `stride`, in elements) into the
+/// storage `storage` (the key of its raw data: a ZIP member or a record of a legacy stream).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TensorRef {
+    pub storage: String,
+    pub dtype: StorageDtype,
+    /// Elements in the whole storage.
+    pub storage_len: usize,
+    pub offset: usize,
+    pub shape: Vec<usize>,
+    pub stride: Vec<usize>,
+}
+
+/// The element type of a PyTorch storage (`torch.FloatStorage`, ...).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StorageDtype {
+    F64,
+    F32,
+    F16,
+    BF16,
+    I64,
+    I32,
+    I16,
+    I8,
+    U8,
+    Bool,
+}
+
+impl StorageDtype {
+    pub fn size(self) -> usize {
+        match self {
+            StorageDtype::F64 | StorageDtype::I64 => 8,
+            StorageDtype::F32 | StorageDtype::I32 => 4,
+            StorageDtype::F16 | StorageDtype::BF16 | StorageDtype::I16 => 2,
+            StorageDtype::I8 | StorageDtype::U8 | StorageDtype::Bool => 1,
+        }
+    }
 }
 
 /// A numpy array in C order.
@@ -119,6 +160,7 @@ impl Value {
             Value::Tuple(_) => "tuple",
             Value::Dict(_) => "dict",
             Value::Array(_) => "ndarray",
+            Value::Tensor(_) => "torch.Tensor",
         }
     }
 }
@@ -328,6 +370,12 @@ enum Callable {
     Reconstructor,
     /// Classes whose instances are plain state (NEWOBJ + BUILD), read as the data they hold.
     Class(StateClass),
+    /// `torch._utils._rebuild_tensor_v2(storage, offset, size, stride, requires_grad, hooks)`.
+    RebuildTensor,
+    /// `torch._utils._rebuild_parameter(tensor, requires_grad, hooks)`.
+    RebuildParameter,
+    /// A storage class named in a persistent id; never called.
+    Storage(StorageDtype),
 }
 
 /// Objects of the legacy SMPL/MANO `.pkl` files (official-models.md §7.1): chumpy arrays and
@@ -378,6 +426,18 @@ const ALLOWED_GLOBALS: &[(&str, &str, Callable)] = &[
     ("scipy.sparse._csc", "csc_matrix", Callable::Class(StateClass::Csc)),
     ("scipy.sparse.csr", "csr_matrix", Callable::Class(StateClass::Csr)),
     ("scipy.sparse._csr", "csr_matrix", Callable::Class(StateClass::Csr)),
+    ("torch._utils", "_rebuild_tensor_v2", Callable::RebuildTensor),
+    ("torch._utils", "_rebuild_parameter", Callable::RebuildParameter),
+    ("torch", "DoubleStorage", Callable::Storage(StorageDtype::F64)),
+    ("torch", "FloatStorage", Callable::Storage(StorageDtype::F32)),
+    ("torch", "HalfStorage", Callable::Storage(StorageDtype::F16)),
+    ("torch", "BFloat16Storage", Callable::Storage(StorageDtype::BF16)),
+    ("torch", "LongStorage", Callable::Storage(StorageDtype::I64)),
+    ("torch", "IntStorage", Callable::Storage(StorageDtype::I32)),
+    ("torch", "ShortStorage", Callable::Storage(StorageDtype::I16)),
+    ("torch", "CharStorage", Callable::Storage(StorageDtype::I8)),
+    ("torch", "ByteStorage", Callable::Storage(StorageDtype::U8)),
+    ("torch", "BoolStorage", Callable::Storage(StorageDtype::Bool)),
 ];
 
 type Id = usize;
@@ -419,6 +479,9 @@ enum Obj<'a> {
     ObjectArray { shape: Vec<usize>, items: Vec<Id> },
     /// An instance of an allow-listed state class; `state` is set by BUILD.
     Instance { class: StateClass, state: Option<Id> },
+    /// A persistent id of a torch file: a storage (data elsewhere in the file).
+    Storage { key: String, dtype: StorageDtype, len: usize },
+    Tensor(TensorRef),
 }
 
 /// Arena objects a pickle may create; far above any data file's needs.
@@ -429,6 +492,8 @@ const MAX_DEPTH: usize = 100;
 struct Vm<'a> {
     input: &'a [u8],
     pos: usize,
+    /// PyTorch persistent ids (storages) are read: only in [`load_torch`].
+    torch: bool,
     arena: Vec<Obj<'a>>,
     stack: Vec<Id>,
     marks: Vec<usize>,
@@ -439,10 +504,22 @@ type VmResult<T> = std::result::Result<T, String>;
 
 /// Runs a pickle and returns the value it builds.
 pub fn load(input: &[u8]) -> std::result::Result<Value, String> {
-    let mut vm = Vm { input, pos: 0, arena: Vec::new(), stack: Vec::new(), marks: Vec::new(), memo: HashMap::new() };
+    run(input, false).map(|(v, _)| v)
+}
+
+/// Runs the pickle at the start of `input` as `torch.save` writes it: storages are persistent
+/// ids and tensors [`Value::Tensor`] references to them (the caller reads their data). Returns
+/// the value and the bytes the pickle took (a legacy file holds several pickles in a row).
+pub fn load_torch(input: &[u8]) -> std::result::Result<(Value, usize), String> {
+    run(input, true)
+}
+
+fn run(input: &[u8], torch: bool) -> std::result::Result<(Value, usize), String> {
+    let mut vm = Vm { input, pos: 0, torch, arena: Vec::new(), stack: Vec::new(), marks: Vec::new(), memo: HashMap::new() };
     let root = vm.run().map_err(|e| format!("pickle, byte {}: {e}", vm.pos))?;
     let mut budget = 4 * input.len() + 1024;
-    vm.value(root, 0, &mut budget).map_err(|e| format!("pickle: {e}"))
+    let v = vm.value(root, 0, &mut budget).map_err(|e| format!("pickle: {e}"))?;
+    Ok((v, vm.pos))
 }
 
 impl<'a> Vm<'a> {
@@ -674,6 +751,11 @@ impl<'a> Vm<'a> {
                 let target = self.top()?;
                 self.build(target, state)?
             }
+            b'Q' if self.torch => {
+                let pid = self.pop()?; // BINPERSID
+                let o = self.storage(pid)?;
+                self.push(o)?
+            }
             _ => return Err(format!("unsupported pickle opcode {op:#04x}")),
         }
         Ok(())
@@ -798,7 +880,50 @@ impl<'a> Vm<'a> {
                 _ => Err("copy_reg._reconstructor of a class that is not allowed".into()),
             },
             Callable::Class(class) => Ok(Obj::Instance { class, state: None }),
+            Callable::RebuildTensor => self.rebuild_tensor(&a),
+            Callable::RebuildParameter => match &self.arena[arg(0)?] {
+                Obj::Tensor(t) => Ok(Obj::Tensor(t.clone())),
+                _ => Err("_rebuild_parameter of something that is not a tensor".into()),
+            },
+            Callable::Storage(_) => Err("a torch storage class called directly".into()),
         }
+    }
+
+    /// `('storage', StorageClass, key, location, numel[, view_metadata])`.
+    fn storage(&self, pid: Id) -> VmResult<Obj<'a>> {
+        let t = self.tuple(pid, "persistent id")?;
+        let field = |i: usize| t.get(i).map(|&x| &self.arena[x]);
+        if !matches!(field(0), Some(Obj::Str(s)) if s == "storage") {
+            return Err("a persistent id that is not a torch storage".into());
+        }
+        let Some(&Obj::Global(Callable::Storage(dtype))) = field(1) else { return Err("a storage of an unknown type".into()) };
+        let key = match field(2) {
+            Some(Obj::Str(k)) => k.clone(),
+            Some(Obj::Int(k)) => k.to_string(),
+            _ => return Err("a storage whose key is not a string".into()),
+        };
+        let len = t.get(4).and_then(|&x| self.int(x)).and_then(|x| usize::try_from(x).ok()).ok_or("a storage without a size")?;
+        if t.get(5).is_some_and(|&x| !matches!(self.arena[x], Obj::None)) {
+            return Err(format!("storage {key} is a view into another storage (not supported)"));
+        }
+        Ok(Obj::Storage { key, dtype, len })
+    }
+
+    fn rebuild_tensor(&self, a: &[Id]) -> VmResult<Obj<'a>> {
+        let (Some(&s), Some(&off), Some(&size), Some(&stride)) = (a.first(), a.get(1), a.get(2), a.get(3)) else {
+            return Err("_rebuild_tensor_v2 needs storage, offset, size and stride".into());
+        };
+        let Obj::Storage { key, dtype, len } = &self.arena[s] else { return Err("_rebuild_tensor_v2 of something that is not a storage".into()) };
+        let offset = self.int(off).and_then(|x| usize::try_from(x).ok()).ok_or("tensor offset is not a count")?;
+        let (shape, stride) = (self.shape(size)?, self.shape(stride)?);
+        if shape.len() != stride.len() {
+            return Err(format!("tensor of storage {key}: size {shape:?} and stride {stride:?} differ in length"));
+        }
+        let last = shape.iter().zip(&stride).try_fold(offset, |m, (&n, &st)| if n == 0 { Some(m) } else { m.checked_add((n - 1).checked_mul(st)?) });
+        if shape.iter().all(|&n| n > 0) && last.is_none_or(|l| l >= *len) {
+            return Err(format!("tensor of storage {key} reaches beyond its {len} elements"));
+        }
+        Ok(Obj::Tensor(TensorRef { storage: key.clone(), dtype: *dtype, storage_len: *len, offset, shape, stride }))
     }
 
     fn dtype(&self, id: Id) -> VmResult<Dtype> {
@@ -842,7 +967,8 @@ impl<'a> Vm<'a> {
         let built = match &self.arena[target] {
             Obj::Dtype(d) => Obj::Dtype(self.dtype_state(*d, state)?),
             Obj::EmptyArray => self.array_state(state)?,
-            Obj::Dict(_) if matches!(self.arena[state], Obj::None) => return Ok(()),
+            // an OrderedDict's attributes (a torch state dict's `_metadata`) are not data
+            Obj::Dict(_) if matches!(self.arena[state], Obj::None | Obj::Dict(_)) => return Ok(()),
             Obj::Instance { class, .. } => Obj::Instance { class: *class, state: Some(state) },
             _ => return Err("BUILD on an object that takes no state".into()),
         };
@@ -921,6 +1047,8 @@ impl<'a> Vm<'a> {
                 let state = state.ok_or_else(|| format!("a {class} object was never given its state"))?;
                 Value::Array(self.instance(*class, state, depth, budget)?)
             }
+            Obj::Tensor(t) => Value::Tensor(t.clone()),
+            Obj::Storage { key, .. } => return Err(format!("a bare storage ({key}) is not data")),
         })
     }
 
@@ -992,7 +1120,7 @@ fn resolve(module: &str, name: &str) -> VmResult<Callable> {
         .iter()
         .find(|(m, n, _)| *m == module && *n == name)
         .map(|&(_, _, c)| c)
-        .ok_or_else(|| format!("global '{module}.{name}' is not allowed: only numpy arrays, plain containers and the chumpy leaves and scipy sparse matrices of model files are read (a data file never runs code)"))
+        .ok_or_else(|| format!("global '{module}.{name}' is not allowed: only numpy arrays, torch tensors, plain containers and the chumpy leaves and scipy sparse matrices of model files are read (a data file never runs code)"))
 }
 
 // ------------------------------------------------------------------------------------ .npz
@@ -1050,6 +1178,44 @@ impl NpzValues {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `torch.save({"a": t.T-view of a 3×2 storage, "n": int64 scalar})`'s data.pkl, as
+    /// tests/torch_format.py writes it (an OrderedDict with `_metadata`, BINPERSID storages).
+    const TORCH_PKL: &[u8] = &[
+        0x80, 0x02, 0x63, 0x63, 0x6f, 0x6c, 0x6c, 0x65, 0x63, 0x74, 0x69, 0x6f, 0x6e, 0x73, 0x0a, 0x4f, 0x72, 0x64, 0x65, 0x72,
+        0x65, 0x64, 0x44, 0x69, 0x63, 0x74, 0x0a, 0x71, 0x00, 0x29, 0x52, 0x71, 0x01, 0x28, 0x58, 0x01, 0x00, 0x00, 0x00, 0x61,
+        0x71, 0x02, 0x63, 0x74, 0x6f, 0x72, 0x63, 0x68, 0x2e, 0x5f, 0x75, 0x74, 0x69, 0x6c, 0x73, 0x0a, 0x5f, 0x72, 0x65, 0x62,
+        0x75, 0x69, 0x6c, 0x64, 0x5f, 0x74, 0x65, 0x6e, 0x73, 0x6f, 0x72, 0x5f, 0x76, 0x32, 0x0a, 0x71, 0x03, 0x28, 0x28, 0x58,
+        0x07, 0x00, 0x00, 0x00, 0x73, 0x74, 0x6f, 0x72, 0x61, 0x67, 0x65, 0x71, 0x04, 0x63, 0x74, 0x6f, 0x72, 0x63, 0x68, 0x0a,
+        0x46, 0x6c, 0x6f, 0x61, 0x74, 0x53, 0x74, 0x6f, 0x72, 0x61, 0x67, 0x65, 0x0a, 0x71, 0x05, 0x58, 0x01, 0x00, 0x00, 0x00,
+        0x30, 0x71, 0x06, 0x58, 0x03, 0x00, 0x00, 0x00, 0x63, 0x70, 0x75, 0x71, 0x07, 0x4b, 0x06, 0x74, 0x71, 0x08, 0x51, 0x4b,
+        0x00, 0x4b, 0x02, 0x4b, 0x03, 0x86, 0x71, 0x09, 0x4b, 0x01, 0x4b, 0x02, 0x86, 0x71, 0x0a, 0x89, 0x68, 0x00, 0x29, 0x52,
+        0x71, 0x0b, 0x74, 0x71, 0x0c, 0x52, 0x71, 0x0d, 0x58, 0x01, 0x00, 0x00, 0x00, 0x6e, 0x71, 0x0e, 0x68, 0x03, 0x28, 0x28,
+        0x68, 0x04, 0x63, 0x74, 0x6f, 0x72, 0x63, 0x68, 0x0a, 0x4c, 0x6f, 0x6e, 0x67, 0x53, 0x74, 0x6f, 0x72, 0x61, 0x67, 0x65,
+        0x0a, 0x71, 0x0f, 0x58, 0x01, 0x00, 0x00, 0x00, 0x31, 0x71, 0x10, 0x68, 0x07, 0x4b, 0x01, 0x74, 0x71, 0x11, 0x51, 0x4b,
+        0x00, 0x29, 0x29, 0x89, 0x68, 0x00, 0x29, 0x52, 0x71, 0x12, 0x74, 0x71, 0x13, 0x52, 0x71, 0x14, 0x75, 0x7d, 0x71, 0x15,
+        0x58, 0x09, 0x00, 0x00, 0x00, 0x5f, 0x6d, 0x65, 0x74, 0x61, 0x64, 0x61, 0x74, 0x61, 0x71, 0x16, 0x68, 0x00, 0x29, 0x52,
+        0x71, 0x17, 0x58, 0x00, 0x00, 0x00, 0x00, 0x71, 0x18, 0x7d, 0x71, 0x19, 0x58, 0x07, 0x00, 0x00, 0x00, 0x76, 0x65, 0x72,
+        0x73, 0x69, 0x6f, 0x6e, 0x71, 0x1a, 0x4b, 0x01, 0x73, 0x73, 0x73, 0x62, 0x2e,
+    ];
+
+    #[test]
+    fn torch_state_dicts_give_tensor_references() {
+        let (v, used) = load_torch(TORCH_PKL).unwrap();
+        assert_eq!(used, TORCH_PKL.len());
+        let Some(Value::Tensor(a)) = v.get("a") else { panic!("{v:?}") };
+        assert_eq!((a.storage.as_str(), a.dtype, a.storage_len, a.offset), ("0", StorageDtype::F32, 6, 0));
+        assert_eq!((a.shape.clone(), a.stride.clone()), (vec![2, 3], vec![1, 2]));
+        let Some(Value::Tensor(n)) = v.get("n") else { panic!("{v:?}") };
+        assert_eq!((n.dtype, n.storage_len, n.shape.len()), (StorageDtype::I64, 1, 0));
+        // outside a torch checkpoint a persistent id is not data
+        assert!(load(TORCH_PKL).unwrap_err().contains("0x51"));
+        // a tensor that reaches beyond its storage is refused (storage "0" said to hold 5 elements)
+        let mut short = TORCH_PKL.to_vec();
+        let at = short.windows(4).position(|w| w == [b'q', 0x07, b'K', 6]).unwrap();
+        short[at + 3] = 5;
+        assert!(load_torch(&short).unwrap_err().contains("beyond its 5 elements"));
+    }
 
     fn hex(s: &str) -> Vec<u8> {
         let s: String = s.split_whitespace().collect();

@@ -18,6 +18,7 @@ mod fit_rigid;
 mod grasp;
 mod motion;
 mod mesh;
+mod nets;
 mod spatial;
 use std::sync::{Arc, OnceLock};
 
@@ -428,6 +429,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     mesh::register(m)?;
     spatial::register(m)?;
     grasp::register(m)?;
+    nets::register(m)?;
     for f in [
         wrap_pyfunction!(aa_to_matrix, m)?,
         wrap_pyfunction!(matrix_to_aa, m)?,
