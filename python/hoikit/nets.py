@@ -68,3 +68,87 @@ def rot6d_to_matrix(d6, convention: str = "row") -> np.ndarray:
     if convention not in names:
         raise ValueError(f"unknown 6D convention '{convention}' (row, column)")
     return rotations.rot6d_to_matrix(np.asarray(d6, np.float32), names[convention])
+
+
+# ------------------------------------------------------------------------ bases and sampling
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def bps_sphere(n: int, radius: float, seed: int = 13) -> np.ndarray:
+    """(n, 3) float32 points uniform in a ball, exactly as the official bases were made (NumPy's
+    legacy RNG, official-models.md §5.2): GOAL/GRIP ``obj`` = ``bps_sphere(1024, 0.15)``."""
+    return _native.bps_sphere(int(n), float(radius), int(seed))
+
+
+def bps_hemisphere(n: int, radius: float, axis: str = "-y", seed: int = 13) -> np.ndarray:
+    """(n, 3) float32 points of a half ball on the ``axis`` side ('-y', '+x', …): GRIP's hand
+    bases (the ambient sensor) = ``bps_hemisphere(1024, 0.2, '-y')``."""
+    if len(axis) != 2 or axis[0] not in "+-" or axis[1] not in _AXES:
+        raise ValueError(f"axis '{axis}' is not one of ±x, ±y, ±z")
+    return _native.bps_hemisphere(int(n), float(radius), _AXES[axis[1]], axis[0] == "-", int(seed))
+
+
+def sample_ids(n_vertices: int, k: int, seed: int = 100) -> np.ndarray:
+    """``k`` distinct vertex ids as ``np.random.RandomState(seed).choice(n, k, replace=False)``
+    draws them: the official object-point sampling (seed 100, k = 2048)."""
+    return _native.sample_ids(int(n_vertices), int(k), int(seed))
+
+
+# ---------------------------------------------------------------------------- GRIP's inputs
+
+HAND_SAMPLES = 99  # sampled vertices per hand (GRIP's 400-vertex subset)
+BASIS_POINTS = 1024
+
+
+def _array(name, x, shape, frames=None):
+    """``x`` as a C-contiguous float32 array of ``shape`` (None = any, 'T' = the frame count)."""
+    a = np.asarray(x, dtype=np.float64)
+    want = tuple(frames if s == "T" else s for s in shape)
+    if a.ndim != len(want) or any(w is not None and w != d for w, d in zip(want, a.shape)):
+        raise ValueError(f"{name} must have shape {tuple('T' if s == 'T' else ('P' if s is None else s) for s in shape)}"
+                         f" with T = {frames}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} holds NaN or infinite values")
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+def grip_cnet_inputs(local_rotmats, betas, rh_verts, lh_verts, obj_points, rh_wrist_rot, lh_wrist_rot,
+                     rh_middle1, lh_middle1, basis_rh, basis_lh, fps: float = 30.0) -> np.ndarray:
+    """(T, 4830) CNet inputs, one per frame, from a sequence of T frames (official-models.md
+    §4.1): ``local_rotmats`` (T, 55, 3, 3) SMPL-X local rotations, ``betas`` (10,), the 99
+    sampled vertices per hand of the mean-hand body (T, 99, 3), the object's points (T, P, 3),
+    each wrist's global rotation (T, 3, 3) and middle1 joint (T, 3), and each hand's ambient basis
+    (1024, 3). Frame t's window is t−1 … t+10, clamped to the sequence."""
+    t = np.asarray(local_rotmats).shape[0] if np.ndim(local_rotmats) else 0
+    if t < 1:
+        raise ValueError("local_rotmats must hold at least one frame (T, 55, 3, 3)")
+    a = dict(local_rotmats=_array("local_rotmats", local_rotmats, ("T", 55, 3, 3), t),
+             betas=_array("betas", np.ravel(betas), (10,)),
+             rh_verts=_array("rh_verts", rh_verts, ("T", HAND_SAMPLES, 3), t),
+             lh_verts=_array("lh_verts", lh_verts, ("T", HAND_SAMPLES, 3), t),
+             obj_points=_array("obj_points", obj_points, ("T", None, 3), t),
+             rh_wrist_rot=_array("rh_wrist_rot", rh_wrist_rot, ("T", 3, 3), t),
+             lh_wrist_rot=_array("lh_wrist_rot", lh_wrist_rot, ("T", 3, 3), t),
+             rh_middle1=_array("rh_middle1", rh_middle1, ("T", 3), t),
+             lh_middle1=_array("lh_middle1", lh_middle1, ("T", 3), t),
+             basis_rh=_array("basis_rh", basis_rh, (BASIS_POINTS, 3)),
+             basis_lh=_array("basis_lh", basis_lh, (BASIS_POINTS, 3)))
+    if a["obj_points"].shape[1] < 1:
+        raise ValueError("obj_points holds no points")
+    return _native.grip_cnet_inputs(*a.values(), float(fps))
+
+
+def grip_rnet_inputs(fullpose_rotmats, betas, rh_verts778, lh_verts778, obj_points) -> np.ndarray:
+    """(N, 1890) RNet inputs (official-models.md §4.2): per row, the full pose's 54 non-root
+    rotations (N, 55, 3, 3), ``betas`` (10,), and each of the 778 MANO-order vertices per hand
+    (N, 778, 3) against the object's points (N, P, 3)."""
+    n = np.asarray(fullpose_rotmats).shape[0] if np.ndim(fullpose_rotmats) else 0
+    if n < 1:
+        raise ValueError("fullpose_rotmats must hold at least one row (N, 55, 3, 3)")
+    a = (_array("fullpose_rotmats", fullpose_rotmats, ("T", 55, 3, 3), n), _array("betas", np.ravel(betas), (10,)),
+         _array("rh_verts778", rh_verts778, ("T", 778, 3), n), _array("lh_verts778", lh_verts778, ("T", 778, 3), n),
+         _array("obj_points", obj_points, ("T", None, 3), n))
+    if a[-1].shape[1] < 1:
+        raise ValueError("obj_points holds no points")
+    return _native.grip_rnet_inputs(*a)

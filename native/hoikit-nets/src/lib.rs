@@ -2,7 +2,9 @@
 //! official checkpoints: PyTorch ZIP and legacy `.pt` files read through hoikit-core's safe
 //! pickle VM (nothing in a file is ever run), or safetensors. Keys and shapes are checked
 //! strictly against the architecture (official-models.md Appendix A).
+pub mod bps;
 pub mod checkpoint;
+pub mod features;
 pub mod grip;
 pub mod layers;
 

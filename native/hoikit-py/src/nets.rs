@@ -1,8 +1,10 @@
 //! The thesis' networks (`hoikit_nets`): loading and one forward pass, argument conversion only.
 use super::array;
+use hoikit_nets::features::{cnet_inputs, rnet_inputs, CnetSequence, CNET_WIDTH, RNET_WIDTH};
 use hoikit_nets::grip::{Kind, Net};
+use hoikit_nets::bps;
 use hoikit_nets::Checkpoint;
-use numpy::{PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -56,8 +58,103 @@ fn candle_core_device() -> hoikit_nets::Device {
     hoikit_nets::Device::Cpu
 }
 
+fn points<'py>(py: Python<'py>, p: Vec<[f32; 3]>) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+    let n = p.len();
+    array(py, p.into_iter().flatten().collect(), vec![n, 3])
+}
+
+/// `n` points uniform in a ball (NumPy's legacy RNG, official-models.md §5.2).
+#[pyfunction]
+fn bps_sphere<'py>(py: Python<'py>, n: usize, radius: f64, seed: u32) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+    points(py, bps::sphere(n, radius, seed))
+}
+
+/// `n` points of a half ball along `axis` (0–2), the negative half when `negative`.
+#[pyfunction]
+fn bps_hemisphere<'py>(py: Python<'py>, n: usize, radius: f64, axis: usize, negative: bool, seed: u32) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+    if axis > 2 {
+        return Err(PyValueError::new_err(format!("axis {axis} (0, 1 or 2)")));
+    }
+    points(py, bps::hemisphere(n, radius, axis, negative, seed))
+}
+
+/// `RandomState(seed).choice(n, k, replace=False)`.
+#[pyfunction]
+fn sample_ids<'py>(py: Python<'py>, n: usize, k: usize, seed: u32) -> PyResult<Bound<'py, PyArray1<i64>>> {
+    let ids = bps::sample_ids(n, k, seed).ok_or_else(|| PyValueError::new_err(format!("cannot sample {k} of {n} without replacement")))?;
+    Ok(PyArray1::from_vec(py, ids.into_iter().map(|i| i as i64).collect()))
+}
+
+fn slice<'a>(a: &'a PyReadonlyArrayDyn<'_, f32>, name: &str) -> PyResult<&'a [f32]> {
+    a.as_slice().map_err(|_| PyValueError::new_err(format!("{name} must be C-contiguous")))
+}
+
+/// CNet's inputs for every frame of a sequence (shapes checked by hoikit.nets).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn grip_cnet_inputs<'py>(
+    py: Python<'py>,
+    local_rotmats: PyReadonlyArrayDyn<'py, f32>,
+    betas: PyReadonlyArrayDyn<'py, f32>,
+    rh_verts: PyReadonlyArrayDyn<'py, f32>,
+    lh_verts: PyReadonlyArrayDyn<'py, f32>,
+    obj_points: PyReadonlyArrayDyn<'py, f32>,
+    rh_wrist_rot: PyReadonlyArrayDyn<'py, f32>,
+    lh_wrist_rot: PyReadonlyArrayDyn<'py, f32>,
+    rh_middle1: PyReadonlyArrayDyn<'py, f32>,
+    lh_middle1: PyReadonlyArrayDyn<'py, f32>,
+    basis_rh: PyReadonlyArrayDyn<'py, f32>,
+    basis_lh: PyReadonlyArrayDyn<'py, f32>,
+    fps: f32,
+) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+    let frames = local_rotmats.shape()[0];
+    let s = CnetSequence {
+        frames,
+        local_rotmats: slice(&local_rotmats, "local_rotmats")?,
+        betas: slice(&betas, "betas")?,
+        rh_verts: slice(&rh_verts, "rh_verts")?,
+        lh_verts: slice(&lh_verts, "lh_verts")?,
+        obj_points: slice(&obj_points, "obj_points")?,
+        rh_wrist_rot: slice(&rh_wrist_rot, "rh_wrist_rot")?,
+        lh_wrist_rot: slice(&lh_wrist_rot, "lh_wrist_rot")?,
+        rh_middle1: slice(&rh_middle1, "rh_middle1")?,
+        lh_middle1: slice(&lh_middle1, "lh_middle1")?,
+        basis_rh: slice(&basis_rh, "basis_rh")?,
+        basis_lh: slice(&basis_lh, "basis_lh")?,
+        fps,
+    };
+    let out = py.detach(|| cnet_inputs(&s));
+    array(py, out, vec![frames, CNET_WIDTH])
+}
+
+/// RNet's inputs, one row per frame (shapes checked by hoikit.nets).
+#[pyfunction]
+fn grip_rnet_inputs<'py>(
+    py: Python<'py>,
+    fullpose_rotmats: PyReadonlyArrayDyn<'py, f32>,
+    betas: PyReadonlyArrayDyn<'py, f32>,
+    rh_verts: PyReadonlyArrayDyn<'py, f32>,
+    lh_verts: PyReadonlyArrayDyn<'py, f32>,
+    obj_points: PyReadonlyArrayDyn<'py, f32>,
+) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+    let rows = fullpose_rotmats.shape()[0];
+    let (r, b, rh, lh, o) = (slice(&fullpose_rotmats, "fullpose_rotmats")?, slice(&betas, "betas")?, slice(&rh_verts, "rh_verts")?, slice(&lh_verts, "lh_verts")?, slice(&obj_points, "obj_points")?);
+    let out = py.detach(|| rnet_inputs(rows, r, b, rh, lh, o));
+    array(py, out, vec![rows, RNET_WIDTH])
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("CheckpointError", m.py().get_type::<CheckpointError>())?;
     m.add_class::<PyNet>()?;
-    m.add_function(wrap_pyfunction!(nets_load, m)?)
+    for f in [
+        wrap_pyfunction!(nets_load, m)?,
+        wrap_pyfunction!(bps_sphere, m)?,
+        wrap_pyfunction!(bps_hemisphere, m)?,
+        wrap_pyfunction!(sample_ids, m)?,
+        wrap_pyfunction!(grip_cnet_inputs, m)?,
+        wrap_pyfunction!(grip_rnet_inputs, m)?,
+    ] {
+        m.add_function(f)?;
+    }
+    Ok(())
 }

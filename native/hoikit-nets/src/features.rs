@@ -1,0 +1,160 @@
+//! GRIP's input vectors (official-models.md §4.1, §4.2, §4.4): the proximity sensor (each
+//! sampled hand vertex's distance to the object's points), the ambient sensor (a half-ball
+//! basis carried by each hand: each basis point's distance to the object), the future mean
+//! distance and its rate, and the body's joint rotations, assembled in the order the networks
+//! were trained on. Arrays are flat, C order, f32; the caller checks their shapes.
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
+
+/// Proximity sensor gain: `exp(−50·d)`.
+const PROXIMITY_GAIN: f32 = 50.0;
+/// Ambient sensor gain: `exp(−5·d)`.
+const AMBIENT_GAIN: f32 = 5.0;
+/// SMPL-X joints 1–24 (body, jaw, eyes) go into CNet; 1–54 (all but the root) into RNet.
+const CNET_JOINTS: std::ops::Range<usize> = 1..25;
+const RNET_JOINTS: std::ops::Range<usize> = 1..55;
+const JOINTS: usize = 55;
+/// CNet sees the current and the next frame, and 10 frames of the future distances.
+const CNET_FRAMES: usize = 2;
+const FUTURE: usize = 10;
+pub const CNET_WIDTH: usize = 4830;
+pub const RNET_WIDTH: usize = 1890;
+
+/// A whole sequence for CNet. `t` frames; per frame `hand` sampled vertices per hand (99),
+/// `points` object points, `basis` ambient points per hand (1024).
+pub struct CnetSequence<'a> {
+    pub frames: usize,
+    /// (t, 55, 3, 3) local joint rotations.
+    pub local_rotmats: &'a [f32],
+    pub betas: &'a [f32],
+    /// (t, hand, 3) each.
+    pub rh_verts: &'a [f32],
+    pub lh_verts: &'a [f32],
+    /// (t, points, 3).
+    pub obj_points: &'a [f32],
+    /// (t, 3, 3) global wrist rotations and (t, 3) middle1 positions, per hand.
+    pub rh_wrist_rot: &'a [f32],
+    pub lh_wrist_rot: &'a [f32],
+    pub rh_middle1: &'a [f32],
+    pub lh_middle1: &'a [f32],
+    /// (basis, 3) per hand.
+    pub basis_rh: &'a [f32],
+    pub basis_lh: &'a [f32],
+    pub fps: f32,
+}
+
+fn tree(points: &[f32]) -> ImmutableKdTree<f32, 3> {
+    let p: Vec<[f32; 3]> = points.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    ImmutableKdTree::new_from_slice(&p)
+}
+
+/// Each query point's distance to the nearest of the tree's points.
+fn nearest(tree: &ImmutableKdTree<f32, 3>, queries: impl Iterator<Item = [f32; 3]>) -> Vec<f32> {
+    queries.map(|q| tree.nearest_one::<SquaredEuclidean>(&q).distance.sqrt()).collect()
+}
+
+fn points3(flat: &[f32]) -> impl Iterator<Item = [f32; 3]> + '_ {
+    flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]])
+}
+
+/// Per frame of one hand: the sampled vertices' distances and the ambient basis' distances.
+struct HandSensors {
+    proximity: Vec<Vec<f32>>,
+    ambient: Vec<Vec<f32>>,
+}
+
+fn hand_sensors(s: &CnetSequence, verts: &[f32], rot: &[f32], origin: &[f32], basis: &[f32]) -> HandSensors {
+    let (t, points) = (s.frames, s.obj_points.len() / (3 * s.frames.max(1)));
+    let hand = verts.len() / (3 * t.max(1));
+    let per_frame: Vec<(Vec<f32>, Vec<f32>)> = (0..t)
+        .into_par_iter()
+        .map(|f| {
+            let object = tree(&s.obj_points[3 * points * f..3 * points * (f + 1)]);
+            let proximity = nearest(&object, points3(&verts[3 * hand * f..3 * hand * (f + 1)]));
+            let (r, o) = (&rot[9 * f..9 * f + 9], &origin[3 * f..3 * f + 3]);
+            // the basis is carried by the wrist's rotation, centred on the middle finger's base
+            let placed = points3(basis).map(|b| std::array::from_fn(|i| r[3 * i] * b[0] + r[3 * i + 1] * b[1] + r[3 * i + 2] * b[2] + o[i]));
+            (proximity, nearest(&object, placed))
+        })
+        .collect();
+    let (proximity, ambient) = per_frame.into_iter().unzip();
+    HandSensors { proximity, ambient }
+}
+
+fn mean(x: &[f32]) -> f32 {
+    x.iter().sum::<f32>() / x.len().max(1) as f32
+}
+
+/// The first two rows of each joint's rotation (row 6D) for `joints` of frame `f`.
+fn rot6d_rows(rotmats: &[f32], f: usize, joints: std::ops::Range<usize>, out: &mut Vec<f32>) {
+    for j in joints {
+        out.extend_from_slice(&rotmats[9 * (JOINTS * f + j)..9 * (JOINTS * f + j) + 6]);
+    }
+}
+
+/// (t, 4830): per frame t, CNet's input for the window t−1 … t+10 (clamped to the sequence).
+pub fn cnet_inputs(s: &CnetSequence) -> Vec<f32> {
+    let t = s.frames;
+    let rh = hand_sensors(s, s.rh_verts, s.rh_wrist_rot, s.rh_middle1, s.basis_rh);
+    let lh = hand_sensors(s, s.lh_verts, s.lh_wrist_rot, s.lh_middle1, s.basis_lh);
+    // per frame: mean distance and mean distance rate over the hand's vertices
+    let summary = |h: &HandSensors| -> (Vec<f32>, Vec<f32>) {
+        let d: Vec<f32> = h.proximity.iter().map(|p| mean(p)).collect();
+        let rate = (0..t)
+            .map(|f| {
+                // GRIP's variant: the first frame takes the forward difference, the rest backward
+                let (a, b) = if f == 0 { (0, 1.min(t - 1)) } else { (f - 1, f) };
+                let per_vertex: Vec<f32> = h.proximity[b].iter().zip(&h.proximity[a]).map(|(x, y)| (x - y) * s.fps).collect();
+                mean(&per_vertex)
+            })
+            .collect();
+        (d, rate)
+    };
+    let ((rd, rv), (ld, lv)) = (summary(&rh), summary(&lh));
+    let clamp = |i: usize| i.min(t - 1);
+    let mut out = Vec::with_capacity(t * CNET_WIDTH);
+    for f in 0..t {
+        let now: Vec<usize> = (0..CNET_FRAMES).map(|k| clamp(f + k)).collect();
+        let future: Vec<usize> = (0..FUTURE).map(|k| clamp(f + k)).collect();
+        for &g in &now {
+            rot6d_rows(s.local_rotmats, g, CNET_JOINTS, &mut out);
+        }
+        out.extend_from_slice(s.betas);
+        for h in [&rh, &lh] {
+            for &g in &now {
+                out.extend(h.proximity[g].iter().map(|d| (-PROXIMITY_GAIN * d).exp()));
+            }
+        }
+        for h in [&rh, &lh] {
+            for &g in &now {
+                out.extend(h.ambient[g].iter().map(|d| (-AMBIENT_GAIN * d).exp()));
+            }
+        }
+        for series in [&rd, &ld, &rv, &lv] {
+            out.extend(future.iter().map(|&g| series[g]));
+        }
+    }
+    out
+}
+
+/// (n, 1890): per row, all joints but the root as row 6D, the betas, and the proximity of each
+/// of the 778 hand vertices per hand (right, then left) to the row's object points.
+pub fn rnet_inputs(rows: usize, fullpose_rotmats: &[f32], betas: &[f32], rh_verts: &[f32], lh_verts: &[f32], obj_points: &[f32]) -> Vec<f32> {
+    let points = obj_points.len() / (3 * rows.max(1));
+    let hand = rh_verts.len() / (3 * rows.max(1));
+    let per_row: Vec<Vec<f32>> = (0..rows)
+        .into_par_iter()
+        .map(|n| {
+            let object = tree(&obj_points[3 * points * n..3 * points * (n + 1)]);
+            let mut out = Vec::with_capacity(RNET_WIDTH);
+            rot6d_rows(fullpose_rotmats, n, RNET_JOINTS, &mut out);
+            out.extend_from_slice(betas);
+            for verts in [rh_verts, lh_verts] {
+                let d = nearest(&object, points3(&verts[3 * hand * n..3 * hand * (n + 1)]));
+                out.extend(d.iter().map(|d| (-PROXIMITY_GAIN * d).exp()));
+            }
+            out
+        })
+        .collect();
+    per_row.concat()
+}
