@@ -306,6 +306,30 @@ def _add_swap_verb(verbs) -> None:
     g.set_defaults(run=_swap)
 
 
+def _checkpoints(args) -> int:
+    """hoikit checkpoints: what a checkpoints folder holds for the neural features."""
+    from . import checkpoints
+
+    items = checkpoints.survey(args.folder)
+    if args.json:
+        print(json.dumps([i.to_dict() for i in items], indent=1))
+    else:
+        for i in items:
+            where = f"  {i.path}" if i.path else ""
+            print(f"{i.status:9} {i.name:22} {i.needed_by:6} {i.what}{where}")
+            if i.status != "verified":
+                print(f"{'':9} {i.detail}")
+        print(checkpoints.missing_message(items))
+    return 0 if checkpoints.ready(items) else 3
+
+
+def _add_checkpoints_verb(verbs) -> None:
+    c = verbs.add_parser("checkpoints", help="list the licensed network files a folder holds: verified, missing or wrong")
+    c.add_argument("folder", metavar="DIR")
+    c.add_argument("--json", action="store_true", help="print the list as JSON")
+    c.set_defaults(run=_checkpoints)
+
+
 def _output_args(parser) -> None:
     parser.add_argument("--out", required=True, metavar="RESULT.npz")
     parser.add_argument("--report", metavar="REPORT.json", help="frames, frames/s, errors in mm, flagged frames")
@@ -407,6 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_compare_verb(verbs)
     _add_grasp_verb(verbs)
     _add_swap_verb(verbs)
+    _add_checkpoints_verb(verbs)
     return p
 
 

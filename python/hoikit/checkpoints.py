@@ -1,0 +1,109 @@
+"""The licensed files the neural features need, and what a user's checkpoints folder holds.
+
+The networks' weights and their constant files are under the authors' non-commercial licences:
+hoikit cannot ship or download them. A user downloads them from the project websites and puts
+them in one folder (the add-on preference *Checkpoints folder*, or ``hoikit checkpoints DIR``).
+Files are found in that folder or in the sub-folder the official repositories keep them in
+(``snapshots/``, ``consts/``). A network is *verified* when every key and shape matches
+(``hoikit.nets.load``); a constant file when its md5 is the official one
+(official-models.md §5.1). Nothing in a checkpoint is ever run.
+
+The official BPS bases (GRIP's ``data/bps.pt``) are not needed: hoikit makes them itself, bit
+for bit (``hoikit.nets.bps_hemisphere``).
+"""
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+GRIP_SITE = "https://grip.is.tue.mpg.de"
+
+# (file, what it is, needed by, md5 or the network kind that verifies it)
+NETWORKS = (
+    ("cnet.pt", "GRIP CNet: hand motion from body and object motion", "GRIP", "grip_cnet"),
+    ("rnet.pt", "GRIP RNet: refines the hands near the object", "GRIP", "grip_rnet"),
+    ("anet.pt", "GRIP ANet: denoises the arms", "GRIP", "grip_anet"),
+)
+CONSTANTS = (
+    ("verts_ids_0512.npy", "the 400 sampled SMPL-X vertices (99 on each hand)", "GRIP", "2df326d9a8880841dbbb30426f6ab758"),
+    ("rhand_smplx_ids.npy", "right MANO vertex → SMPL-X vertex", "GRIP", "e516bc898ec1b4400faf0e7f513149e0"),
+    ("lhand_smplx_ids.npy", "left MANO vertex → SMPL-X vertex", "GRIP", "366778e0980168618ee10ed31f555431"),
+)
+SUBFOLDERS = ("", "snapshots", "consts", "data", "models")
+
+
+@dataclass
+class Item:
+    name: str
+    what: str
+    needed_by: str
+    status: str  # "verified", "missing" or "wrong"
+    path: str | None = None
+    detail: str = ""
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def _find(folder: Path, name: str) -> Path | None:
+    for sub in SUBFOLDERS:
+        p = folder / sub / name
+        if p.is_file():
+            return p
+    return None
+
+
+def _md5(path: Path) -> str:
+    h = hashlib.md5()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _check_network(path: Path, kind: str) -> tuple[str, str]:
+    from . import nets
+
+    try:
+        nets.load(kind, path)
+    except nets.CheckpointError as e:
+        return "wrong", str(e)
+    return "verified", "every key and shape matches"
+
+
+def _check_constant(path: Path, md5: str) -> tuple[str, str]:
+    got = _md5(path)
+    if got != md5:
+        return "wrong", f"md5 {got}, the official file's is {md5}"
+    return "verified", "md5 matches"
+
+
+def survey(folder) -> list[Item]:
+    """Every file the neural features need: found and verified, missing, or wrong (and why)."""
+    folder = Path(folder).expanduser()
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such folder")
+    items = []
+    for table, check in ((NETWORKS, _check_network), (CONSTANTS, _check_constant)):
+        for name, what, needed_by, key in table:
+            path = _find(folder, name)
+            if path is None:
+                items.append(Item(name, what, needed_by, "missing",
+                                  detail=f"download it from {GRIP_SITE} and put it in {folder}"))
+                continue
+            status, detail = check(path, key)
+            items.append(Item(name, what, needed_by, status, str(path), detail))
+    return items
+
+
+def ready(items: list[Item], feature: str = "GRIP") -> bool:
+    return all(i.status == "verified" for i in items if i.needed_by == feature)
+
+
+def missing_message(items: list[Item], feature: str = "GRIP") -> str:
+    """One line for a disabled operator: which files to put where."""
+    bad = [i for i in items if i.needed_by == feature and i.status != "verified"]
+    if not bad:
+        return f"{feature}: all files verified"
+    return f"{feature} needs " + ", ".join(f"{i.name} ({i.status})" for i in bad) + f" from {GRIP_SITE}"
