@@ -306,6 +306,37 @@ def _add_swap_verb(verbs) -> None:
     g.set_defaults(run=_swap)
 
 
+def _grip(args) -> int:
+    """hoikit grip: GRIP's hands for a take's body and object motion."""
+    from . import contact, grip
+    from .swap import _model_ref
+
+    take = contact.read_take(args.take)
+    assets = grip.load_assets(args.checkpoints)
+    poses, report = grip.generate_take(take, assets, model=args.model)
+    contact.write_take(args.out, model=args.model or _model_ref(take), poses=poses, trans=take.trans,
+                       object_rotations=take.object_rotations, object_translations=take.object_translations,
+                       framerate=take.framerate, object_vertices=take.object_vertices,
+                       object_faces=take.object_faces, object_name=take.object_name, betas=take.betas,
+                       up_axis=take.up_axis)
+    if args.report:
+        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.report).write_text(json.dumps({"take": str(args.take), "out": str(args.out), **report}, indent=1))
+    print(f"GRIP: {report['frames']} frames of hands ({report['grip_frames']} at 30 fps) in {report['seconds']:.2f} s"
+          f" ({report['grip_frames_per_second']:.0f} frames/s) → {args.out}")
+    return 0
+
+
+def _add_grip_verb(verbs) -> None:
+    g = verbs.add_parser("grip", help="GRIP: both hands' motion for a take's body and object motion (SMPL-X, checkpoints)")
+    g.add_argument("take", metavar="TAKE", help="a hoikit take .npz or a GRAB sequence with an SMPL-X body")
+    g.add_argument("--checkpoints", required=True, metavar="DIR", help="the GRIP files (see: hoikit checkpoints DIR)")
+    g.add_argument("--model", default=None, help="the SMPL-X .npz (default: the take's)")
+    g.add_argument("--out", required=True, metavar="NEW_TAKE.npz")
+    g.add_argument("--report", metavar="REPORT.json")
+    g.set_defaults(run=_grip)
+
+
 def _checkpoints(args) -> int:
     """hoikit checkpoints: what a checkpoints folder holds for the neural features."""
     from . import checkpoints
@@ -432,6 +463,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_grasp_verb(verbs)
     _add_swap_verb(verbs)
     _add_checkpoints_verb(verbs)
+    _add_grip_verb(verbs)
     return p
 
 

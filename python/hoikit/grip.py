@@ -1,0 +1,176 @@
+"""GRIP (thesis §5.4; official-models.md §4): both hands' motion for a body and an object that
+move, from the official checkpoints, on the CPU.
+
+The body's own hands are replaced by the MANO mean pose (the "_h" body the networks were
+trained on); at GRIP's 30 frames/s the proximity sensor (99 sampled vertices per hand against
+2048 sampled object points), the ambient sensor (a 1024-point half ball of 20 cm carried by each
+wrist) and the future distances feed CNet; CNet's hands are posed, their 778 MANO vertices per
+hand measured against the object again, and RNet refines them. The result goes back to the
+scene's frame rate (slerp) and replaces only the hands' 30 joints: the body is kept exactly.
+
+ANet (arm denoising) is loaded and checked with the other two but not yet run: the arms are
+taken as captured (docs/grip.md says what that means).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import checkpoints, motion, nets, rotations
+
+FPS = 30.0  # GRIP's frame rate (every 4th frame of GRAB's 120)
+OBJECT_POINTS = 2048
+OBJECT_SEED = 100
+BASIS_RADIUS_M = 0.2
+# SMPL-X joints (official-models.md §4.4, §7.3)
+WRIST = {"right": 21, "left": 20}
+MIDDLE1 = {"right": 43, "left": 28}
+HANDS = slice(25, 55)  # left 25–39, then right 40–54: the networks' 30 hand joints
+BETAS = 10
+CHUNK = 64  # frames per network call
+
+
+class GripError(ValueError):
+    """GRIP cannot run: a missing or wrong file, a body that is not SMPL-X, too short a take."""
+
+
+@dataclass
+class Assets:
+    cnet: nets.Net
+    rnet: nets.Net
+    anet: nets.Net | None
+    sampled: dict  # side -> (99,) SMPL-X vertex ids, the proximity sensor's
+    mano: dict  # side -> (778,) SMPL-X vertex ids in MANO order
+    basis: np.ndarray = field(default_factory=lambda: nets.bps_hemisphere(nets.BASIS_POINTS, BASIS_RADIUS_M, "-y"))
+
+
+def load_assets(folder, verify_md5: bool = True) -> Assets:
+    """The networks and constant files from a checkpoints folder (``hoikit checkpoints``).
+    ``verify_md5=False`` accepts constant files other than the official ones (tests)."""
+    items = {i.name: i for i in checkpoints.survey(folder)}
+    bad = [i for i in items.values() if i.status == "missing" or (i.status == "wrong" and
+                                                                   (i.name.endswith(".pt") or verify_md5))]
+    if bad:
+        raise GripError(f"{folder}: " + checkpoints.missing_message(bad))
+    load = lambda name: np.load(items[name].path, allow_pickle=False).astype(np.int64).ravel()  # noqa: E731
+    ids400 = load("verts_ids_0512.npy")
+    mano = {"right": load("rhand_smplx_ids.npy"), "left": load("lhand_smplx_ids.npy")}
+    sampled = {s: ids400[np.isin(ids400, mano[s])] for s in mano}
+    for s, ids in sampled.items():
+        if len(ids) != nets.HAND_SAMPLES or len(mano[s]) != 778:
+            raise GripError(f"{folder}: the vertex lists give {len(ids)} sampled {s}-hand vertices and "
+                            f"{len(mano[s])} MANO vertices (GRIP needs {nets.HAND_SAMPLES} and 778)")
+    net = lambda kind, name: nets.load(kind, items[name].path)  # noqa: E731
+    return Assets(net("grip_cnet", "cnet.pt"), net("grip_rnet", "rnet.pt"), net("grip_anet", "anet.pt"), sampled, mano)
+
+
+def global_rotations(parents, local) -> np.ndarray:
+    """(T, J, 3, 3) world rotations from local ones along the kinematic tree."""
+    g = np.empty_like(local)
+    for j, p in enumerate(parents):
+        g[:, j] = local[:, j] if p < 0 else g[:, p] @ local[:, j]
+    return g
+
+
+def _check_body(model, assets: Assets):
+    if model.num_joints != 55 or getattr(model, "kind", "") == "open":
+        raise GripError(f"GRIP needs an SMPL-X body (55 joints); this one is {model.kind} with {model.num_joints}")
+    top = max(int(a.max()) for a in list(assets.sampled.values()) + list(assets.mano.values()))
+    if top >= model.num_vertices:
+        raise GripError(f"the GRIP vertex lists reach vertex {top}; the body has {model.num_vertices} (not SMPL-X)")
+
+
+def _mean_hands(model, poses) -> np.ndarray:
+    """The poses with both hands in the MANO mean pose (flat_hand_mean=False)."""
+    out = poses.copy()
+    out[:, 25:40] = np.asarray(model.hand_mean("left"), np.float32).reshape(15, 3)
+    out[:, 40:55] = np.asarray(model.hand_mean("right"), np.float32).reshape(15, 3)
+    return out
+
+
+def _run(net, x) -> dict:
+    parts = [net.forward(x[a:a + CHUNK]) for a in range(0, len(x), CHUNK)]
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _hands(pose6d) -> np.ndarray:
+    """(N, 180) row 6D → (N, 30, 3, 3)."""
+    return nets.rot6d_to_matrix(pose6d.reshape(-1, 30, 6), "row")
+
+
+def generate(model, poses, trans, betas, object_vertices, object_rotations, object_translations, framerate: float,
+             assets: Assets, progress=None) -> tuple[np.ndarray, dict]:
+    """New (F, 55, 3) poses whose hands GRIP made for the body and object motion given at
+    ``framerate`` (object: ``v' = R v + t`` per frame). Returns the poses and a report with the
+    time of each stage. ``progress(done, total)`` may return False to cancel (GripError)."""
+    _check_body(model, assets)
+    poses = np.asarray(poses, np.float32)
+    frames = len(poses)
+    if frames < 2:
+        raise GripError(f"GRIP needs at least 2 frames, the take has {frames}")
+    tick = progress or (lambda done, total: True)
+    times, started = {}, time.perf_counter()
+
+    def stage(name, done):
+        times[name] = round(time.perf_counter() - t0, 4)
+        if tick(done, 5) is False:
+            raise GripError("cancelled")
+        return time.perf_counter()
+
+    t0 = time.perf_counter()
+    p30 = motion.resample_aa(poses, framerate, FPS)
+    tr30 = motion.resample_linear(np.asarray(trans, np.float32), framerate, FPS)
+    r30 = rotations.aa_to_matrix(motion.resample_aa(rotations.matrix_to_aa(np.asarray(object_rotations, np.float32))[:, None],
+                                                    framerate, FPS)[:, 0])
+    t30 = motion.resample_linear(np.asarray(object_translations, np.float32), framerate, FPS)
+    b = np.zeros(BETAS, np.float32)
+    given = np.asarray(betas if betas is not None else [], np.float32).ravel()[:BETAS]
+    b[:len(given)] = given
+    ov = np.asarray(object_vertices, np.float32)
+    ids = nets.sample_ids(len(ov), min(OBJECT_POINTS, len(ov)), OBJECT_SEED)
+    points = np.einsum("tij,pj->tpi", r30, ov[ids]) + t30[:, None]
+    t0 = stage("resample", 1)
+
+    mean = _mean_hands(model, p30)
+    local = rotations.aa_to_matrix(mean)
+    verts, joints = model.forward(mean, betas=b, transl=tr30)
+    world = global_rotations(model.parents, local)
+    x = nets.grip_cnet_inputs(local, b, verts[:, assets.sampled["right"]], verts[:, assets.sampled["left"]], points,
+                              world[:, WRIST["right"]], world[:, WRIST["left"]], joints[:, MIDDLE1["right"]],
+                              joints[:, MIDDLE1["left"]], assets.basis, assets.basis, FPS)
+    t0 = stage("sensors", 2)
+    full = local.copy()
+    full[:, HANDS] = _hands(_run(assets.cnet, x)["pose"][0::2])  # each window's first frame is its own
+    t0 = stage("cnet", 3)
+    verts, _ = model.forward(full, rot="matrix", betas=b, transl=tr30)
+    x = nets.grip_rnet_inputs(full, b, verts[:, assets.mano["right"]], verts[:, assets.mano["left"]], points)
+    t0 = stage("proximity", 4)
+    full[:, HANDS] = _hands(_run(assets.rnet, x)["pose"])
+    t0 = stage("rnet", 5)
+
+    hands = motion.resample_aa(rotations.matrix_to_aa(full[:, HANDS].astype(np.float32)), FPS, framerate)
+    out = poses.copy()
+    n = min(frames, len(hands))
+    out[:n, HANDS] = hands[:n]
+    if n < frames:  # the last scene frames past GRIP's last 30 fps frame keep its hands
+        out[n:, HANDS] = hands[n - 1]
+    seconds = time.perf_counter() - started
+    report = {"frames": frames, "grip_frames": len(p30), "framerate": framerate, "seconds": round(seconds, 3),
+              "grip_frames_per_second": round(len(p30) / max(seconds, 1e-9), 1), "stages_seconds": times,
+              "anet": "loaded, not run: the arms are taken as captured"}
+    return out, report
+
+
+def generate_take(take, assets: Assets, model=None, progress=None) -> tuple[np.ndarray, dict]:
+    """``generate`` for a take (``hoikit.contact.read_take``)."""
+    m = take.resolve_model(model)
+    return generate(m, take.poses, take.trans, take.betas, take.object_vertices, take.object_rotations,
+                    take.object_translations, take.framerate, assets, progress)
+
+
+def assets_folder_help() -> str:
+    return (f"GRIP needs cnet.pt, rnet.pt, anet.pt and the constant files verts_ids_0512.npy, rhand_smplx_ids.npy, "
+            f"lhand_smplx_ids.npy from {checkpoints.GRIP_SITE} in one folder (or its snapshots/ and consts/).")
+

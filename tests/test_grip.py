@@ -1,0 +1,107 @@
+"""GRIP's pipeline (issue 12): sensors → CNet → posed hands → proximity → RNet over a whole take,
+on an SMPL-X-format test body with random weights in the official checkpoint format. Checks the
+plumbing (shapes, frame rates, which joints change, progress, cancel, bad input); the networks
+and features themselves are checked against numpy in test_nets.py and test_grip_features.py."""
+import numpy as np
+import pytest
+
+import grip_reference as ref
+import hoikit
+import torch_format as tf
+from hoikit import contact, grasp, grip, synthetic
+from hoikit.testbody import write_test_body
+
+
+def hand_ids(model, side, n):
+    """n SMPL-X vertex ids on the test body's ``side`` hand (it has no MANO topology)."""
+    return np.sort(grasp.hand_vertices(model, side))[:n]
+
+
+@pytest.fixture(scope="module")
+def body(tmp_path_factory):
+    path = write_test_body(tmp_path_factory.mktemp("grip") / "SMPLX_FULL.npz", size="full")
+    return path, hoikit.load_model(path)
+
+
+@pytest.fixture(scope="module")
+def folder(body, tmp_path_factory):
+    """A checkpoints folder as a user lays it out: snapshots/ with the three networks (random
+    weights), consts/ with vertex lists for the test body."""
+    _, model = body
+    root = tmp_path_factory.mktemp("checkpoints")
+    (root / "snapshots").mkdir()
+    (root / "consts").mkdir()
+    for seed, (kind, name) in enumerate((("grip_cnet", "cnet"), ("grip_rnet", "rnet"), ("grip_anet", "anet"))):
+        tf.write_pt_zip(root / "snapshots" / f"{name}.pt", ref.random_state(kind, seed=seed))
+    mano = {s: hand_ids(model, s, 778) for s in ("right", "left")}
+    others = np.setdiff1d(np.arange(model.num_vertices), np.concatenate(list(mano.values())))[::40][:202]
+    ids400 = np.sort(np.concatenate([mano["right"][::7][:99], mano["left"][::7][:99], others]))
+    assert len(ids400) == 400
+    np.save(root / "consts" / "verts_ids_0512.npy", ids400)
+    np.save(root / "consts" / "rhand_smplx_ids.npy", mano["right"])
+    np.save(root / "consts" / "lhand_smplx_ids.npy", mano["left"])
+    return root
+
+
+@pytest.fixture(scope="module")
+def take(body, tmp_path_factory):
+    path, model = body
+    t = synthetic.pick_and_carry(model, fps=60.0, carry_s=1.0)  # 60 fps: GRIP runs at 30 and back
+    t["model"] = str(path)
+    return contact.read_take(contact.write_take(tmp_path_factory.mktemp("take") / "carry.npz", **t))
+
+
+def test_hands_for_a_take(body, folder, take):
+    _, model = body
+    assets = grip.load_assets(folder, verify_md5=False)
+    assert len(assets.sampled["right"]) == 99 and assets.basis.shape == (1024, 3)
+    calls = []
+    poses, report = grip.generate_take(take, assets, progress=lambda done, total: calls.append((done, total)))
+    src = take.poses
+    assert poses.shape == src.shape and np.all(np.isfinite(poses))
+    np.testing.assert_array_equal(poses[:, :25], src[:, :25])  # the body is kept exactly
+    assert np.abs(poses[:, 25:] - src[:, 25:]).max() > 1e-3  # the hands are the networks'
+    assert report["frames"] == len(src) and report["grip_frames"] == pytest.approx(len(src) / 2, abs=1)
+    assert set(report["stages_seconds"]) == {"resample", "sensors", "cnet", "proximity", "rnet"}
+    assert calls[-1] == (5, 5)
+    # the hand rotations are rotations (the 6D heads' outputs made orthonormal)
+    r = hoikit.rotations.aa_to_matrix(poses[:, 25:].reshape(-1, 3))
+    np.testing.assert_allclose(r @ np.swapaxes(r, 1, 2), np.broadcast_to(np.eye(3), r.shape), atol=1e-4)
+
+
+def test_cancel_and_bad_input(body, folder, take, tmp_path):
+    assets = grip.load_assets(folder, verify_md5=False)
+    with pytest.raises(grip.GripError, match="cancelled"):
+        grip.generate_take(take, assets, progress=lambda done, total: done < 2)
+    with pytest.raises(grip.GripError, match="SMPL-X"):
+        grip.generate_take(take, assets, model="open")
+    with pytest.raises(grip.GripError, match="at least 2 frames"):
+        grip.generate(body[1], take.poses[:1], take.trans[:1], take.betas, take.object_vertices,
+                      take.object_rotations[:1], take.object_translations[:1], take.framerate, assets)
+    # the official md5s are asked for unless told otherwise; an empty folder names every file
+    with pytest.raises(grip.GripError, match="verts_ids_0512.npy"):
+        grip.load_assets(folder)
+    with pytest.raises(grip.GripError, match="cnet.pt.*missing"):
+        grip.load_assets(tmp_path)
+
+
+def test_command_line(body, folder, take, tmp_path, monkeypatch, capsys):
+    """``hoikit grip`` with the constant files taken as official (their md5s patched in)."""
+    import hashlib
+    import json
+
+    from hoikit import checkpoints
+    from hoikit.cli import main
+
+    md5 = {p.name: hashlib.md5(p.read_bytes()).hexdigest() for p in (folder / "consts").iterdir()}
+    monkeypatch.setattr(checkpoints, "CONSTANTS", tuple((n, w, f, md5[n]) for n, w, f, _ in checkpoints.CONSTANTS))
+    assert main(["checkpoints", str(folder)]) == 0
+    out, report = tmp_path / "gripped.npz", tmp_path / "grip.json"
+    assert main(["grip", str(take.path), "--checkpoints", str(folder), "--out", str(out), "--report", str(report)]) == 0
+    back = contact.read_take(out)
+    assert back.poses.shape == take.poses.shape and back.framerate == take.framerate
+    np.testing.assert_array_equal(back.poses[:, :25], take.poses[:, :25])
+    assert json.loads(report.read_text())["grip_frames"] > 0
+    assert "frames/s" in capsys.readouterr().out
+    assert main(["grip", str(take.path), "--checkpoints", str(tmp_path), "--out", str(out)]) == 1
+    assert "cnet.pt (missing)" in capsys.readouterr().err
