@@ -3,28 +3,25 @@ replacement mesh over the scene's frame range.
 
 The body's motion and the dummy's animation are read frame by frame as *Compute contacts* reads
 them (`contacts.Capture`); the replacement is read in the dummy's frame at the current frame,
-where the user placed it. The swap runs on a Python thread the modal operator polls (Esc
-cancels; headless runs block). On success: the re-solved hands are keyed in a new action
+where the user placed it. The swap runs as a `jobs.CaptureJob` (a thread the modal operator
+polls; Esc cancels; headless runs block). On success: the re-solved hands are keyed in a new action
 "<action> swap" (the captured one kept), the replacement gets the aligned mesh and a Copy
 Transforms constraint on the dummy, the dummy is hidden and the report stored on the body.
 A failure or a cancel changes nothing.
 """
 import functools
 import json
-import threading
 
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatVectorProperty, IntProperty, PointerProperty
 from mathutils import Matrix
 
-from . import contacts, keyframes, models, rig
-from .operators import end_modal_job, report_failure, start_modal_job
+from . import contacts, jobs, keyframes, models, rig
+from .operators import report_failure
 
 PROP_REPORT = "hoikit_swap_report"  # JSON of the last swap (body mesh object)
 CONSTRAINT = "hoikit swap"
-TIMER_SECONDS = 0.1
-READ_SHARE = 0.2  # of the progress bar: reading frames; the rest is the swap
 ERRORS = (ValueError, OSError, models.BodyModelError)  # hoikit.swap.SwapError is a ValueError
 ALIGN_ITEMS = (
     ('AS_IS', "As is", "The replacement as placed on the dummy at the current frame"),
@@ -106,38 +103,6 @@ def in_dummy_frame(dummy, obj):
     to_frame = np.array(frame.inverted() @ obj.matrix_world)
     local = vertices.astype(np.float64) @ to_frame[:3, :3].T + to_frame[:3, 3]
     return local, faces, np.array(scale, dtype=np.float64)
-
-
-class SwapJob:
-    """`call(progress)` on a Python thread; `cancel()` makes its next progress call stop it."""
-
-    def __init__(self, call):
-        self.done, self.total, self.cancelled = 0, 1, False
-        self.value = self.error = None
-        self.thread = threading.Thread(target=self.run, args=(call,), daemon=True)
-        self.thread.start()
-
-    def run(self, call):
-        try:
-            self.value = call(progress=self.progress)
-        except BaseException as err:  # handed to the main thread by result()
-            self.error = err
-
-    def progress(self, done, total):
-        self.done, self.total = done, max(total, 1)
-        return not self.cancelled
-
-    def cancel(self):
-        self.cancelled = True
-
-    def finished(self):
-        return not self.thread.is_alive()
-
-    def result(self):
-        self.thread.join()
-        if self.error is not None:
-            raise self.error
-        return self.value
 
 
 # ------------------------------------------------------------------------------ writing
@@ -247,7 +212,7 @@ def report_lines(report):
 
 # ---------------------------------------------------------------------------- operator
 
-class HOIKIT_OT_swap_prop(bpy.types.Operator):
+class HOIKIT_OT_swap_prop(jobs.CaptureJob, bpy.types.Operator):
     """Move the grasps on the dummy prop onto the replacement mesh over the scene's frame range:
     the hands re-solved in a new action "<action> swap" (the captured one kept), the replacement
     following the dummy, the dummy hidden. Esc cancels"""
@@ -262,77 +227,15 @@ class HOIKIT_OT_swap_prop(bpy.types.Operator):
         return (armature is not None and body is not None and settings.dummy is not None
                 and settings.replacement is not None)
 
-    def execute(self, context):
-        """Blocking: headless, or when called without invoke."""
-        try:
-            capture = SwapCapture(context)
-            try:
-                capture.read(len(capture.frames))
-            finally:
-                capture.restore_frame()
-            result = capture.swap_call()()
-        except ERRORS as err:
-            return self.fail(context, err)
-        except Exception as err:
-            return report_failure(self, "Swap prop failed", err)
-        return self.finish(capture, result)
+    ERRORS = ERRORS
+    job_name = "swap"
+    failure = "Swap prop failed"
 
-    def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
-            return self.execute(context)
-        try:
-            self.capture = SwapCapture(context)
-        except ERRORS as err:
-            return self.fail(context, err)
-        return start_modal_job(self, context, 1000, TIMER_SECONDS)
+    def make_capture(self, context):
+        return SwapCapture(context)
 
-    def modal(self, context, event):
-        if event.type == 'ESC':
-            if self.job is not None:
-                self.job.cancel()
-            self.stop(context)
-            self.report({'WARNING'}, "Swap cancelled; nothing was changed")
-            return {'CANCELLED'}
-        if event.type != 'TIMER':
-            return {'RUNNING_MODAL'}  # the scene stays as read until the swap is written
-        try:
-            return self.step(context)
-        except ERRORS as err:
-            self.stop(context)
-            return self.fail(context, err)
-        except Exception as err:  # a bug: still end the modal state cleanly
-            self.stop(context)
-            return report_failure(self, "Swap prop failed", err)
-
-    def step(self, context):
-        capture = self.capture
-        if self.job is None:
-            done = capture.read(contacts.FRAMES_PER_TICK)
-            self.show_progress(context, "reading frames", READ_SHARE * len(capture.quaternions) / len(capture.frames))
-            if done:
-                capture.restore_frame()
-                self.job = SwapJob(capture.swap_call())
-            return {'RUNNING_MODAL'}
-        finished = self.job.finished()  # before the progress, so the last one shown is the end
-        self.show_progress(context, "swapping", READ_SHARE + (1 - READ_SHARE) * self.job.done / self.job.total)
-        if not finished:
-            return {'RUNNING_MODAL'}
-        self.stop(context)
-        return self.finish(capture, self.job.result())
-
-    def cancel(self, context):
-        """Blender ends the modal state (a file load, the window closing)."""
-        if self.job is not None:
-            self.job.cancel()
-        self.stop(context)
-
-    def show_progress(self, context, what, fraction):
-        context.window_manager.progress_update(int(1000 * fraction))
-        if context.workspace is not None:
-            context.workspace.status_text_set(f"hoikit swap: {what} {100 * fraction:.0f}% (Esc cancels)")
-
-    def stop(self, context):
-        end_modal_job(self, context)
+    def make_call(self, capture):
+        return capture.swap_call()
 
     def fail(self, context, err):
         settings = context.scene.hoikit_swap

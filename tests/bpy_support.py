@@ -115,3 +115,27 @@ def add_body(**options):
     armature = bpy.context.active_object
     mesh_obj = next(child for child in armature.children if child.type == 'MESH')
     return armature, mesh_obj
+
+
+def drive_capture_job(op, capture, context, events=()):
+    """A `jobs.CaptureJob` operator's modal path tick by tick (headless Blender has no event
+    loop): `events` once its job runs, then timer ticks until it leaves the modal state.
+    Returns the stand-in operator (its `progress` and `reports`) and the result."""
+    import time
+    import types
+
+    fake = types.SimpleNamespace(capture=capture, job=None, progress=[], reports=[], timer="timer",
+                                 ERRORS=op.ERRORS, job_name=op.job_name, failure=op.failure)
+    fake.show_progress = lambda context, what, fraction: fake.progress.append((what, fraction))
+    fake.stop = lambda context: None
+    fake.report = lambda kind, text: fake.reports.append((kind, text))
+    for name in ("fail", "finish", "make_call"):
+        setattr(fake, name, getattr(op, name).__get__(fake))
+    while (result := op.step(fake, context)) == {'RUNNING_MODAL'} and fake.job is None:
+        pass
+    for kind in events:
+        result = op.modal(fake, context, types.SimpleNamespace(type=kind))
+    while result == {'RUNNING_MODAL'}:
+        time.sleep(0.02)
+        result = op.step(fake, context)
+    return fake, result

@@ -5,13 +5,12 @@ the grasp, the numbers those of a direct `hoikit.swap.swap` on the take itself, 
 (progress, Esc), and bad input that reports an error and changes nothing."""
 import json
 import math
-import time
 import types
 
 import numpy as np
 import pytest
 
-from bpy_support import add_body, addon, datablock_counts, scene  # noqa: F401  (fixtures)
+from bpy_support import add_body, addon, datablock_counts, drive_capture_job, scene  # noqa: F401  (fixtures)
 
 bpy = pytest.importorskip("bpy")
 
@@ -180,24 +179,7 @@ class StubLayout:
 
 
 def drive(addon, context, events=()):
-    """The modal path tick by tick (headless Blender has no event loop): `events` once the swap
-    job runs, then timer ticks until the operator leaves the modal state."""
-    op = addon.swapping.HOIKIT_OT_swap_prop
-    fake = types.SimpleNamespace(capture=addon.swapping.SwapCapture(context), job=None, progress=[], reports=[],
-                                 timer="timer")
-    fake.show_progress = lambda context, what, fraction: fake.progress.append((what, fraction))
-    fake.stop = lambda context: None
-    fake.report = lambda kind, text: fake.reports.append((kind, text))
-    fake.fail = lambda context, err: op.fail(fake, context, err)
-    fake.finish = lambda capture, result: op.finish(fake, capture, result)
-    while (result := op.step(fake, context)) == {'RUNNING_MODAL'} and fake.job is None:
-        pass
-    for kind in events:
-        result = op.modal(fake, context, types.SimpleNamespace(type=kind))
-    while result == {'RUNNING_MODAL'}:
-        time.sleep(0.02)
-        result = op.step(fake, context)
-    return fake, result
+    return drive_capture_job(addon.swapping.HOIKIT_OT_swap_prop, addon.swapping.SwapCapture(context), context, events)
 
 
 def test_modal_swap_with_physics_reports_progress_and_stability(addon, setup):

@@ -5,16 +5,10 @@ and features themselves are checked against numpy in test_nets.py and test_grip_
 import numpy as np
 import pytest
 
-import grip_reference as ref
 import hoikit
-import torch_format as tf
-from hoikit import contact, grasp, grip, synthetic
+from grip_fixtures import write_assets_folder
+from hoikit import contact, grip, synthetic
 from hoikit.testbody import write_test_body
-
-
-def hand_ids(model, side, n):
-    """n SMPL-X vertex ids on the test body's ``side`` hand (it has no MANO topology)."""
-    return np.sort(grasp.hand_vertices(model, side))[:n]
 
 
 @pytest.fixture(scope="module")
@@ -25,22 +19,7 @@ def body(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def folder(body, tmp_path_factory):
-    """A checkpoints folder as a user lays it out: snapshots/ with the three networks (random
-    weights), consts/ with vertex lists for the test body."""
-    _, model = body
-    root = tmp_path_factory.mktemp("checkpoints")
-    (root / "snapshots").mkdir()
-    (root / "consts").mkdir()
-    for seed, (kind, name) in enumerate((("grip_cnet", "cnet"), ("grip_rnet", "rnet"), ("grip_anet", "anet"))):
-        tf.write_pt_zip(root / "snapshots" / f"{name}.pt", ref.random_state(kind, seed=seed))
-    mano = {s: hand_ids(model, s, 778) for s in ("right", "left")}
-    others = np.setdiff1d(np.arange(model.num_vertices), np.concatenate(list(mano.values())))[::40][:202]
-    ids400 = np.sort(np.concatenate([mano["right"][::7][:99], mano["left"][::7][:99], others]))
-    assert len(ids400) == 400
-    np.save(root / "consts" / "verts_ids_0512.npy", ids400)
-    np.save(root / "consts" / "rhand_smplx_ids.npy", mano["right"])
-    np.save(root / "consts" / "lhand_smplx_ids.npy", mano["left"])
-    return root
+    return write_assets_folder(tmp_path_factory.mktemp("checkpoints"), body[1])
 
 
 @pytest.fixture(scope="module")

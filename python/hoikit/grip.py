@@ -29,7 +29,7 @@ WRIST = {"right": 21, "left": 20}
 MIDDLE1 = {"right": 43, "left": 28}
 HANDS = slice(25, 55)  # left 25–39, then right 40–54: the networks' 30 hand joints
 BETAS = 10
-CHUNK = 64  # frames per network call
+CHUNK = 512  # frames per network call (bounds the memory; larger batches make faster matrix products)
 
 
 class GripError(ValueError):
