@@ -41,7 +41,7 @@ class HoikitPreferences(bpy.types.AddonPreferences):
         box.label(text="Expects MANO_RIGHT and MANO_LEFT model files (for hand features)")
         box = layout.box()
         box.prop(self, "checkpoints_dir")
-        box.label(text="For the neural grasp/motion features (not used yet):")
+        box.label(text="For the neural features (GRIP now; GrabNet and GOAL to come), see hoikit checkpoints DIR:")
         for line in CHECKPOINT_FILES:
             box.label(text=line)
 
