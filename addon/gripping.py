@@ -1,10 +1,10 @@
 """Generate hands (GRIP, `hoikit.grip`): both hands' motion for the active SMPL-X body and a
-moving object over the scene's frame range, from the GRIP checkpoints in the add-on
-preferences' *Checkpoints folder*.
+moving object over the scene's frame range (ANet's shoulders and elbows too), from the GRIP
+checkpoints in the add-on preferences' *Checkpoints folder*.
 
 The body's and the object's motion are read frame by frame as *Compute contacts* reads them;
 the networks run as a `jobs.CaptureJob` (Esc cancels; headless runs block). On success the 30
-hand bones are keyed on every frame in a new action "<action> grip" (the captured one kept) and
+hand bones and the 4 arm bones are keyed on every frame in a new action "<action> grip" (the captured one kept) and
 the report is stored on the body. Without verified checkpoints the operator is disabled and the
 panel says which files to put where.
 """
@@ -91,17 +91,18 @@ class GripCapture(contacts.Capture):
 
 
 def key_hands(capture, poses):
-    """The 30 hand bones keyed on every frame in a copy of the captured action; returns it."""
+    """The 30 hand bones and ANet's shoulders and elbows keyed on every frame in a copy of the
+    captured action; returns it."""
     _, _, animation = hoikit_modules()
     armature = capture.armature
     had_data = armature.animation_data is not None
     base = armature.animation_data.action.name if had_data and armature.animation_data.action else armature.name
     action, captured, slot = keyframes.activate_copy(armature, f"{base} grip")
     try:
-        names = capture.names
-        bones = names[25:55]
+        changed = [*range(16, 20), *range(25, 55)]
+        bones = [capture.names[j] for j in changed]
         keyframes.key_bone_rotations(armature, capture.frames, bones,
-                                     animation.key_quaternions_from_aa(poses[:, 25:55]))
+                                     animation.key_quaternions_from_aa(poses[:, changed]))
     except BaseException:
         keyframes.restore_action(armature, action, captured, slot, had_data)
         raise

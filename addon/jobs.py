@@ -104,7 +104,7 @@ class CaptureJob:
                 self.job = Job(self.make_call(capture))
             return {'RUNNING_MODAL'}
         finished = self.job.finished()  # before the progress, so the last one shown is the end
-        self.show_progress(context, self.job_name, READ_SHARE + (1 - READ_SHARE) * self.job.done / self.job.total)
+        self.show_progress(context, self.job_name, min(1.0, READ_SHARE + (1 - READ_SHARE) * self.job.done / self.job.total))
         if not finished:
             return {'RUNNING_MODAL'}
         self.stop(context)

@@ -16,6 +16,10 @@ implementations.
   ``permutation(N)[:k]``.
 * ``cnet_inputs``: the 4830-wide CNet input of every frame of a sequence (§4.1, §4.4).
 * ``rnet_inputs``: the 1890-wide RNet input of every row (§4.2).
+* ``anet_inputs``: the 1162-wide ANet input of every frame (§4.3, hoikit's sliding-window reading:
+  frame t's window index i is frame clamp(t − 1 + i, 0, T − 1)); ``anet_apply``: ANet's row-6D
+  residual ``pose`` output applied to the current arm rotations (ΔR @ R_current), each frame
+  keeping its own window's first output frame.
 
 Nearest neighbours are plain brute force (every query point against every object point, in
 chunks), distances are true Euclidean distances (not squared), as bps_torch's ``dists``.
@@ -41,6 +45,28 @@ CNET_WIDTH = 4830
 # (name, width) of the four RNet feature blocks (§4.2).
 RNET_BLOCKS = (("fullpose", 54 * 6), ("betas", 10), ("rh2obj_exp", 778), ("lh2obj_exp", 778))
 RNET_WIDTH = 1890
+# (name, width) of the fourteen ANet feature blocks (§4.3).
+ANET_BLOCKS = (
+    ("arm_pose", 4 * 6),  # current arms, window frame 1
+    ("arm_residuals", 5 * 4 * 6),  # noisy @ currentᵀ, window frames 2 … 6
+    ("betas", 10),
+    ("rh2obj_h_exp", 99),
+    ("lh2obj_h_exp", 99),
+    ("rh2obj_p_exp", 99),
+    ("lh2obj_p_exp", 99),
+    ("rh2obj_h_vel", 99),
+    ("lh2obj_h_vel", 99),
+    ("rh_p_minus_h", 99),  # (d_p[w2] − d_h[w1])·fps
+    ("lh_p_minus_h", 99),
+    ("rh_cos", 99),  # cos∠(v_p[w2] − v_h[w1], v_h[w1] − v_h[w0])
+    ("lh_cos", 99),
+    ("obj_vel", 6 * 3),
+)
+ANET_WIDTH = 1162
+ANET_ARMS = slice(16, 20)  # SMPL-X 16–19: L/R shoulder, L/R elbow
+ANET_OUT_FRAMES = 6
+COSINE_EPS = 1e-8
+OBJ_VEL_DIVISOR = 30.0  # the official code divides the object's step by 30, whatever the fps
 
 N_JOINTS = 55
 N_HAND_SAMPLED = 99  # sampled vertices per hand (of the 400 sampled SMPL-X vertices)
@@ -53,6 +79,7 @@ AMBIENT_EXP = 5.0
 
 assert sum(w for _, w in CNET_BLOCKS) == CNET_WIDTH
 assert sum(w for _, w in RNET_BLOCKS) == RNET_WIDTH
+assert sum(w for _, w in ANET_BLOCKS) == ANET_WIDTH
 
 
 # ----------------------------------------------------------------------------------- BPS bases
@@ -263,8 +290,117 @@ def rnet_inputs(fullpose_rotmats, betas, rh_verts778, lh_verts778, obj_points):
     return out
 
 
+# ------------------------------------------------------------------------------- ANet features
+
+
+def anet_window(t, n_frames):
+    """ANet's window of frame t: index i (0 … 7) is frame clamp(t − 1 + i, 0, T − 1)."""
+    return np.clip(np.arange(t - 1, t + 7), 0, n_frames - 1)
+
+
+def cosine_similarity(a, b, eps=COSINE_EPS):
+    """(…,) torch's documented ``cosine_similarity`` along the last axis:
+    (a·b) / max(‖a‖·‖b‖, eps) — 0 where either vector is 0."""
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    dot = (a * b).sum(axis=-1)
+    return dot / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), eps)
+
+
+def anet_inputs(current_rotmats, noisy_rotmats, betas, rh_h, lh_h, rh_p, lh_p, obj_points,
+                obj_transl, fps=30):
+    """(T, 1162) float64: GRIP ANet's input for every frame t of a T-frame sequence.
+
+    current_rotmats / noisy_rotmats (T, 55, 3, 3) SMPL-X local rotations (the arms' current
+    estimate, and the noisy arms); betas (10,); rh_h / lh_h (T, 99, 3) the 99 sampled hand
+    vertices of the "_h" body (current arms, mean hands); rh_p / lh_p (T, 99, 3) the same vertices
+    of the noisy-arm body; obj_points (T, P, 3); obj_transl (T, 3) the object's translation.
+
+    Row t uses the window w(i) = clamp(t − 1 + i, 0, T − 1), i = 0 … 7 (0 … 6 used). d_h / d_p
+    are each hand vertex's distance to its nearest object point in the same frame; the "_h"
+    distance velocity is taken over the whole sequence (``distance_velocity``) before windowing.
+    Blocks in order: ``ANET_BLOCKS``.
+    """
+    current_rotmats = np.asarray(current_rotmats, np.float64)
+    n_frames = current_rotmats.shape[0]
+    assert n_frames >= 1
+    current_rotmats = _check_shape("current_rotmats", current_rotmats, (n_frames, N_JOINTS, 3, 3))
+    noisy_rotmats = _check_shape("noisy_rotmats", noisy_rotmats, (n_frames, N_JOINTS, 3, 3))
+    betas = _check_shape("betas", betas, (N_BETAS,))
+    hands = {name: _check_shape(name, value, (n_frames, N_HAND_SAMPLED, 3))
+             for name, value in (("rh_h", rh_h), ("lh_h", lh_h), ("rh_p", rh_p), ("lh_p", lh_p))}
+    obj_points = np.asarray(obj_points, np.float64)
+    assert obj_points.ndim == 3 and obj_points.shape[1] > 0
+    obj_points = _check_shape("obj_points", obj_points, (n_frames, obj_points.shape[1], 3))
+    obj_transl = _check_shape("obj_transl", obj_transl, (n_frames, 3))
+
+    # per-frame sensors over the whole sequence
+    d = {name: _per_frame_distances(verts, obj_points) for name, verts in hands.items()}  # (T, 99)
+    vel = {side: distance_velocity(d[side + "_h"], fps) for side in ("rh", "lh")}
+
+    rows = []
+    for t in range(n_frames):
+        w = anet_window(t, n_frames)
+        now = w[1]
+        cur = current_rotmats[now][ANET_ARMS]  # (4, 3, 3)
+        residuals = np.einsum("ijab,jcb->ijac", noisy_rotmats[w[2:7]][:, ANET_ARMS], cur)  # R_p @ R_curᵀ
+        parts = [cur[:, :2, :].reshape(-1), residuals[:, :, :2, :].reshape(-1), betas]
+        for side in ("rh", "lh"):
+            parts.append(np.exp(-PROXIMITY_EXP * d[side + "_h"][now]))
+        for side in ("rh", "lh"):
+            parts.append(np.exp(-PROXIMITY_EXP * d[side + "_p"][w[2]]))
+        for side in ("rh", "lh"):
+            parts.append(vel[side][now])
+        for side in ("rh", "lh"):
+            parts.append((d[side + "_p"][w[2]] - d[side + "_h"][now]) * fps)
+        for side in ("rh", "lh"):
+            v_h, v_p = hands[side + "_h"], hands[side + "_p"]
+            parts.append(cosine_similarity(v_p[w[2]] - v_h[now], v_h[now] - v_h[w[0]]))
+        parts.append(((obj_transl[w[1:7]] - obj_transl[w[0:6]]) / OBJ_VEL_DIVISOR).reshape(-1))
+        for (name, width), part in zip(ANET_BLOCKS, parts):
+            assert part.shape == (width,), (name, part.shape, width)
+        assert len(parts) == len(ANET_BLOCKS)
+        rows.append(np.concatenate(parts))
+    out = np.stack(rows)
+    assert out.shape == (n_frames, ANET_WIDTH), out.shape
+    return out
+
+
+def _normalize(v):
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+
+
+def rot6d_row_to_matrix(d6):
+    """(…, 6) → (…, 3, 3), GOAL/GRIP's row 6D (pytorch3d ``rotation_6d_to_matrix``, §1.4):
+    a1 = d6[0:3], a2 = d6[3:6]; b1 = normalize(a1), b2 = normalize(a2 − (b1·a2) b1),
+    b3 = b1 × b2; R = rows [b1; b2; b3]."""
+    d6 = np.asarray(d6, np.float64)
+    b1 = _normalize(d6[..., 0:3])
+    a2 = d6[..., 3:6]
+    b2 = _normalize(a2 - (b1 * a2).sum(axis=-1, keepdims=True) * b1)
+    return np.stack([b1, b2, np.cross(b1, b2)], axis=-2)
+
+
+def anet_apply(current_rotmats, pose_rows):
+    """(T, 4, 3, 3) float64: the new arm rotations (SMPL-X joints 16–19) of every frame.
+
+    current_rotmats (T, 55, 3, 3) as given to ``anet_inputs``; pose_rows (6·T, 24) ANet's
+    ``pose`` output, row t·6 + k = frame t's window output k (k = 0 … 5), each 4 joints × row 6D
+    (joint-major). Frame t keeps its own window's first output frame:
+    R[t, j] = rot6d_row_to_matrix(pose_rows[6t, 6j:6j+6]) @ current_rotmats[t, 16 + j].
+    """
+    current_rotmats = np.asarray(current_rotmats, np.float64)
+    n_frames = current_rotmats.shape[0]
+    current_rotmats = _check_shape("current_rotmats", current_rotmats, (n_frames, N_JOINTS, 3, 3))
+    pose_rows = _check_shape("pose_rows", pose_rows, (ANET_OUT_FRAMES * n_frames, 4 * 6))
+    delta = rot6d_row_to_matrix(pose_rows[0::ANET_OUT_FRAMES].reshape(n_frames, 4, 6))
+    out = delta @ current_rotmats[:, ANET_ARMS]
+    assert out.shape == (n_frames, 4, 3, 3)
+    return out
+
+
 def block_slices(blocks):
-    """{name: slice} of a feature layout (CNET_BLOCKS or RNET_BLOCKS)."""
+    """{name: slice} of a feature layout (CNET_BLOCKS, RNET_BLOCKS or ANET_BLOCKS)."""
     out, start = {}, 0
     for name, width in blocks:
         out[name] = slice(start, start + width)
@@ -360,3 +496,60 @@ def random_rnet_rows(n_rows, seed=0, n_points=2048, origin=(0.3, -0.2, 0.8)):
         lh_verts778=hand(1.0),
         obj_points=obj_points,
     )
+
+
+def _float32_exact(value):
+    """float64 holding float32-representable values (a float32 implementation then sees exactly
+    the inputs the reference sees)."""
+    return np.asarray(value, np.float32).astype(np.float64)
+
+
+def random_anet_sequence(n_frames, seed=0, n_points=2048, origin=(0.3, -0.2, 0.8), still=None):
+    """Keyword arguments of ``anet_inputs`` for a plausible random sequence, every value
+    float32-representable: the object and the "_h" hands of ``random_cnet_sequence`` (so the
+    vertices move, the hands 1–20 cm from the object), the current rotations its random local
+    rotations, the noisy rotations those times a small random rotation (~2° per axis) at every
+    joint, the noisy body's hand vertices the "_h" ones moved by a per-frame rigid shift of a few
+    mm (σ 3 mm) plus per-vertex jitter (σ 0.5 mm), and the object's translation the mean of its
+    points. ``still`` = {"rh": f, …}: that hand's "_h" vertices of frame f equal those of frame
+    f − 1 (a still hand: the cosine feature's b vector is exactly 0 at row f)."""
+    base = random_cnet_sequence(n_frames, seed=seed, n_points=n_points, origin=origin)
+    rng = np.random.default_rng(seed + 1000)
+    current = _float32_exact(base["local_rotmats"])
+    noise = rodrigues(rng.standard_normal((n_frames, N_JOINTS, 3)) * 0.035)
+    noisy = _float32_exact(current @ noise)
+    hands = {}
+    for side in ("rh", "lh"):
+        v_h = _float32_exact(base[side + "_verts"])
+        if still and side in still:
+            f = still[side]
+            assert 1 <= f < n_frames, still
+            v_h[f] = v_h[f - 1]
+        shift = rng.standard_normal((n_frames, 1, 3)) * 0.003
+        jitter = rng.standard_normal((n_frames, N_HAND_SAMPLED, 3)) * 0.0005
+        hands[side + "_h"] = v_h
+        hands[side + "_p"] = _float32_exact(v_h + shift + jitter)
+    obj_points = _float32_exact(base["obj_points"])
+    return dict(
+        current_rotmats=current,
+        noisy_rotmats=noisy,
+        betas=_float32_exact(base["betas"]),
+        rh_h=hands["rh_h"],
+        lh_h=hands["lh_h"],
+        rh_p=hands["rh_p"],
+        lh_p=hands["lh_p"],
+        obj_points=obj_points,
+        obj_transl=_float32_exact(obj_points.mean(axis=1)),
+    )
+
+
+def random_anet_pose_rows(n_frames, seed=0):
+    """(6·T, 24) plausible ANet ``pose`` rows: per joint, the row 6D of a small residual
+    rotation (~6°), scaled by a random factor in [0.5, 2] and with 2% noise (raw network output is
+    not orthonormal); the rows 6t + 1 … 6t + 5 differ from row 6t."""
+    rng = np.random.default_rng(seed)
+    n = ANET_OUT_FRAMES * n_frames
+    rot = rodrigues(rng.standard_normal((n, 4, 3)) * 0.1)
+    d6 = rot[:, :, :2, :].reshape(n, 4, 6)
+    d6 = d6 * rng.uniform(0.5, 2.0, (n, 4, 1)) + 0.02 * rng.standard_normal((n, 4, 6))
+    return _float32_exact(d6.reshape(n, 24))

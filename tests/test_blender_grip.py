@@ -104,6 +104,8 @@ def test_generate_hands_keys_a_new_action(addon, setup, preferences, folder, off
     assert keys(captured) == before  # the captured action is untouched
     hands = {p for p in keys(action) if any(f'"{n}"' in p[0] for n in capture.model.joint_names[25:55])}
     assert len(hands) == 30 * 4
+    arms = {p for p in keys(action) if any(f'"{n}"' in p[0] for n in capture.model.joint_names[16:20])}
+    assert any(keys(action)[p] != before[p] for p in arms)  # ANet's corrected shoulders and elbows
     report = json.loads(body[addon.gripping.PROP_REPORT])
     assert report["frames"] == len(capture.frames) and report["action"] == "captured grip"
     # the keyed hands are the direct run's (read back through Blender's evaluation)
@@ -112,7 +114,7 @@ def test_generate_hands_keys_a_new_action(addon, setup, preferences, folder, off
     names = capture.model.joint_names
     for frame in (1, len(capture.frames) // 2, len(capture.frames)):
         bpy.context.scene.frame_set(frame)
-        for j in (25, 40, 54):
+        for j in (16, 19, 25, 40, 54):
             q = np.array(armature.pose.bones[names[j]].rotation_quaternion)
             want = rotations.aa_to_quat(expected[frame - 1, j][None].astype(np.float32))[0]
             assert min(np.abs(q - want).max(), np.abs(q + want).max()) < 1e-3, (frame, names[j])

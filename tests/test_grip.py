@@ -38,11 +38,12 @@ def test_hands_for_a_take(body, folder, take):
     poses, report = grip.generate_take(take, assets, progress=lambda done, total: calls.append((done, total)))
     src = take.poses
     assert poses.shape == src.shape and np.all(np.isfinite(poses))
-    np.testing.assert_array_equal(poses[:, :25], src[:, :25])  # the body is kept exactly
+    np.testing.assert_array_equal(poses[:, :16], src[:, :16])  # the body is kept exactly
+    np.testing.assert_array_equal(poses[:, 20:25], src[:, 20:25])  # but for the arms ANet corrects
     assert np.abs(poses[:, 25:] - src[:, 25:]).max() > 1e-3  # the hands are the networks'
     assert report["frames"] == len(src) and report["grip_frames"] == pytest.approx(len(src) / 2, abs=1)
-    assert set(report["stages_seconds"]) == {"resample", "sensors", "cnet", "proximity", "rnet"}
-    assert calls[-1] == (5, 5)
+    assert set(report["stages_seconds"]) == {"resample", "anet", "sensors", "cnet", "proximity", "rnet"}
+    assert calls[-1] == (6, 6)
     # the hand rotations are rotations (the 6D heads' outputs made orthonormal)
     r = hoikit.rotations.aa_to_matrix(poses[:, 25:].reshape(-1, 3))
     np.testing.assert_allclose(r @ np.swapaxes(r, 1, 2), np.broadcast_to(np.eye(3), r.shape), atol=1e-4)
@@ -79,7 +80,7 @@ def test_command_line(body, folder, take, tmp_path, monkeypatch, capsys):
     assert main(["grip", str(take.path), "--checkpoints", str(folder), "--out", str(out), "--report", str(report)]) == 0
     back = contact.read_take(out)
     assert back.poses.shape == take.poses.shape and back.framerate == take.framerate
-    np.testing.assert_array_equal(back.poses[:, :25], take.poses[:, :25])
+    np.testing.assert_array_equal(back.poses[:, :16], take.poses[:, :16])
     assert json.loads(report.read_text())["grip_frames"] > 0
     assert "frames/s" in capsys.readouterr().out
     assert main(["grip", str(take.path), "--checkpoints", str(tmp_path), "--out", str(out)]) == 1

@@ -2,14 +2,13 @@
 move, from the official checkpoints, on the CPU.
 
 The body's own hands are replaced by the MANO mean pose (the "_h" body the networks were
-trained on); at GRIP's 30 frames/s the proximity sensor (99 sampled vertices per hand against
+trained on); at GRIP's 30 frames/s ANet first corrects the shoulders and elbows (each frame
+from a window of the captured arms ahead of it), then the proximity sensor (99 sampled vertices per hand against
 2048 sampled object points), the ambient sensor (a 1024-point half ball of 20 cm carried by each
 wrist) and the future distances feed CNet; CNet's hands are posed, their 778 MANO vertices per
 hand measured against the object again, and RNet refines them. The result goes back to the
-scene's frame rate (slerp) and replaces only the hands' 30 joints: the body is kept exactly.
-
-ANet (arm denoising) is loaded and checked with the other two but not yet run: the arms are
-taken as captured (docs/grip.md says what that means).
+scene's frame rate (slerp) and replaces the hands' 30 joints and ANet's 4: the rest of the body
+is kept exactly.
 """
 from __future__ import annotations
 
@@ -28,6 +27,7 @@ BASIS_RADIUS_M = 0.2
 WRIST = {"right": 21, "left": 20}
 MIDDLE1 = {"right": 43, "left": 28}
 HANDS = slice(25, 55)  # left 25–39, then right 40–54: the networks' 30 hand joints
+ARMS = slice(16, 20)  # shoulders and elbows: what ANet corrects
 BETAS = 10
 CHUNK = 512  # frames per network call (bounds the memory; larger batches make faster matrix products)
 
@@ -101,10 +101,11 @@ def _hands(pose6d) -> np.ndarray:
 
 
 def generate(model, poses, trans, betas, object_vertices, object_rotations, object_translations, framerate: float,
-             assets: Assets, progress=None) -> tuple[np.ndarray, dict]:
+             assets: Assets, progress=None, denoise_arms: bool = True) -> tuple[np.ndarray, dict]:
     """New (F, 55, 3) poses whose hands GRIP made for the body and object motion given at
-    ``framerate`` (object: ``v' = R v + t`` per frame). Returns the poses and a report with the
-    time of each stage. ``progress(done, total)`` may return False to cancel (GripError)."""
+    ``framerate`` (object: ``v' = R v + t`` per frame); with ``denoise_arms`` ANet corrects the
+    shoulders and elbows first. Returns the poses and a report with the time of each stage.
+    ``progress(done, total)`` may return False to cancel (GripError)."""
     _check_body(model, assets)
     poses = np.asarray(poses, np.float32)
     frames = len(poses)
@@ -115,7 +116,7 @@ def generate(model, poses, trans, betas, object_vertices, object_rotations, obje
 
     def stage(name, done):
         times[name] = round(time.perf_counter() - t0, 4)
-        if tick(done, 5) is False:
+        if tick(done, 6) is False:
             raise GripError("cancelled")
         return time.perf_counter()
 
@@ -133,41 +134,47 @@ def generate(model, poses, trans, betas, object_vertices, object_rotations, obje
     points = np.einsum("tij,pj->tpi", r30, ov[ids]) + t30[:, None]
     t0 = stage("resample", 1)
 
-    mean = _mean_hands(model, p30)
-    local = rotations.aa_to_matrix(mean)
-    verts, joints = model.forward(mean, betas=b, transl=tr30)
+    local = rotations.aa_to_matrix(_mean_hands(model, p30))
+    verts, joints = model.forward(local, rot="matrix", betas=b, transl=tr30)
+    if denoise_arms:
+        rh, lh = verts[:, assets.sampled["right"]], verts[:, assets.sampled["left"]]
+        x = nets.grip_anet_inputs(local, local, b, rh, lh, rh, lh, points, t30, FPS)
+        local[:, ARMS] = nets.grip_anet_apply(local, _run(assets.anet, x)["pose"])
+        verts, joints = model.forward(local, rot="matrix", betas=b, transl=tr30)
+        t0 = stage("anet", 2)
     world = global_rotations(model.parents, local)
     x = nets.grip_cnet_inputs(local, b, verts[:, assets.sampled["right"]], verts[:, assets.sampled["left"]], points,
                               world[:, WRIST["right"]], world[:, WRIST["left"]], joints[:, MIDDLE1["right"]],
                               joints[:, MIDDLE1["left"]], assets.basis, assets.basis, FPS)
-    t0 = stage("sensors", 2)
+    t0 = stage("sensors", 3)
     full = local.copy()
     full[:, HANDS] = _hands(_run(assets.cnet, x)["pose"][0::2])  # each window's first frame is its own
-    t0 = stage("cnet", 3)
+    t0 = stage("cnet", 4)
     verts, _ = model.forward(full, rot="matrix", betas=b, transl=tr30)
     x = nets.grip_rnet_inputs(full, b, verts[:, assets.mano["right"]], verts[:, assets.mano["left"]], points)
-    t0 = stage("proximity", 4)
+    t0 = stage("proximity", 5)
     full[:, HANDS] = _hands(_run(assets.rnet, x)["pose"])
-    t0 = stage("rnet", 5)
+    t0 = stage("rnet", 6)
 
-    hands = motion.resample_aa(rotations.matrix_to_aa(full[:, HANDS].astype(np.float32)), FPS, framerate)
+    changed = [*range(ARMS.start, ARMS.stop)] * denoise_arms + [*range(HANDS.start, HANDS.stop)]
+    new = motion.resample_aa(rotations.matrix_to_aa(full[:, changed].astype(np.float32)), FPS, framerate)
     out = poses.copy()
-    n = min(frames, len(hands))
-    out[:n, HANDS] = hands[:n]
-    if n < frames:  # the last scene frames past GRIP's last 30 fps frame keep its hands
-        out[n:, HANDS] = hands[n - 1]
+    n = min(frames, len(new))
+    out[:n, changed] = new[:n]
+    if n < frames:  # the last scene frames past GRIP's last 30 fps frame keep its pose
+        out[n:, changed] = new[n - 1]
     seconds = time.perf_counter() - started
     report = {"frames": frames, "grip_frames": len(p30), "framerate": framerate, "seconds": round(seconds, 3),
               "grip_frames_per_second": round(len(p30) / max(seconds, 1e-9), 1), "stages_seconds": times,
-              "anet": "loaded, not run: the arms are taken as captured"}
+              "anet": "the shoulders and elbows denoised" if denoise_arms else "not run: the arms as captured"}
     return out, report
 
 
-def generate_take(take, assets: Assets, model=None, progress=None) -> tuple[np.ndarray, dict]:
+def generate_take(take, assets: Assets, model=None, progress=None, denoise_arms: bool = True) -> tuple[np.ndarray, dict]:
     """``generate`` for a take (``hoikit.contact.read_take``)."""
     m = take.resolve_model(model)
     return generate(m, take.poses, take.trans, take.betas, take.object_vertices, take.object_rotations,
-                    take.object_translations, take.framerate, assets, progress)
+                    take.object_translations, take.framerate, assets, progress, denoise_arms)
 
 
 def assets_folder_help() -> str:

@@ -152,3 +152,33 @@ def grip_rnet_inputs(fullpose_rotmats, betas, rh_verts778, lh_verts778, obj_poin
     if a[-1].shape[1] < 1:
         raise ValueError("obj_points holds no points")
     return _native.grip_rnet_inputs(*a)
+
+
+def grip_anet_inputs(current_rotmats, noisy_rotmats, betas, rh_h, lh_h, rh_p, lh_p, obj_points, obj_transl,
+                     fps: float = 30.0) -> np.ndarray:
+    """(T, 1162) ANet inputs (official-models.md §4.3), read as a sliding window: for frame t,
+    the current arms (``current_rotmats`` (T, 55, 3, 3)) and "_h" body (``rh_h``/``lh_h``
+    (T, 99, 3)) at t, the noisy arms (``noisy_rotmats``) and their body (``rh_p``/``lh_p``) at
+    t+1 … t+5, the object's points (T, P, 3) and translation (T, 3); frames clamped at the ends."""
+    t = np.asarray(current_rotmats).shape[0] if np.ndim(current_rotmats) else 0
+    if t < 1:
+        raise ValueError("current_rotmats must hold at least one frame (T, 55, 3, 3)")
+    a = (_array("current_rotmats", current_rotmats, ("T", 55, 3, 3), t),
+         _array("noisy_rotmats", noisy_rotmats, ("T", 55, 3, 3), t),
+         _array("betas", np.ravel(betas), (10,)),
+         _array("rh_h", rh_h, ("T", HAND_SAMPLES, 3), t), _array("lh_h", lh_h, ("T", HAND_SAMPLES, 3), t),
+         _array("rh_p", rh_p, ("T", HAND_SAMPLES, 3), t), _array("lh_p", lh_p, ("T", HAND_SAMPLES, 3), t),
+         _array("obj_points", obj_points, ("T", None, 3), t), _array("obj_transl", obj_transl, ("T", 3), t))
+    if a[7].shape[1] < 1:
+        raise ValueError("obj_points holds no points")
+    return _native.grip_anet_inputs(*a, float(fps))
+
+
+def grip_anet_apply(current_rotmats, pose_rows) -> np.ndarray:
+    """(T, 4, 3, 3) shoulders and elbows (SMPL-X 16–19) of each frame corrected by its own
+    window's first ANet output frame: ``ΔR · R_current`` (``pose_rows``: ANet's (6T, 24))."""
+    t = np.asarray(current_rotmats).shape[0] if np.ndim(current_rotmats) else 0
+    if t < 1:
+        raise ValueError("current_rotmats must hold at least one frame (T, 55, 3, 3)")
+    return _native.grip_anet_apply(_array("current_rotmats", current_rotmats, ("T", 55, 3, 3), t),
+                                   _array("pose_rows", pose_rows, (6 * t, 24)))

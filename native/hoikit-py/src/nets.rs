@@ -1,6 +1,6 @@
 //! The thesis' networks (`hoikit_nets`): loading and one forward pass, argument conversion only.
 use super::array;
-use hoikit_nets::features::{cnet_inputs, rnet_inputs, CnetSequence, CNET_WIDTH, RNET_WIDTH};
+use hoikit_nets::features::{anet_apply, anet_inputs, cnet_inputs, rnet_inputs, AnetSequence, CnetSequence, ANET_WIDTH, CNET_WIDTH, RNET_WIDTH};
 use hoikit_nets::grip::{Kind, Net};
 use hoikit_nets::bps;
 use hoikit_nets::Checkpoint;
@@ -143,6 +143,48 @@ fn grip_rnet_inputs<'py>(
     array(py, out, vec![rows, RNET_WIDTH])
 }
 
+/// ANet's inputs for every frame of a sequence (shapes checked by hoikit.nets).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn grip_anet_inputs<'py>(
+    py: Python<'py>,
+    current_rotmats: PyReadonlyArrayDyn<'py, f32>,
+    noisy_rotmats: PyReadonlyArrayDyn<'py, f32>,
+    betas: PyReadonlyArrayDyn<'py, f32>,
+    rh_h: PyReadonlyArrayDyn<'py, f32>,
+    lh_h: PyReadonlyArrayDyn<'py, f32>,
+    rh_p: PyReadonlyArrayDyn<'py, f32>,
+    lh_p: PyReadonlyArrayDyn<'py, f32>,
+    obj_points: PyReadonlyArrayDyn<'py, f32>,
+    obj_transl: PyReadonlyArrayDyn<'py, f32>,
+    fps: f32,
+) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+    let frames = current_rotmats.shape()[0];
+    let s = AnetSequence {
+        frames,
+        current_rotmats: slice(&current_rotmats, "current_rotmats")?,
+        noisy_rotmats: slice(&noisy_rotmats, "noisy_rotmats")?,
+        betas: slice(&betas, "betas")?,
+        rh_h: slice(&rh_h, "rh_h")?,
+        lh_h: slice(&lh_h, "lh_h")?,
+        rh_p: slice(&rh_p, "rh_p")?,
+        lh_p: slice(&lh_p, "lh_p")?,
+        obj_points: slice(&obj_points, "obj_points")?,
+        obj_transl: slice(&obj_transl, "obj_transl")?,
+        fps,
+    };
+    let out = py.detach(|| anet_inputs(&s));
+    array(py, out, vec![frames, ANET_WIDTH])
+}
+
+/// (T, 4, 3, 3): each frame's arms corrected by its window's first ANet output frame.
+#[pyfunction]
+fn grip_anet_apply<'py>(py: Python<'py>, current_rotmats: PyReadonlyArrayDyn<'py, f32>, pose_rows: PyReadonlyArrayDyn<'py, f32>) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+    let frames = current_rotmats.shape()[0];
+    let out = anet_apply(frames, slice(&current_rotmats, "current_rotmats")?, slice(&pose_rows, "pose_rows")?);
+    array(py, out, vec![frames, 4, 3, 3])
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("CheckpointError", m.py().get_type::<CheckpointError>())?;
     m.add_class::<PyNet>()?;
@@ -153,6 +195,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
         wrap_pyfunction!(sample_ids, m)?,
         wrap_pyfunction!(grip_cnet_inputs, m)?,
         wrap_pyfunction!(grip_rnet_inputs, m)?,
+        wrap_pyfunction!(grip_anet_inputs, m)?,
+        wrap_pyfunction!(grip_anet_apply, m)?,
     ] {
         m.add_function(f)?;
     }
