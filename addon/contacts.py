@@ -103,7 +103,7 @@ class Capture:
         hoikit = models.hoikit_package()
         render = self.scene.render
         return contact_module().take_from_world(
-            model=self.model.path or self.model.kind,
+            model="open" if self.model.kind == "open" else (self.model.path or self.model.kind),
             poses=hoikit.rotations.quat_to_aa(np.array(self.quaternions, dtype=np.float32)),
             trans=np.array(self.locations, dtype=np.float32), armature_world=np.array(self.armature_world),
             object_vertices=self.vertices, object_faces=self.faces, object_world=np.array(self.object_world),

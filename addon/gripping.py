@@ -13,7 +13,7 @@ import json
 import os
 
 import bpy
-from bpy.props import PointerProperty
+from bpy.props import BoolProperty, PointerProperty
 
 from . import contacts, jobs, keyframes, models, preferences, rig
 from .operators import report_failure
@@ -36,6 +36,13 @@ def hoikit_modules():
 class GripSettings(bpy.types.PropertyGroup):
     object: PointerProperty(name="Object", type=bpy.types.Object, poll=contacts.is_plain_mesh,
                             description="The moving object the hands interact with (keyed over the frame range)")
+    open_body: BoolProperty(
+        name="Open body through SMPL-X", default=True,
+        description="For an open body: run GRIP on SMPL-X (SMPLX_NEUTRAL.npz from the preferences' SMPL-X folder, "
+                    "mean shape) and apply its finger rotations to the open body, which has the same skeleton but "
+                    "other hand proportions (the fingers' contact is approximate)")
+    denoise_arms: BoolProperty(name="Denoise arms (ANet)", default=True,
+                               description="Let ANet correct the shoulders and elbows before the hands are made")
 
 
 def checkpoints_folder(context):
@@ -81,13 +88,19 @@ class GripCapture(contacts.Capture):
         if settings.object is None or settings.object.type != 'MESH':
             raise ValueError("choose the object (a mesh) in the GRIP panel")
         super().__init__(context, settings.object)
-        if self.model.kind != "smplx":
-            raise ValueError(f"GRIP needs an SMPL-X body; {self.armature.name} is the {self.model.kind} body")
+        self.grip_model, self.denoise_arms = self.model, settings.denoise_arms
+        if self.model.kind == "open" and settings.open_body:
+            smplx_dir = preferences.get_preferences(context).smplx_dir
+            self.grip_model = models.load_model("smplx", str(models.smplx_file(smplx_dir, "NEUTRAL")))
+        elif self.model.kind != "smplx":
+            raise ValueError(f"GRIP needs an SMPL-X body; {self.armature.name} is the {self.model.kind} body "
+                             "(for the open body, tick 'Open body through SMPL-X')")
         self.assets = assets(context)
 
     def grip_call(self):
         grip, _, _ = hoikit_modules()
-        return functools.partial(grip.generate_take, self.take(), self.assets, model=self.model)
+        return functools.partial(grip.generate_take, self.take(), self.assets, model=self.grip_model,
+                                 denoise_arms=self.denoise_arms)
 
 
 def key_hands(capture, poses):
@@ -168,7 +181,10 @@ class HOIKIT_PT_grip(bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        layout.prop(context.scene.hoikit_grip, "object")
+        settings = context.scene.hoikit_grip
+        layout.prop(settings, "object")
+        layout.prop(settings, "denoise_arms")
+        layout.prop(settings, "open_body")
         ready, message = survey(context)
         layout.operator("hoikit.grip_hands", icon='HAND')
         if not ready:
@@ -179,7 +195,10 @@ class HOIKIT_PT_grip(bpy.types.Panel):
         if report:
             box = layout.box()
             box.label(text=f"{report['object']}: {report['frames']} frames → {report['action']}")
-            box.label(text=f"{report['grip_frames_per_second']:.0f} frames/s; ANet {report['anet']}")
+            box.label(text=f"{report['grip_frames_per_second']:.0f} frames/s; ANet: {report['anet']}")
+            if report.get("open_body"):
+                for line in message_lines(report["open_body"]):
+                    box.label(text=line)
 
 
 def message_lines(message, width=60):

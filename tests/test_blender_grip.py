@@ -1,8 +1,10 @@
 """Blender "Generate hands (GRIP)": the synthetic pick-and-carry keyed on the SMPL-X-format test
-body with its box, GRIP run from a checkpoints folder of random weights. Checked: disabled with
+body with its box, GRIP run from a checkpoints folder of random weights (and the open body
+through SMPL-X). Checked: disabled with
 the reason while the folder is not set or not verified; a new active action "<action> grip" with
 the 30 hand bones keyed on every frame, the captured action unchanged; the hands those of a
-direct `hoikit.grip` run on the same take; the modal path (progress, Esc); an open body refused."""
+direct `hoikit.grip` run on the same take; the modal path (progress, Esc); the open body run
+through SMPL-X, or refused when that is not asked for."""
 import hashlib
 import json
 
@@ -47,7 +49,7 @@ def official(addon, folder, monkeypatch):
 def key_take(addon, scene, model, path, carry):
     from hoikit import animation
 
-    armature, body = add_body(source='SMPLX', filepath=str(path))
+    armature, body = add_body(source='SMPLX', filepath=str(path)) if path else add_body()
     names = model.joint_names
     frames = np.arange(len(carry["poses"])) + 1
     scene.render.fps, scene.render.fps_base = 30, 1.0
@@ -133,13 +135,24 @@ def test_modal_run_reports_progress_and_escape_changes_nothing(addon, setup, pre
     assert fractions == sorted(fractions) and fractions[-1] == 1.0
 
 
-def test_an_open_body_is_refused(addon, scene, preferences, folder, official):
+def test_the_open_body_runs_through_smplx_or_is_refused(addon, scene, preferences, folder, official, smplx, tmp_path):
+    import shutil
+
     from hoikit import synthetic
 
+    import hoikit
+
     carry = synthetic.pick_and_carry(carry_s=0.5)
-    add_body()
-    box = addon.import_scene.create_rigid_mesh(scene.collection, "box", carry["object_vertices"], carry["object_faces"])
-    scene.hoikit_grip.object = box
+    armature, body, _ = key_take(addon, scene, hoikit.open_body(), None, carry)
     preferences.checkpoints_dir = str(folder)
-    with pytest.raises(RuntimeError, match="SMPL-X"):
+    scene.hoikit_grip.open_body = False
+    with pytest.raises(RuntimeError, match="needs an SMPL-X body"):
         bpy.ops.hoikit.grip_hands()
+    scene.hoikit_grip.open_body = True
+    preferences.smplx_dir = str(tmp_path)
+    with pytest.raises(RuntimeError, match="SMPLX_NEUTRAL.npz"):
+        bpy.ops.hoikit.grip_hands()
+    shutil.copy(smplx[0], tmp_path / "SMPLX_NEUTRAL.npz")
+    assert bpy.ops.hoikit.grip_hands() == {'FINISHED'}
+    report = json.loads(body[addon.gripping.PROP_REPORT])
+    assert "approximate" in report["open_body"] and armature.animation_data.action.name == "captured grip"

@@ -85,3 +85,17 @@ def test_command_line(body, folder, take, tmp_path, monkeypatch, capsys):
     assert "frames/s" in capsys.readouterr().out
     assert main(["grip", str(take.path), "--checkpoints", str(tmp_path), "--out", str(out)]) == 1
     assert "cnet.pt (missing)" in capsys.readouterr().err
+
+
+def test_an_open_body_take_through_smplx(body, folder, tmp_path):
+    """The open body shares SMPL-X's skeleton: GRIP runs on SMPL-X and the fingers are applied."""
+    path, _ = body
+    t = synthetic.pick_and_carry(carry_s=0.5)  # the open body
+    take = contact.read_take(contact.write_take(tmp_path / "open.npz", **t))
+    assets = grip.load_assets(folder, verify_md5=False)
+    with pytest.raises(grip.GripError, match="SMPL-X"):
+        grip.generate_take(take, assets)
+    poses, report = grip.generate_take(take, assets, model=str(path))
+    assert "open body" in report["open_body"] and "approximate" in report["open_body"]
+    np.testing.assert_array_equal(poses[:, :16], take.poses[:, :16])
+    assert np.abs(poses[:, 25:] - take.poses[:, 25:]).max() > 1e-3 and np.all(np.isfinite(poses))

@@ -314,7 +314,8 @@ def _grip(args) -> int:
     take = contact.read_take(args.take)
     assets = grip.load_assets(args.checkpoints)
     poses, report = grip.generate_take(take, assets, model=args.model)
-    contact.write_take(args.out, model=args.model or _model_ref(take), poses=poses, trans=take.trans,
+    body = _model_ref(take) if take.model == "open" or not args.model else args.model  # an open body stays open
+    contact.write_take(args.out, model=body, poses=poses, trans=take.trans,
                        object_rotations=take.object_rotations, object_translations=take.object_translations,
                        framerate=take.framerate, object_vertices=take.object_vertices,
                        object_faces=take.object_faces, object_name=take.object_name, betas=take.betas,
@@ -322,6 +323,8 @@ def _grip(args) -> int:
     if args.report:
         Path(args.report).parent.mkdir(parents=True, exist_ok=True)
         Path(args.report).write_text(json.dumps({"take": str(args.take), "out": str(args.out), **report}, indent=1))
+    if "open_body" in report:
+        print(f"note: {report['open_body']}")
     print(f"GRIP: {report['frames']} frames of hands ({report['grip_frames']} at 30 fps) in {report['seconds']:.2f} s"
           f" ({report['grip_frames_per_second']:.0f} frames/s) → {args.out}")
     return 0
@@ -331,7 +334,8 @@ def _add_grip_verb(verbs) -> None:
     g = verbs.add_parser("grip", help="GRIP: both hands' motion for a take's body and object motion (SMPL-X, checkpoints)")
     g.add_argument("take", metavar="TAKE", help="a hoikit take .npz or a GRAB sequence with an SMPL-X body")
     g.add_argument("--checkpoints", required=True, metavar="DIR", help="the GRIP files (see: hoikit checkpoints DIR)")
-    g.add_argument("--model", default=None, help="the SMPL-X .npz (default: the take's)")
+    g.add_argument("--model", default=None, help="the SMPL-X .npz (default: the take's; for an open-body take GRIP "
+                                                 "runs on this SMPL-X and its fingers are applied to the open body)")
     g.add_argument("--out", required=True, metavar="NEW_TAKE.npz")
     g.add_argument("--report", metavar="REPORT.json")
     g.set_defaults(run=_grip)

@@ -170,11 +170,23 @@ def generate(model, poses, trans, betas, object_vertices, object_rotations, obje
     return out, report
 
 
+OPEN_BODY_NOTE = ("GRIP ran on SMPL-X (mean shape) with the open body's joint rotations; its finger rotations "
+                  "are applied to the open body, which has the same skeleton but other hand proportions, so the "
+                  "fingers' contact with the object is approximate")
+
+
 def generate_take(take, assets: Assets, model=None, progress=None, denoise_arms: bool = True) -> tuple[np.ndarray, dict]:
-    """``generate`` for a take (``hoikit.contact.read_take``)."""
+    """``generate`` for a take (``hoikit.contact.read_take``). For a take on the open body,
+    ``model`` is the SMPL-X model GRIP runs on (mean shape); its finger (and arm) rotations are
+    then the open body's, an approximation the report states."""
     m = take.resolve_model(model)
-    return generate(m, take.poses, take.trans, take.betas, take.object_vertices, take.object_rotations,
-                    take.object_translations, take.framerate, assets, progress, denoise_arms)
+    on_open = take.model == "open" and m.kind != "open"
+    poses, report = generate(m, take.poses, take.trans, None if on_open else take.betas, take.object_vertices,
+                             take.object_rotations, take.object_translations, take.framerate, assets, progress,
+                             denoise_arms)
+    if on_open:
+        report["open_body"] = OPEN_BODY_NOTE
+    return poses, report
 
 
 def assets_folder_help() -> str:
