@@ -76,6 +76,8 @@ def survey(context):
 def assets(context):
     grip, _, _ = hoikit_modules()
     folder = checkpoints_folder(context)
+    if not folder:
+        raise ValueError("set the Checkpoints folder in the add-on preferences (the GRIP files)")
     stamp = _stamp(folder)
     if folder not in _assets or _assets[folder][0] != stamp:
         _assets[folder] = (stamp, grip.load_assets(folder))

@@ -23,6 +23,10 @@ from .operators import report_failure
 PROP_REPORT = "hoikit_swap_report"  # JSON of the last swap (body mesh object)
 CONSTRAINT = "hoikit swap"
 ERRORS = (ValueError, OSError, models.BodyModelError)  # hoikit.swap.SwapError is a ValueError
+METHOD_ITEMS = (
+    ('SOLVE', "Re-solve", "Re-solve the hands onto the contacts moved from the dummy (no checkpoint)"),
+    ('GRIP', "GRIP", "GRIP makes both hands anew for the replacement (the GRIP checkpoints, an SMPL-X body)"),
+)
 ALIGN_ITEMS = (
     ('AS_IS', "As is", "The replacement as placed on the dummy at the current frame"),
     ('PRINCIPAL', "Principal axes", "Its centroid on the dummy's and its principal axes along the dummy's"),
@@ -47,6 +51,7 @@ class SwapSettings(bpy.types.PropertyGroup):
     align: EnumProperty(name="Alignment", items=ALIGN_ITEMS, default='AS_IS')
     offset: FloatVectorProperty(name="Offset", size=3, subtype='TRANSLATION',
                                 description="Moves the aligned replacement, in the dummy's local axes")
+    method: EnumProperty(name="Method", items=METHOD_ITEMS, default='SOLVE')
     physics: BoolProperty(name="Physics check", default=True,
                           description="Judge with pybullet whether the hands hold the replacement")
     physics_every: IntProperty(name="Every", default=1, min=1,
@@ -67,7 +72,12 @@ class SwapCapture(contacts.Capture):
         super().__init__(context, dummy)
         self.replacement_vertices, self.replacement_faces, self.dummy_scale = in_dummy_frame(self.object, self.replacement)
         self.settings = {"align_how": settings.align.lower(), "offset": tuple(settings.offset),
-                         "physics": settings.physics, "physics_every": settings.physics_every}
+                         "physics": settings.physics, "physics_every": settings.physics_every,
+                         "method": settings.method.lower()}
+        if settings.method == 'GRIP':
+            from . import gripping
+
+            self.settings["grip_assets"] = gripping.assets(context)
 
     @property
     def dummy(self):
@@ -272,6 +282,7 @@ class HOIKIT_PT_swap(bpy.types.Panel):
         layout.prop(settings, "replacement")
         layout.prop(settings, "align")
         layout.prop(settings, "offset")
+        layout.prop(settings, "method")
         row = layout.row(align=True)
         row.prop(settings, "physics")
         row.prop(settings, "physics_every")

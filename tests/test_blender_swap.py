@@ -10,7 +10,7 @@ import types
 import numpy as np
 import pytest
 
-from bpy_support import add_body, addon, datablock_counts, drive_capture_job, scene  # noqa: F401  (fixtures)
+from bpy_support import add_body, addon, datablock_counts, drive_capture_job, preferences, scene  # noqa: F401  (fixtures)
 
 bpy = pytest.importorskip("bpy")
 
@@ -250,3 +250,23 @@ def test_take_without_a_grasp_is_refused(setup):
     setup.dummy.delta_location = (1.0, 0.0, 0.0)  # the box 1 m away from the hand all along
     bpy.context.scene.hoikit_swap.align = 'BOUNDS'  # the cylinder on it wherever it is
     fails(setup, "no frame has a hand holding the dummy")
+
+
+def test_grip_method_needs_its_checkpoints_and_an_smplx_body(addon, setup, preferences, tmp_path, monkeypatch):
+    import hashlib
+
+    from grip_fixtures import write_assets_folder
+    from hoikit import checkpoints
+
+    import hoikit
+
+    bpy.context.scene.hoikit_swap.method = 'GRIP'
+    preferences.checkpoints_dir = ""
+    fails(setup, "Checkpoints folder")
+    folder = write_assets_folder(tmp_path, hoikit.open_body())
+    preferences.checkpoints_dir = str(folder)
+    fails(setup, "verts_ids_0512.npy \\(wrong\\)")  # not the official constant files
+    md5 = {p.name: hashlib.md5(p.read_bytes()).hexdigest() for p in (folder / "consts").iterdir()}
+    monkeypatch.setattr(checkpoints, "CONSTANTS", tuple((n, w, f, md5[n]) for n, w, f, _ in checkpoints.CONSTANTS))
+    addon.gripping._assets.clear()
+    fails(setup, "needs an SMPL-X body")  # the open body here; GRIP's swap on SMPL-X: test_swap.py

@@ -147,6 +147,11 @@ def test_cli_swap(take_path, tmp_path, capsys):
     assert "fingers_in_contact" in r["per_frame"] and contact.read_take(out).num_frames == r["frames"]
     assert "grasp frames swapped" in capsys.readouterr().out
     assert main(["swap", str(take_path), "--replacement", str(tmp_path / "none.obj"), "--out", str(out)]) != 0
+    assert main(["swap", str(take_path), "--replacement", str(obj), "--method", "grip", "--out", str(out)]) == 1
+    assert "--checkpoints" in capsys.readouterr().err
+    assert main(["swap", str(take_path), "--replacement", str(obj), "--method", "grip", "--checkpoints",
+                 str(tmp_path), "--out", str(out)]) == 1
+    assert "cnet.pt (missing)" in capsys.readouterr().err
 
 
 def test_swap_on_smplx_left_hand(tmp_path):
@@ -163,3 +168,29 @@ def test_swap_on_smplx_left_hand(tmp_path):
     assert rep["grasp_frames"] >= 90 and rep["contact_ratio"] == 1.0
     assert rep["penetration_depth_mm"] <= 2.0 and rep["penetration_volume_cm3"] <= 1.95
     assert rep["targets_within_3mm"] >= 0.8 and rep["away_frames_change_mm"] <= 0.1
+
+
+def test_grip_method_makes_the_hands_with_grip(tmp_path):
+    """The thesis' grasp transfer: GRIP (random weights here) makes the hands for the body and the
+    replacement moving as the dummy did; the report is the swap's."""
+    from grip_fixtures import write_assets_folder
+    from hoikit import grip
+    from hoikit.testbody import write_test_body
+
+    path = write_test_body(tmp_path / "SMPLX_FULL.npz", size="full")
+    model = hoikit.load_model(path)
+    t = synthetic.pick_and_carry(model, carry_s=0.5)
+    t["model"] = str(path)
+    take = contact.write_take(tmp_path / "carry.npz", **t)
+    v, f = cylinder(0.04, 0.14)
+    with pytest.raises(swap.SwapError, match="checkpoints"):
+        swap.swap(take, v, f, method="grip", physics=False)
+    with pytest.raises(swap.SwapError, match="unknown method"):
+        swap.swap(take, v, f, method="magic", physics=False)
+    assets = grip.load_assets(write_assets_folder(tmp_path / "ck", model), verify_md5=False)
+    r = swap.swap(take, v, f, align_how="principal", method="grip", grip_assets=assets, physics=False)
+    rep, src = r.report, contact.read_take(take).poses
+    assert rep["method"] == "grip" and set(rep["grip"]["stages_seconds"]) >= {"cnet", "rnet"}
+    assert {"penetration_depth_mm", "contact_ratio", "targets_within_3mm"} <= set(rep)
+    np.testing.assert_array_equal(r.poses[:, :16], src[:, :16])
+    assert np.all(np.isfinite(r.poses)) and np.abs(r.poses[:, 25:] - src[:, 25:]).max() > 1e-3

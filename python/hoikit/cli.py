@@ -275,8 +275,16 @@ def _swap(args) -> int:
     offset = [float(x) for x in args.offset.split(",")]
     if len(offset) != 3:
         raise ValueError(f"--offset {args.offset!r}: give X,Y,Z")
+    assets = None
+    if args.method == "grip":
+        from . import grip
+
+        if not args.checkpoints:
+            raise ValueError("--method grip needs --checkpoints DIR (the GRIP files; see: hoikit checkpoints DIR)")
+        assets = grip.load_assets(args.checkpoints)
     result = swap.swap(args.take, vertices, triangles, model=args.model, align_how=args.align, offset=offset,
-                       physics=not args.no_physics, physics_every=args.physics_every, name=Path(args.replacement).name)
+                       physics=not args.no_physics, physics_every=args.physics_every, name=Path(args.replacement).name,
+                       method=args.method, grip_assets=assets)
     result.write(args.out, Path(args.replacement).stem)
     r = result.report
     if args.report:
@@ -290,7 +298,7 @@ def _swap(args) -> int:
 
 
 def _add_swap_verb(verbs) -> None:
-    from .swap import ALIGNMENTS
+    from .swap import ALIGNMENTS, METHODS
 
     g = verbs.add_parser("swap", help="prop swap: the take's grasps moved from the dummy onto a replacement mesh")
     g.add_argument("take", metavar="TAKE", help="a hoikit take .npz or a GRAB sequence (docs/take-format.md)")
@@ -299,6 +307,9 @@ def _add_swap_verb(verbs) -> None:
     g.add_argument("--model", default=None, help="'open' or an SMPL-X .npz (default: the take's)")
     g.add_argument("--align", choices=ALIGNMENTS, default="as_is", help="how the replacement sits on the dummy (docs/swap.md)")
     g.add_argument("--offset", default="0,0,0", help="moves the aligned replacement, X,Y,Z metres in the dummy's frame")
+    g.add_argument("--method", choices=METHODS, default="solve",
+                   help="solve: re-solve the hands onto the transferred contacts (no checkpoint); grip: GRIP makes them")
+    g.add_argument("--checkpoints", metavar="DIR", help="the GRIP files, for --method grip")
     g.add_argument("--no-physics", action="store_true", help="skip the Bullet stability check")
     g.add_argument("--physics-every", type=int, default=1, help="judge every k-th grasp frame (default 1: all)")
     g.add_argument("--out", required=True, metavar="NEW_TAKE.npz")

@@ -23,6 +23,7 @@ from . import _native, contact, grasp, metrics, rotations
 from .spatial import MeshIndex
 
 ALIGNMENTS = ("as_is", "principal", "bounds")
+METHODS = ("solve", "grip")  # the hands re-solved onto the transferred contacts, or made by GRIP
 TRANSFER_M = 0.004  # hand vertices this close to the dummy carry a contact over (GRAB's ε is 4.5 mm)
 CONTACT_M = grasp.CONTACT_M  # a digit within 2 mm of the prop touches it (the issue's report)
 REACHED_M = 0.003  # a transferred target counts as reached within 3 mm
@@ -256,14 +257,24 @@ def _gaussian_smooth(x: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarra
 def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how: str = "as_is",
          offset=(0.0, 0.0, 0.0), sides=("right", "left"), transfer_m: float = TRANSFER_M,
          rounds: int = 4, stay: float = 0.01, wrist_range_rad: float = 0.0, ramp_frames: int = RAMP_FRAMES, smooth_sigma: float = SMOOTH_SIGMA,
-         physics: bool = True, physics_every: int = 1, progress=None, name: str = "replacement") -> SwapResult:
+         physics: bool = True, physics_every: int = 1, progress=None, name: str = "replacement",
+         method: str = "solve", grip_assets=None) -> SwapResult:
     """Swap the take's dummy prop for the replacement (``align_how``: see ``align``).
+
+    ``method`` "solve" re-solves the hands onto the contacts transferred from the dummy (no
+    checkpoint); "grip" is the thesis' grasp transfer: GRIP makes both hands anew for the body
+    and the replacement moving as the dummy did (``grip_assets``: ``hoikit.grip.load_assets``;
+    an SMPL-X body). The report is the same for both.
 
     ``wrist_range_rad``: how far the wrists may turn (0: the arms stay as captured).
     ``progress(done, total) -> bool``: called between stages and chunks of frames; returning
     False cancels (``SwapError('cancelled')``, nothing written). ``physics_every``: judge every
     k-th grasp frame in the physics check (1 = all). Raises SwapError for bad input."""
     started = time.perf_counter()
+    if method not in METHODS:
+        raise SwapError(f"unknown method '{method}' (one of {', '.join(METHODS)})")
+    if method == "grip" and grip_assets is None:
+        raise SwapError("the GRIP method needs its checkpoints: grip_assets=hoikit.grip.load_assets(folder)")
     take = take if isinstance(take, contact.Take) else contact.read_take(take)
     model = take.resolve_model(model)
     betas = np.asarray(take.betas, np.float64)
@@ -304,6 +315,48 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
                         f"{CONTACT_M * 1e3:g} mm of it): nothing to swap")
     solve = np.flatnonzero(np.logical_or.reduce([held[s] for s in sides]))
     tick(frames, 3 * frames)
+    extra = {}
+    if method == "grip":
+        t0 = time.perf_counter()
+        poses, extra["grip"] = _grip(model, src, trans, betas, rv, R, T, take.framerate, grip_assets,
+                                     lambda done, total: tick(frames + done * frames // max(total, 1), 3 * frames))
+        solve_seconds, solve = time.perf_counter() - t0, np.arange(frames)
+    else:
+        poses, solve_seconds = _solve(model, rep, src, trans, R, T, betas, sides, solve, targets, held, rounds, stay,
+                                      wrist_range_rad, ramp_frames, smooth_sigma, tick)
+    result = SwapResult(take, poses.astype(np.float32), rv, rf, {s: np.flatnonzero(held[s]) for s in sides})
+    tick(2 * frames, 3 * frames)
+    result.report = _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, physics,
+                            physics_every, ramp_frames, lambda done, total: tick(2 * frames + done * frames // max(total, 1),
+                                                                                3 * frames))
+    result.report.update({"alignment": align_how, "offset": [float(x) for x in offset], "replacement": name,
+                          "method": method, **extra,
+                          "solve_frames": int(len(solve)), "solve_seconds": round(solve_seconds, 3),
+                          "solve_frames_per_second": round(len(solve) / max(solve_seconds, 1e-9), 1),
+                          "seconds": round(time.perf_counter() - started, 3)})
+    tick(3 * frames, 3 * frames)
+    return result
+
+
+def _grip(model, src, trans, betas, rv, R, T, framerate, assets, tick):
+    """GRIP's hands for the body and the replacement moving as the dummy did."""
+    from . import grip
+
+    def progress(done, total):
+        tick(done, total)
+        return True
+
+    try:
+        return grip.generate(model, src, trans, betas, rv, R, T, framerate, assets, progress=progress)
+    except grip.GripError as e:
+        raise SwapError(f"GRIP: {e}") from e
+
+
+def _solve(model, rep, src, trans, R, T, betas, sides, solve, targets, held, rounds, stay, wrist_range_rad,
+           ramp_frames, smooth_sigma, tick):
+    """The hands re-solved onto the transferred targets in the grasp frames, faded around them.
+    Returns the poses and the solve's seconds."""
+    frames = len(src)
     per_frame_targets = [[(t.vertices, t.points) if (t := targets[s][f]) is not None else
                           (np.zeros(0, np.uint32), np.zeros((0, 3))) for s in sides] for f in solve]
     solved = np.asarray(src, np.float32).copy()
@@ -328,18 +381,7 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
         tick(frames + a * frames // max(len(solve), 1), 3 * frames)
         solved[sl] = run(sl, rounds, np.ascontiguousarray(start_of[a:a + 64]))
     solve_seconds = time.perf_counter() - t0
-    poses = _blend(model, src, solved, held, sides, ramp_frames, smooth_sigma)
-    result = SwapResult(take, poses.astype(np.float32), rv, rf, {s: np.flatnonzero(held[s]) for s in sides})
-    tick(2 * frames, 3 * frames)
-    result.report = _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, physics,
-                            physics_every, ramp_frames, lambda done, total: tick(2 * frames + done * frames // max(total, 1),
-                                                                                3 * frames))
-    result.report.update({"alignment": align_how, "offset": [float(x) for x in offset], "replacement": name,
-                          "solve_frames": int(len(solve)), "solve_seconds": round(solve_seconds, 3),
-                          "solve_frames_per_second": round(len(solve) / max(solve_seconds, 1e-9), 1),
-                          "seconds": round(time.perf_counter() - started, 3)})
-    tick(3 * frames, 3 * frames)
-    return result
+    return _blend(model, src, solved, held, sides, ramp_frames, smooth_sigma), solve_seconds
 
 
 def _blend(model, src, solved, held, sides, ramp, sigma) -> np.ndarray:
