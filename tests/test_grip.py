@@ -55,9 +55,13 @@ def test_cancel_and_bad_input(body, folder, take, tmp_path):
         grip.generate_take(take, assets, progress=lambda done, total: done < 2)
     with pytest.raises(grip.GripError, match="SMPL-X"):
         grip.generate_take(take, assets, model="open")
-    with pytest.raises(grip.GripError, match="at least 2 frames"):
-        grip.generate(body[1], take.poses[:1], take.trans[:1], take.betas, take.object_vertices,
-                      take.object_rotations[:1], take.object_translations[:1], take.framerate, assets)
+    short = slice(0, 12)  # 12 frames at 60 fps: 6 at GRIP's 30, less than its 10-frame look-ahead
+    with pytest.raises(grip.GripError, match="10 frames ahead.*12 frames at 60"):
+        grip.generate(body[1], take.poses[short], take.trans[short], take.betas, take.object_vertices,
+                      take.object_rotations[short], take.object_translations[short], take.framerate, assets)
+    with pytest.raises(grip.GripError, match="no mesh"):
+        grip.generate(body[1], take.poses, take.trans, take.betas, np.zeros((0, 3)), take.object_rotations,
+                      take.object_translations, take.framerate, assets)
     # the official md5s are asked for unless told otherwise; an empty folder names every file
     with pytest.raises(grip.GripError, match="verts_ids_0512.npy"):
         grip.load_assets(folder)

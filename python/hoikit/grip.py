@@ -29,6 +29,7 @@ MIDDLE1 = {"right": 43, "left": 28}
 HANDS = slice(25, 55)  # left 25–39, then right 40–54: the networks' 30 hand joints
 ARMS = slice(16, 20)  # shoulders and elbows: what ANet corrects
 BETAS = 10
+FUTURE_FRAMES = 10  # CNet's window looks this far ahead
 CHUNK = 512  # frames per network call (bounds the memory; larger batches make faster matrix products)
 
 
@@ -109,8 +110,12 @@ def generate(model, poses, trans, betas, object_vertices, object_rotations, obje
     _check_body(model, assets)
     poses = np.asarray(poses, np.float32)
     frames = len(poses)
-    if frames < 2:
-        raise GripError(f"GRIP needs at least 2 frames, the take has {frames}")
+    at30 = motion.resample_frame_count(frames, framerate, FPS) if frames else 0
+    if at30 < FUTURE_FRAMES:
+        raise GripError(f"GRIP looks {FUTURE_FRAMES} frames ahead at 30 frames/s ({FUTURE_FRAMES / FPS:.2f} s): "
+                        f"the take has {frames} frames at {framerate:g} frames/s ({at30} at 30)")
+    if object_vertices is None or len(object_vertices) == 0:
+        raise GripError("the take's object has no mesh: GRIP measures the hands against its vertices")
     tick = progress or (lambda done, total: True)
     times, started = {}, time.perf_counter()
 
