@@ -9,5 +9,6 @@ export PATH="$PWD/.venv/bin:$PATH"
 mkdir -p target
 exec 9>target/.dev_build.lock
 flock 9
-maturin develop --profile dev-fast --quiet 2>&1 | grep -v -E '^(📦|🔗|🐍|⚠️|💻|✏️|🛠|📖|Installing)' || true
+# maturin's progress lines are dropped, not its errors; with pipefail its failure ends the script
+maturin develop --profile dev-fast --quiet 2>&1 | { grep -v -E '^(📦|🔗|🐍|⚠️|💻|✏️|🛠|📖|Installing)' || true; }
 python -c "import hoikit, hoikit._native as n; print('hoikit', hoikit.__version__, 'native', n.__version__)"

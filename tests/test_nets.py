@@ -279,3 +279,13 @@ def test_rot6d_conventions_differ():
     np.testing.assert_allclose(ref.rot6d_row_to_matrix(row[:, :2, :].reshape(-1, 6)), row, atol=1e-6)
     np.testing.assert_allclose(ref.rot6d_column_to_matrix(column[:, :, :2].reshape(-1, 6)), column,
                                atol=1e-6)
+
+
+def test_forward_of_some_outputs_only(cases, scratch):
+    net = nets().load("grip_anet", write("safetensors", scratch / "anet", cases.state("grip_anet")))
+    x, full = cases.x("grip_anet"), None
+    full = net.forward(x)
+    pose = net.forward(x, outputs=("pose",))
+    assert set(pose) == {"pose"} and np.array_equal(pose["pose"], full["pose"])
+    with pytest.raises(ValueError, match="no output 'color'"):
+        net.forward(x, outputs=("color",))

@@ -91,9 +91,9 @@ def _mean_hands(model, poses) -> np.ndarray:
     return out
 
 
-def _run(net, x) -> dict:
-    parts = [net.forward(x[a:a + CHUNK]) for a in range(0, len(x), CHUNK)]
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+def _poses(net, x) -> np.ndarray:
+    """The network's ``pose`` output (the other heads are not computed), in chunks of rows."""
+    return np.concatenate([net.forward(x[a:a + CHUNK], outputs=("pose",))["pose"] for a in range(0, len(x), CHUNK)])
 
 
 def _hands(pose6d) -> np.ndarray:
@@ -144,7 +144,7 @@ def generate(model, poses, trans, betas, object_vertices, object_rotations, obje
     if denoise_arms:
         rh, lh = verts[:, assets.sampled["right"]], verts[:, assets.sampled["left"]]
         x = nets.grip_anet_inputs(local, local, b, rh, lh, rh, lh, points, t30, FPS)
-        local[:, ARMS] = nets.grip_anet_apply(local, _run(assets.anet, x)["pose"])
+        local[:, ARMS] = nets.grip_anet_apply(local, _poses(assets.anet, x))
         verts, joints = model.forward(local, rot="matrix", betas=b, transl=tr30)
         t0 = stage("anet", 2)
     world = global_rotations(model.parents, local)
@@ -153,12 +153,12 @@ def generate(model, poses, trans, betas, object_vertices, object_rotations, obje
                               joints[:, MIDDLE1["left"]], assets.basis, assets.basis, FPS)
     t0 = stage("sensors", 3)
     full = local.copy()
-    full[:, HANDS] = _hands(_run(assets.cnet, x)["pose"][0::2])  # each window's first frame is its own
+    full[:, HANDS] = _hands(_poses(assets.cnet, x)[0::2])  # each window's first frame is its own
     t0 = stage("cnet", 4)
     verts, _ = model.forward(full, rot="matrix", betas=b, transl=tr30)
     x = nets.grip_rnet_inputs(full, b, verts[:, assets.mano["right"]], verts[:, assets.mano["left"]], points)
     t0 = stage("proximity", 5)
-    full[:, HANDS] = _hands(_run(assets.rnet, x)["pose"])
+    full[:, HANDS] = _hands(_poses(assets.rnet, x))
     t0 = stage("rnet", 6)
 
     changed = [*range(ARMS.start, ARMS.stop)] * denoise_arms + [*range(HANDS.start, HANDS.stop)]

@@ -43,12 +43,13 @@ class Net:
     def input_size(self) -> int:
         return self._n.input_size
 
-    def forward(self, x) -> dict:
-        """``x`` (B, input_size) → {output name: float32 array}."""
+    def forward(self, x, outputs=None) -> dict:
+        """``x`` (B, input_size) → {output name: float32 array}; ``outputs``: only these (a
+        pipeline that needs ``pose`` alone skips the other heads)."""
         x = np.ascontiguousarray(x, dtype=np.float32)
         if x.ndim != 2 or x.shape[1] != self.input_size:
             raise ValueError(f"{self.kind}: the input must have shape (B, {self.input_size}), got {x.shape}")
-        return dict(self._n.forward(x))
+        return dict(self._n.forward(x, None if outputs is None else list(outputs)))
 
     def __repr__(self) -> str:
         return f"<hoikit.nets.Net {self.kind}, input {self.input_size}>"

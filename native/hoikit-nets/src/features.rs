@@ -210,8 +210,11 @@ fn cosine(a: [f32; 3], b: [f32; 3]) -> f32 {
 /// (t, 1162): per frame t, ANet's input for the window t−1 … t+6 (clamped).
 pub fn anet_inputs(s: &AnetSequence) -> Vec<f32> {
     let t = s.frames;
-    let body = |verts| sensors(t, s.obj_points, verts, None).proximity;
-    let (rh, lh, rp, lp) = (body(s.rh_h), body(s.lh_h), body(s.rh_p), body(s.lh_p));
+    let body = |verts: &[f32]| sensors(t, s.obj_points, verts, None).proximity;
+    let (rh, lh) = (body(s.rh_h), body(s.lh_h));
+    // read from a captured take, the noisy arms are the current ones: measured once
+    let again = |p: &[f32], h: &[f32], d: &Vec<Vec<f32>>| if p == h { d.clone() } else { body(p) };
+    let (rp, lp) = (again(s.rh_p, s.rh_h, &rh), again(s.lh_p, s.lh_h, &lh));
     let (rv, lv) = (rates(&rh, s.fps), rates(&lh, s.fps));
     let hand = s.rh_h.len() / (3 * t.max(1));
     let vertex = |v: &[f32], f: usize, k: usize| -> [f32; 3] { std::array::from_fn(|i| v[3 * (hand * f + k) + i]) };

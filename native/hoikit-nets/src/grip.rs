@@ -123,17 +123,31 @@ impl Net {
         Ok(Net { kind, layers, device: device.clone() })
     }
 
-    /// `x`: rows of `input_size` values. Returns `pose`, `int_field` (and ANet's `xyz`), with
-    /// `frames()` output rows per input row.
-    pub fn forward(&self, x: &[f32]) -> candle_core::Result<Vec<Output>> {
+    /// The official outputs of this network.
+    pub fn outputs(&self) -> &'static [&'static str] {
+        match self.kind {
+            Kind::Anet => &["pose", "int_field", "xyz"],
+            Kind::Cnet | Kind::Rnet => &["pose", "int_field"],
+        }
+    }
+
+    /// `x`: rows of `input_size` values. Returns the outputs named in `only` (all when None):
+    /// `pose`, `int_field` (and ANet's `xyz`), with `frames()` output rows per input row.
+    pub fn forward(&self, x: &[f32], only: Option<&[String]>) -> candle_core::Result<Vec<Output>> {
         let x = input(x, self.kind.input_size(), &self.device)?;
         let h = self.trunk(&x)?;
         let l = &self.layers;
-        let mut out = vec![("pose", l.linear("dec_pose").forward(&h)?), ("int_field", candle_nn::ops::sigmoid(&l.linear("dec_dist").forward(&h)?)?)];
-        if self.kind == Kind::Anet {
-            out.push(("xyz", l.linear("dec_xyz").forward(&h)?));
+        let wanted = |name: &str| only.is_none_or(|o| o.iter().any(|x| x == name));
+        let mut out = Vec::new();
+        for &name in self.outputs().iter().filter(|n| wanted(n)) {
+            let t = match name {
+                "pose" => l.linear("dec_pose").forward(&h)?,
+                "int_field" => candle_nn::ops::sigmoid(&l.linear("dec_dist").forward(&h)?)?,
+                _ => l.linear("dec_xyz").forward(&h)?,
+            };
+            out.push((name, t.dims().to_vec(), t.flatten_all()?.to_vec1::<f32>()?));
         }
-        out.into_iter().map(|(name, t)| Ok((name, t.dims().to_vec(), t.flatten_all()?.to_vec1::<f32>()?))).collect()
+        Ok(out)
     }
 
     /// Everything before the heads: (rows · frames, width of the last ResBlock).

@@ -4,7 +4,7 @@ use hoikit_nets::features::{anet_apply, anet_inputs, cnet_inputs, rnet_inputs, A
 use hoikit_nets::grip::{Kind, Net};
 use hoikit_nets::bps;
 use hoikit_nets::Checkpoint;
-use numpy::{PyArray1, PyArrayMethods, PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -27,15 +27,19 @@ impl PyNet {
     fn input_size(&self) -> usize {
         self.inner.kind.input_size()
     }
-    /// x: (B, input_size) float32 → {name: (rows, width) float32}.
-    fn forward<'py>(&self, py: Python<'py>, x: PyReadonlyArrayDyn<'py, f32>) -> PyResult<Bound<'py, PyDict>> {
+    /// x: (B, input_size) float32 → {name: (rows, width) float32}, only the `outputs` named (all when None).
+    #[pyo3(signature = (x, outputs = None))]
+    fn forward<'py>(&self, py: Python<'py>, x: PyReadonlyArrayDyn<'py, f32>, outputs: Option<Vec<String>>) -> PyResult<Bound<'py, PyDict>> {
         let width = self.inner.kind.input_size();
         let sh = x.shape().to_vec();
         if sh.len() != 2 || sh[1] != width {
             return Err(PyValueError::new_err(format!("{}: the input must have shape (B, {width}), got {sh:?}", self.inner.kind.title())));
         }
         let x = x.as_slice().map_err(|_| PyValueError::new_err("the input must be C-contiguous"))?.to_vec();
-        let out = py.detach(|| self.inner.forward(&x)).map_err(|e| PyValueError::new_err(format!("{}: {e}", self.inner.kind.title())))?;
+        if let Some(o) = outputs.as_ref().and_then(|o| o.iter().find(|n| !self.inner.outputs().contains(&n.as_str()))) {
+            return Err(PyValueError::new_err(format!("{} has no output '{o}' ({})", self.inner.kind.title(), self.inner.outputs().join(", "))));
+        }
+        let out = py.detach(|| self.inner.forward(&x, outputs.as_deref())).map_err(|e| PyValueError::new_err(format!("{}: {e}", self.inner.kind.title())))?;
         let d = PyDict::new(py);
         for (name, shape, values) in out {
             d.set_item(name, array(py, values, shape)?)?;
