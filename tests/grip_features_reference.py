@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
+import reference_smplx
+
 # (name, width) of the ten CNet feature blocks, in input order (§4.1).
 CNET_BLOCKS = (
     ("fullpose", 2 * 24 * 6),  # 288
@@ -366,19 +368,7 @@ def anet_inputs(current_rotmats, noisy_rotmats, betas, rh_h, lh_h, rh_p, lh_p, o
     return out
 
 
-def _normalize(v):
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
-def rot6d_row_to_matrix(d6):
-    """(…, 6) → (…, 3, 3), GOAL/GRIP's row 6D (pytorch3d ``rotation_6d_to_matrix``, §1.4):
-    a1 = d6[0:3], a2 = d6[3:6]; b1 = normalize(a1), b2 = normalize(a2 − (b1·a2) b1),
-    b3 = b1 × b2; R = rows [b1; b2; b3]."""
-    d6 = np.asarray(d6, np.float64)
-    b1 = _normalize(d6[..., 0:3])
-    a2 = d6[..., 3:6]
-    b2 = _normalize(a2 - (b1 * a2).sum(axis=-1, keepdims=True) * b1)
-    return np.stack([b1, b2, np.cross(b1, b2)], axis=-2)
+rot6d_row_to_matrix = reference_smplx.rot6d_row_to_matrix  # GOAL/GRIP's row 6D (§1.4)
 
 
 def anet_apply(current_rotmats, pose_rows):

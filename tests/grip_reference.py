@@ -27,6 +27,8 @@ import collections
 
 import numpy as np
 
+import reference_smplx
+
 KINDS = ("grip_cnet", "grip_rnet", "grip_anet")
 RESBLOCK_HIDDEN = 256
 BN_EPS = 1e-5
@@ -222,28 +224,6 @@ def forward(kind, state, x) -> dict:
 # ------------------------------------------------------------------------------------ rotations
 
 
-def _normalize(v):
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
-def _gram_schmidt(a1, a2):
-    b1 = _normalize(a1)
-    b2 = _normalize(a2 - np.sum(b1 * a2, -1, keepdims=True) * b1)
-    return b1, b2, np.cross(b1, b2)
-
-
-def rot6d_column_to_matrix(d6) -> np.ndarray:
-    """GrabNet (column 6D): [a,b,c,d,e,f] is the 3×2 matrix [[a,b],[c,d],[e,f]], i.e. the first
-    two columns of R stored row-interleaved; Gram–Schmidt; R = [b1 b2 b3] as columns."""
-    d6 = np.asarray(d6, np.float64)
-    m = d6.reshape(d6.shape[:-1] + (3, 2))
-    b1, b2, b3 = _gram_schmidt(m[..., 0], m[..., 1])
-    return np.stack([b1, b2, b3], axis=-1)
-
-
-def rot6d_row_to_matrix(d6) -> np.ndarray:
-    """GOAL / GRIP (row 6D, pytorch3d ``rotation_6d_to_matrix``): a1 = d6[0:3], a2 = d6[3:6] are
-    the first two rows; Gram–Schmidt; R = rows [b1; b2; b3]."""
-    d6 = np.asarray(d6, np.float64)
-    b1, b2, b3 = _gram_schmidt(d6[..., 0:3], d6[..., 3:6])
-    return np.stack([b1, b2, b3], axis=-2)
+# the 6D conventions (official-models.md §1.4) as the SMPL-X reference implements them
+rot6d_column_to_matrix = reference_smplx.rot6d_col_to_matrix  # GrabNet: the first two columns
+rot6d_row_to_matrix = reference_smplx.rot6d_row_to_matrix  # GOAL / GRIP (pytorch3d): the first two rows

@@ -11,6 +11,13 @@ from pathlib import Path
 from . import __version__
 
 
+
+def _write_report(path, report: dict) -> None:
+    """A JSON report at ``path`` (its folder made), when one was asked for."""
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(report, indent=1, allow_nan=False))
+
 def _body_info(args) -> int:
     from . import load_model
 
@@ -80,9 +87,7 @@ def _write_outputs(args, arrays: dict, report: dict) -> None:
 
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     np.savez(args.out, **arrays)
-    if args.report:
-        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.report).write_text(json.dumps(report, indent=1, allow_nan=False))
+    _write_report(args.report, report)
 
 
 def _capture_m(path, start, stop):
@@ -287,9 +292,7 @@ def _swap(args) -> int:
                        method=args.method, grip_assets=assets)
     result.write(args.out, Path(args.replacement).stem)
     r = result.report
-    if args.report:
-        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.report).write_text(json.dumps({"take": str(args.take), **r}, indent=1, allow_nan=False))
+    _write_report(args.report, {"take": str(args.take), **r})
     stable = "not judged" if r.get("stable_ratio") is None else f"{r['stable_ratio']:.0%} stable"
     print(f"{r['grasp_frames']} grasp frames swapped onto {Path(args.replacement).name}: penetration "
           f"≤ {r['penetration_depth_mm']:.1f} mm / {r['penetration_volume_cm3']:.2f} cm³, contact ratio "
@@ -331,9 +334,7 @@ def _grip(args) -> int:
                        framerate=take.framerate, object_vertices=take.object_vertices,
                        object_faces=take.object_faces, object_name=take.object_name, betas=take.betas,
                        up_axis=take.up_axis)
-    if args.report:
-        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.report).write_text(json.dumps({"take": str(args.take), "out": str(args.out), **report}, indent=1))
+    _write_report(args.report, {"take": str(args.take), "out": str(args.out), **report})
     if "open_body" in report:
         print(f"note: {report['open_body']}")
     print(f"GRIP: {report['frames']} frames of hands ({report['grip_frames']} at 30 fps) in {report['seconds']:.2f} s"
