@@ -7,13 +7,14 @@ direct `hoikit.grip` run on the same take; the modal path (progress, Esc); the o
 through SMPL-X, or refused when that is not asked for."""
 import hashlib
 import json
+import types
 
 import numpy as np
 import pytest
 
 from bpy_support import add_body, addon, drive_capture_job, preferences, scene  # noqa: F401  (fixtures)
 from grip_fixtures import write_assets_folder
-from test_blender_swap import keys
+from test_blender_swap import StubLayout, keys
 
 bpy = pytest.importorskip("bpy")
 
@@ -86,6 +87,9 @@ def test_disabled_until_the_checkpoints_are_verified(addon, setup, preferences, 
     preferences.checkpoints_dir = str(folder)  # the constants are not the official files
     ready, message = addon.gripping.survey(bpy.context)
     assert not ready and "verts_ids_0512.npy (wrong)" in message
+    texts = []
+    addon.gripping.HOIKIT_PT_grip.draw(types.SimpleNamespace(layout=StubLayout(texts)), bpy.context)
+    assert "verts_ids_0512.npy (wrong)" in " ".join(texts)  # the panel says what to fix
 
 
 def test_generate_hands_keys_a_new_action(addon, setup, preferences, folder, official):

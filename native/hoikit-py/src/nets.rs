@@ -58,8 +58,9 @@ fn nets_load(py: Python<'_>, kind: &str, path: PathBuf) -> PyResult<PyNet> {
     Ok(PyNet { inner: net })
 }
 
+/// The first CUDA GPU when the module was built with the `cuda` feature and one is there, else the CPU.
 fn candle_core_device() -> hoikit_nets::Device {
-    hoikit_nets::Device::Cpu
+    hoikit_nets::Device::cuda_if_available(0).unwrap_or(hoikit_nets::Device::Cpu)
 }
 
 fn points<'py>(py: Python<'py>, p: Vec<[f32; 3]>) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
