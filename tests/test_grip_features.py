@@ -465,3 +465,19 @@ def test_anet_apply_bad_input_is_a_value_error_naming_the_argument(case):
         nets().grip_anet_apply(**kwargs)
     text = message_of(excinfo)
     assert re.search(rf"\b{name}\b", text), f"{case}: '{name}' not named in: {text}"
+
+
+def test_bps_encode_matches_a_brute_force():
+    """BPS distances (GrabNet's and GOAL's object encoding) against all pairs."""
+    from hoikit import nets
+
+    rng = np.random.default_rng(3)
+    basis = nets.bps_sphere(4096, 0.15)
+    points = (rng.standard_normal((2, 3000, 3)) * 0.04).astype(np.float32)
+    got = nets.bps_encode(basis, points)
+    want = np.stack([np.sqrt(((basis[:, None, :].astype(np.float64) - p[None].astype(np.float64)) ** 2).sum(-1)).min(1)
+                     for p in points])
+    assert got.shape == (2, 4096) and np.abs(got - want).max() < 1e-6
+    np.testing.assert_array_equal(nets.bps_encode(basis, points[0]), got[:1])
+    with pytest.raises(ValueError, match="basis"):
+        nets.bps_encode(basis[:, :2], points)

@@ -2,19 +2,26 @@
 
 ``load(kind, path)`` reads a PyTorch checkpoint (``torch.save(state_dict)``: the ZIP format of
 torch ≥ 1.6 or the legacy stream of torch ≤ 1.5) or a safetensors file, checks every key and
-shape against the network (official-models.md Appendix A) and returns a network whose
-``forward(x)`` takes the batch of input vectors the official module's ``forward`` takes, in eval
-mode, and returns its outputs under the official names:
+shape against the network (official-models.md Appendix A) and returns the network with its
+official module's method, in eval mode, returning the outputs under the official names:
 
-=============  ===========  ====================================================
-kind           input width  outputs (rows = batch × frames)
-=============  ===========  ====================================================
-``grip_cnet``  4830         ``pose`` (2B, 180), ``int_field`` (2B, 198)
-``grip_rnet``  1890         ``pose`` (B, 180), ``int_field`` (B, 198)
-``grip_anet``  1162         ``pose`` (6B, 24), ``int_field`` (6B, 198), ``xyz`` (6B, 594)
-=============  ===========  ====================================================
+=====================  ===============================================  ==========================================
+kind                   method (inputs, per row)                         outputs (rows = batch × frames)
+=====================  ===============================================  ==========================================
+``grip_cnet``          ``forward(x)`` (4830)                            ``pose`` (2B, 180), ``int_field`` (2B, 198)
+``grip_rnet``          ``forward(x)`` (1890)                            ``pose`` (B, 180), ``int_field`` (B, 198)
+``grip_anet``          ``forward(x)`` (1162)                            ``pose``, ``int_field``, ``xyz`` (6B, …)
+``grabnet_coarsenet``  ``decode(z (16), bps_object (4096))``            ``pose_6d`` (B, 96), ``trans`` (B, 3)
+``grabnet_refinenet``  ``refine_step(h2o_dist, fpose_rhand_rotmat,      ``pose_6d`` (B, 96), ``trans`` (B, 3)
+                       global_orient_rhand_rotmat, trans_rhand)``
+``goal_gnet``          ``decode(dec_x)`` (1053)                         ``pose`` 330, ``trans`` 3, ``dist`` 297,
+                                                                        ``gaze`` 3
+``goal_mnet``          ``forward(dec_x)`` (7543)                        ``pose`` 3300, ``trans`` 30, ``xyz`` 12000,
+                                                                        ``rh2last`` 2970
+=====================  ===============================================  ==========================================
 
-Loading never runs code from the file: pickles go through hoikit's own VM, which knows only
+A RefineNet checkpoint's ``rhm_train.*`` entries (the MANO layer its trainer saved along) are
+accepted and ignored. Loading never runs code from the file: pickles go through hoikit's own VM, which knows only
 tensors, storages and plain containers. A bad file raises ``CheckpointError`` (a ValueError)
 with a one-line message naming the file and what is missing, unexpected or mis-shaped.
 """
@@ -26,11 +33,19 @@ from . import _native
 from . import rotations
 
 CheckpointError = _native.CheckpointError
-KINDS = ("grip_cnet", "grip_rnet", "grip_anet")
+KINDS = ("grip_cnet", "grip_rnet", "grip_anet", "grabnet_coarsenet", "grabnet_refinenet", "goal_gnet", "goal_mnet")
+
+
+def _rows(name: str, x, shape: tuple) -> np.ndarray:
+    """``x`` as C-contiguous float32 (B, width): ``shape`` is the per-row shape."""
+    a = np.ascontiguousarray(x, dtype=np.float32)
+    if a.ndim != 1 + len(shape) or a.shape[1:] != shape:
+        raise ValueError(f"{name} must have shape (B, {', '.join(map(str, shape))}), got {a.shape}")
+    return a.reshape(len(a), -1)
 
 
 class Net:
-    """A loaded network (``kind``, ``input_size``, ``forward``)."""
+    """A loaded network: ``kind``, ``input_size`` and its official method."""
 
     def __init__(self, native):
         self._n = native
@@ -43,23 +58,67 @@ class Net:
     def input_size(self) -> int:
         return self._n.input_size
 
+    def _call(self, named: dict, outputs=None) -> dict:
+        rows = {len(v) for v in named.values()}
+        if len(rows) != 1:
+            raise ValueError(f"{self.kind}: the inputs have different batch sizes "
+                             f"({', '.join(f'{k} {len(v)}' for k, v in named.items())})")
+        return dict(self._n.call(list(named.values()), None if outputs is None else list(outputs)))
+
     def forward(self, x, outputs=None) -> dict:
         """``x`` (B, input_size) → {output name: float32 array}; ``outputs``: only these (a
-        pipeline that needs ``pose`` alone skips the other heads)."""
+        pipeline that needs ``pose`` alone skips the other heads). GRIP's three and GOAL's MNet."""
+        if self.kind not in ("grip_cnet", "grip_rnet", "grip_anet", "goal_mnet"):
+            raise TypeError(f"{self.kind} has no forward; see its own method")
         x = np.ascontiguousarray(x, dtype=np.float32)
         if x.ndim != 2 or x.shape[1] != self.input_size:
             raise ValueError(f"{self.kind}: the input must have shape (B, {self.input_size}), got {x.shape}")
-        return dict(self._n.forward(x, None if outputs is None else list(outputs)))
+        return self._call({"x": x}, outputs)
 
     def __repr__(self) -> str:
-        return f"<hoikit.nets.Net {self.kind}, input {self.input_size}>"
+        return f"<hoikit.nets.{type(self).__name__} {self.kind}, input {self.input_size}>"
+
+
+class CoarseNet(Net):
+    """GrabNet's CoarseNet at inference: its cVAE decoder."""
+
+    def decode(self, z, bps_object) -> dict:
+        """``z`` (B, 16), ``bps_object`` (B, 4096) BPS distances → ``pose_6d`` (B, 96: 16 joints,
+        GrabNet's column 6D, joint 0 the global orientation) and ``trans`` (B, 3)."""
+        return self._call({"z": _rows("z", z, (16,)), "bps_object": _rows("bps_object", bps_object, (4096,))})
+
+
+class RefineNet(Net):
+    """GrabNet's RefineNet, one refinement iteration (the official forward runs three, posing the
+    MANO hand and measuring its distances to the object in between)."""
+
+    def refine_step(self, h2o_dist, fpose_rhand_rotmat, global_orient_rhand_rotmat, trans_rhand) -> dict:
+        """``h2o_dist`` (B, 778), ``fpose_rhand_rotmat`` (B, 15, 3, 3), ``global_orient_rhand_rotmat``
+        (B, 3, 3), ``trans_rhand`` (B, 3) → the refined ``pose_6d`` (B, 96) and ``trans`` (B, 3)."""
+        return self._call({"h2o_dist": _rows("h2o_dist", h2o_dist, (778,)),
+                           "fpose_rhand_rotmat": _rows("fpose_rhand_rotmat", fpose_rhand_rotmat, (15, 3, 3)),
+                           "global_orient_rhand_rotmat": _rows("global_orient_rhand_rotmat",
+                                                               global_orient_rhand_rotmat, (3, 3)),
+                           "trans_rhand": _rows("trans_rhand", trans_rhand, (3,))})
+
+
+class GNet(Net):
+    """GOAL's GNet at inference: its cVAE decoder."""
+
+    def decode(self, dec_x) -> dict:
+        """``dec_x`` (B, 1053) = [betas, object translation, object BPS, z] → ``pose`` (B, 330),
+        ``trans`` (B, 3), ``dist`` (B, 297), ``gaze`` (B, 3)."""
+        return self._call({"dec_x": _rows("dec_x", dec_x, (1053,))})
+
+
+_CLASSES = {"grabnet_coarsenet": CoarseNet, "grabnet_refinenet": RefineNet, "goal_gnet": GNet}
 
 
 def load(kind: str, path) -> Net:
     """The network ``kind`` (one of ``KINDS``) with the weights of the checkpoint at ``path``."""
     if kind not in KINDS:
         raise ValueError(f"unknown network '{kind}' (one of {', '.join(KINDS)})")
-    return Net(_native.nets_load(kind, str(path)))
+    return _CLASSES.get(kind, Net)(_native.nets_load(kind, str(path)))
 
 
 def rot6d_to_matrix(d6, convention: str = "row") -> np.ndarray:
@@ -88,6 +147,17 @@ def bps_hemisphere(n: int, radius: float, axis: str = "-y", seed: int = 13) -> n
     if len(axis) != 2 or axis[0] not in "+-" or axis[1] not in _AXES:
         raise ValueError(f"axis '{axis}' is not one of ±x, ±y, ±z")
     return _native.bps_hemisphere(int(n), float(radius), _AXES[axis[1]], axis[0] == "-", int(seed))
+
+
+def bps_encode(basis, points) -> np.ndarray:
+    """(B, N) BPS distances (bps_torch ``encode``, feature ``dists``): for each of the basis'
+    N points (N, 3), the distance to the nearest of a row's points (B, P, 3) or (P, 3)."""
+    b = _array("basis", basis, (None, 3))
+    p = np.asarray(points, dtype=np.float64)
+    p = _array("points", p[None] if p.ndim == 2 else p, ("T", None, 3), len(p) if p.ndim == 3 else 1)
+    if p.shape[1] < 1:
+        raise ValueError("points holds no points")
+    return _native.bps_encode(b, p)
 
 
 def sample_ids(n_vertices: int, k: int, seed: int = 100) -> np.ndarray:

@@ -61,12 +61,19 @@ impl Checkpoint {
     }
 
     /// Checks the keys and shapes against `spec` (in the network's order): every key present with
-    /// its shape, no other key. The message lists what is missing, unexpected or mis-shaped.
-    pub fn check(&self, spec: &[(String, Vec<usize>)], network: &str) -> Result<(), CheckpointError> {
+    /// its shape, no other key but those under an `ignored` prefix (data a trainer saved along,
+    /// such as GrabNet RefineNet's MANO layer). The message lists what is missing, unexpected or
+    /// mis-shaped.
+    pub fn check(&self, spec: &[(String, Vec<usize>)], network: &str, ignored: &[&str]) -> Result<(), CheckpointError> {
         let have: HashMap<&str, &Entry> = self.entries.iter().map(|(k, e)| (k.as_str(), e)).collect();
         let wanted: HashMap<&str, &Vec<usize>> = spec.iter().map(|(k, s)| (k.as_str(), s)).collect();
         let missing: Vec<&str> = spec.iter().map(|(k, _)| k.as_str()).filter(|k| !have.contains_key(k)).collect();
-        let unexpected: Vec<&str> = self.entries.iter().map(|(k, _)| k.as_str()).filter(|k| !wanted.contains_key(k)).collect();
+        let unexpected: Vec<&str> = self
+            .entries
+            .iter()
+            .map(|(k, _)| k.as_str())
+            .filter(|k| !wanted.contains_key(k) && !ignored.iter().any(|p| k.starts_with(p)))
+            .collect();
         let wrong: Vec<String> = spec
             .iter()
             .filter_map(|(k, s)| have.get(k.as_str()).filter(|e| &e.shape != s).map(|e| format!("{k} has shape {:?}, {network} needs {s:?}", e.shape)))

@@ -269,3 +269,13 @@ pub fn anet_apply(frames: usize, current_rotmats: &[f32], pose_rows: &[f32]) -> 
     }
     out
 }
+
+/// BPS encoding (bps_torch `encode`, feature `dists`): per row, each basis point's distance to
+/// the nearest of that row's points (`points`: rows × p × 3).
+pub fn bps_distances(basis: &[f32], points: &[f32], rows: usize) -> Vec<f32> {
+    let p = points.len() / (3 * rows.max(1));
+    (0..rows)
+        .into_par_iter()
+        .flat_map_iter(|r| nearest(&tree(&points[3 * p * r..3 * p * (r + 1)]), points3(basis)))
+        .collect()
+}

@@ -115,8 +115,8 @@ pub struct Layers {
 }
 
 impl Layers {
-    pub fn load(ck: &Checkpoint, table: &[(&str, Layer)], network: &str, device: &Device) -> Result<Layers, CheckpointError> {
-        ck.check(&spec(table), network)?;
+    pub fn load(ck: &Checkpoint, table: &[(&str, Layer)], network: &str, ignored: &[&str], device: &Device) -> Result<Layers, CheckpointError> {
+        ck.check(&spec(table), network, ignored)?;
         let fail = |e: candle_core::Error| CheckpointError { path: ck.path.clone(), message: format!("cannot build {network}: {e}") };
         let mut built = HashMap::new();
         for &(name, layer) in table {

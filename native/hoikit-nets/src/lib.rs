@@ -5,7 +5,7 @@
 pub mod bps;
 pub mod checkpoint;
 pub mod features;
-pub mod grip;
+pub mod net;
 pub mod layers;
 
 pub use candle_core::Device;

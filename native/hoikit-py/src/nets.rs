@@ -1,7 +1,7 @@
 //! The thesis' networks (`hoikit_nets`): loading and one forward pass, argument conversion only.
 use super::array;
-use hoikit_nets::features::{anet_apply, anet_inputs, cnet_inputs, rnet_inputs, AnetSequence, CnetSequence, ANET_WIDTH, CNET_WIDTH, RNET_WIDTH};
-use hoikit_nets::grip::{Kind, Net};
+use hoikit_nets::features::{anet_apply, anet_inputs, bps_distances, cnet_inputs, rnet_inputs, AnetSequence, CnetSequence, ANET_WIDTH, CNET_WIDTH, RNET_WIDTH};
+use hoikit_nets::net::{Kind, Net};
 use hoikit_nets::bps;
 use hoikit_nets::Checkpoint;
 use numpy::{PyArray1, PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
@@ -27,19 +27,30 @@ impl PyNet {
     fn input_size(&self) -> usize {
         self.inner.kind.input_size()
     }
-    /// x: (B, input_size) float32 → {name: (rows, width) float32}, only the `outputs` named (all when None).
-    #[pyo3(signature = (x, outputs = None))]
-    fn forward<'py>(&self, py: Python<'py>, x: PyReadonlyArrayDyn<'py, f32>, outputs: Option<Vec<String>>) -> PyResult<Bound<'py, PyDict>> {
-        let width = self.inner.kind.input_size();
-        let sh = x.shape().to_vec();
-        if sh.len() != 2 || sh[1] != width {
-            return Err(PyValueError::new_err(format!("{}: the input must have shape (B, {width}), got {sh:?}", self.inner.kind.title())));
+    /// The network's method (`forward`, `decode` or `refine_step`) on its inputs, each
+    /// (B, width) float32 C-contiguous (shapes checked by hoikit.nets) → {name: (rows, width)},
+    /// only the `outputs` named (all when None).
+    #[pyo3(signature = (inputs, outputs = None))]
+    fn call<'py>(&self, py: Python<'py>, inputs: Vec<PyReadonlyArrayDyn<'py, f32>>, outputs: Option<Vec<String>>) -> PyResult<Bound<'py, PyDict>> {
+        let kind = self.inner.kind;
+        let widths = kind.method().1;
+        if inputs.len() != widths.len() {
+            return Err(PyValueError::new_err(format!("{}: {} inputs, expected {}", kind.title(), inputs.len(), widths.len())));
         }
-        let x = x.as_slice().map_err(|_| PyValueError::new_err("the input must be C-contiguous"))?.to_vec();
+        let rows = inputs[0].shape().first().copied().unwrap_or(0);
+        let mut x = Vec::with_capacity(inputs.len());
+        for (a, &w) in inputs.iter().zip(widths) {
+            let sh = a.shape();
+            if sh.len() != 2 || sh[1] != w || sh[0] != rows {
+                return Err(PyValueError::new_err(format!("{}: an input must have shape ({rows}, {w}), got {sh:?}", kind.title())));
+            }
+            x.push(a.as_slice().map_err(|_| PyValueError::new_err("inputs must be C-contiguous"))?.to_vec());
+        }
         if let Some(o) = outputs.as_ref().and_then(|o| o.iter().find(|n| !self.inner.outputs().contains(&n.as_str()))) {
-            return Err(PyValueError::new_err(format!("{} has no output '{o}' ({})", self.inner.kind.title(), self.inner.outputs().join(", "))));
+            return Err(PyValueError::new_err(format!("{} has no output '{o}' ({})", kind.title(), self.inner.outputs().join(", "))));
         }
-        let out = py.detach(|| self.inner.forward(&x, outputs.as_deref())).map_err(|e| PyValueError::new_err(format!("{}: {e}", self.inner.kind.title())))?;
+        let slices: Vec<&[f32]> = x.iter().map(Vec::as_slice).collect();
+        let out = py.detach(|| self.inner.call(&slices, outputs.as_deref())).map_err(|e| PyValueError::new_err(format!("{}: {e}", kind.title())))?;
         let d = PyDict::new(py);
         for (name, shape, values) in out {
             d.set_item(name, array(py, values, shape)?)?;
@@ -48,10 +59,11 @@ impl PyNet {
     }
 }
 
-/// Loads `kind` (grip_cnet, grip_rnet, grip_anet) from a checkpoint (.pt or .safetensors).
+/// Loads `kind` (`hoikit_nets::net::KINDS`' names) from a checkpoint (.pt or .safetensors).
 #[pyfunction]
 fn nets_load(py: Python<'_>, kind: &str, path: PathBuf) -> PyResult<PyNet> {
-    let k = Kind::parse(kind).ok_or_else(|| PyValueError::new_err(format!("unknown network '{kind}' (grip_cnet, grip_rnet, grip_anet)")))?;
+    let names: Vec<&str> = hoikit_nets::net::KINDS.iter().map(|k| k.name()).collect();
+    let k = Kind::parse(kind).ok_or_else(|| PyValueError::new_err(format!("unknown network '{kind}' ({})", names.join(", "))))?;
     let net = py
         .detach(|| Checkpoint::open(&path).and_then(|ck| Net::load(k, &ck, &candle_core_device())))
         .map_err(|e| CheckpointError::new_err(e.to_string()))?;
@@ -190,6 +202,15 @@ fn grip_anet_apply<'py>(py: Python<'py>, current_rotmats: PyReadonlyArrayDyn<'py
     array(py, out, vec![frames, 4, 3, 3])
 }
 
+/// (B, basis) BPS distances of each row's points (shapes checked by hoikit.nets).
+#[pyfunction]
+fn bps_encode<'py>(py: Python<'py>, basis: PyReadonlyArrayDyn<'py, f32>, points: PyReadonlyArrayDyn<'py, f32>) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+    let (rows, n) = (points.shape()[0], basis.shape()[0]);
+    let (b, p) = (slice(&basis, "basis")?, slice(&points, "points")?);
+    let out = py.detach(|| bps_distances(b, p, rows));
+    array(py, out, vec![rows, n])
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("CheckpointError", m.py().get_type::<CheckpointError>())?;
     m.add_class::<PyNet>()?;
@@ -198,6 +219,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
         wrap_pyfunction!(bps_sphere, m)?,
         wrap_pyfunction!(bps_hemisphere, m)?,
         wrap_pyfunction!(sample_ids, m)?,
+        wrap_pyfunction!(bps_encode, m)?,
         wrap_pyfunction!(grip_cnet_inputs, m)?,
         wrap_pyfunction!(grip_rnet_inputs, m)?,
         wrap_pyfunction!(grip_anet_inputs, m)?,
