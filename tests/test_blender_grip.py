@@ -44,7 +44,7 @@ def official(addon, folder, monkeypatch):
     addon.gripping._status.clear()
 
     md5 = {p.name: hashlib.md5(p.read_bytes()).hexdigest() for p in (folder / "consts").iterdir()}
-    monkeypatch.setattr(checkpoints, "CONSTANTS", tuple((n, w, f, md5[n]) for n, w, f, _ in checkpoints.CONSTANTS))
+    monkeypatch.setattr(checkpoints, "CONSTANTS", tuple((n, w, f, md5.get(n, m)) for n, w, f, m in checkpoints.CONSTANTS))
 
 
 def key_take(addon, scene, model, path, carry):

@@ -267,6 +267,6 @@ def test_grip_method_needs_its_checkpoints_and_an_smplx_body(addon, setup, prefe
     preferences.checkpoints_dir = str(folder)
     fails(setup, "verts_ids_0512.npy \\(wrong\\)")  # not the official constant files
     md5 = {p.name: hashlib.md5(p.read_bytes()).hexdigest() for p in (folder / "consts").iterdir()}
-    monkeypatch.setattr(checkpoints, "CONSTANTS", tuple((n, w, f, md5[n]) for n, w, f, _ in checkpoints.CONSTANTS))
+    monkeypatch.setattr(checkpoints, "CONSTANTS", tuple((n, w, f, md5.get(n, m)) for n, w, f, m in checkpoints.CONSTANTS))
     addon.gripping._assets.clear()
     fails(setup, "needs an SMPL-X body")  # the open body here; GRIP's swap on SMPL-X: test_swap.py

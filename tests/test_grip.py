@@ -78,7 +78,7 @@ def test_command_line(body, folder, take, tmp_path, monkeypatch, capsys):
     from hoikit.cli import main
 
     md5 = {p.name: hashlib.md5(p.read_bytes()).hexdigest() for p in (folder / "consts").iterdir()}
-    monkeypatch.setattr(checkpoints, "CONSTANTS", tuple((n, w, f, md5[n]) for n, w, f, _ in checkpoints.CONSTANTS))
+    monkeypatch.setattr(checkpoints, "CONSTANTS", tuple((n, w, f, md5.get(n, m)) for n, w, f, m in checkpoints.CONSTANTS))
     assert main(["checkpoints", str(folder)]) == 0
     out, report = tmp_path / "gripped.npz", tmp_path / "grip.json"
     assert main(["grip", str(take.path), "--checkpoints", str(folder), "--out", str(out), "--report", str(report)]) == 0

@@ -353,6 +353,41 @@ def _add_grip_verb(verbs) -> None:
     g.set_defaults(run=_grip)
 
 
+def _grabnet(args) -> int:
+    """hoikit grabnet: GrabNet's right-hand grasps for a mesh, written as a take (one sample a frame)."""
+    import numpy as np
+
+    from . import contact, grabnet, mesh
+
+    vertices, triangles = mesh.load_mesh(args.mesh, args.node)
+    assets = grabnet.load_assets(args.checkpoints, args.mano)
+    g = grabnet.grasps(vertices, triangles, assets, samples=args.samples, seed=args.seed)
+    n = args.samples
+    local = (np.asarray(vertices, np.float64) - g["object_centre"]) / g["object_scale"]
+    contact.write_take(args.out, model=str(args.mano), poses=g["aa"], trans=g["transl"],
+                       object_rotations=np.tile(np.eye(3), (n, 1, 1)), object_translations=np.zeros((n, 3)),
+                       framerate=1.0, object_vertices=local, object_faces=triangles, object_name=Path(args.mesh).stem)
+    _write_report(args.report, {"mesh": str(args.mesh), "out": str(args.out), "samples": n,
+                                "contact_mm": [round(float(x) * 1e3, 3) for x in g["contact_m"]],
+                                "object_scale": float(g["object_scale"]), "seconds": g["seconds"]})
+    print(f"GrabNet: {n} grasps of {Path(args.mesh).name} in {g['seconds']['total'] * 1e3:.0f} ms → {args.out} "
+          f"(one grasp a frame; the object in GrabNet's frame, scale {g['object_scale']:g})")
+    return 0
+
+
+def _add_grabnet_verb(verbs) -> None:
+    g = verbs.add_parser("grabnet", help="GrabNet: right-hand grasps for a mesh (MANO, checkpoints)")
+    g.add_argument("mesh", metavar="MESH", help="OBJ, glTF or GLB, metres")
+    g.add_argument("--node", default=None, help="glTF node (default: the whole scene)")
+    g.add_argument("--checkpoints", required=True, metavar="DIR", help="coarsenet.pt, refinenet.pt, bps.npz")
+    g.add_argument("--mano", required=True, metavar="MANO_RIGHT.npz", help="the MANO right-hand model")
+    g.add_argument("--samples", type=int, default=10, help="latent draws (default 10)")
+    g.add_argument("--seed", type=int, default=None, help="the draws' seed (default: random)")
+    g.add_argument("--out", required=True, metavar="GRASPS.npz", help="a take: one grasp a frame")
+    g.add_argument("--report", metavar="REPORT.json")
+    g.set_defaults(run=_grabnet)
+
+
 def _checkpoints(args) -> int:
     """hoikit checkpoints: what a checkpoints folder holds for the neural features."""
     from . import checkpoints
@@ -366,12 +401,15 @@ def _checkpoints(args) -> int:
             print(f"{i.status:9} {i.name:22} {i.needed_by:6} {i.what}{where}")
             if i.status != "verified":
                 print(f"{'':9} {i.detail}")
-        print(checkpoints.missing_message(items))
-    return 0 if checkpoints.ready(items) else 3
+        for feature in checkpoints.SITES:
+            print(checkpoints.missing_message(items, feature))
+    ready = any(checkpoints.ready(items, f) for f in checkpoints.SITES)
+    return 0 if ready and not any(i.status == "wrong" for i in items) else 3
 
 
 def _add_checkpoints_verb(verbs) -> None:
-    c = verbs.add_parser("checkpoints", help="list the licensed network files a folder holds: verified, missing or wrong")
+    c = verbs.add_parser("checkpoints", help="list the licensed network files a folder holds: verified, missing or "
+                                             "wrong (exit 0 when one feature's files are all verified and none is wrong)")
     c.add_argument("folder", metavar="DIR")
     c.add_argument("--json", action="store_true", help="print the list as JSON")
     c.set_defaults(run=_checkpoints)
@@ -480,6 +518,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_swap_verb(verbs)
     _add_checkpoints_verb(verbs)
     _add_grip_verb(verbs)
+    _add_grabnet_verb(verbs)
     return p
 
 
