@@ -62,7 +62,7 @@ def test_refinement_follows_the_numpy_reference(folder, mano):
     bps = nets.bps_encode(assets.basis, points)
     coarse = assets.coarse.decode(z, np.repeat(bps, 2, axis=0))
     r = nets.rot6d_to_matrix(coarse["pose_6d"].reshape(-1, 16, 6), "column")
-    verts, h2o = grabnet._posed(assets, r, coarse["trans"], points)
+    verts, h2o = grabnet._posed(assets, r, coarse["trans"], nets.PointIndex(points))
     brute = np.sqrt(((verts[:, :, None].astype(np.float64) - points[None, None]) ** 2).sum(-1)).min(-1)
     np.testing.assert_allclose(h2o, brute, atol=1e-6)
     state = ref.random_state("grabnet_refinenet", seed=2)

@@ -92,10 +92,10 @@ def _rotmats(pose_6d) -> np.ndarray:
     return nets.rot6d_to_matrix(np.asarray(pose_6d).reshape(-1, 16, 6), "column")
 
 
-def _posed(assets: Assets, rotmats, trans, points) -> tuple[np.ndarray, np.ndarray]:
+def _posed(assets: Assets, rotmats, trans, index: nets.PointIndex) -> tuple[np.ndarray, np.ndarray]:
     """The MANO hands (S, 778, 3) and each vertex's distance to the object points (S, 778)."""
     verts, _ = assets.mano.forward(rotmats.astype(np.float32), rot="matrix", transl=trans.astype(np.float32))
-    return verts, np.concatenate([nets.bps_encode(v, points) for v in verts])
+    return verts, index.distances(verts)
 
 
 def grasps(vertices, faces, assets: Assets, samples: int = 10, seed: int | None = None) -> dict:
@@ -111,7 +111,8 @@ def grasps(vertices, faces, assets: Assets, samples: int = 10, seed: int | None 
         raise GrabNetError(f"samples must be at least 1, got {samples}")
     started = time.perf_counter()
     points, centre, scale = prepare_object(vertices, faces)
-    bps = nets.bps_encode(assets.basis, points)
+    index = nets.PointIndex(points)  # the object's points: the BPS encoding and every refinement step
+    bps = index.distances(assets.basis)[None]
     z = np.random.RandomState(seed).normal(size=(samples, LATENT)).astype(np.float32)
     t0 = time.perf_counter()
     out = assets.coarse.decode(z, np.repeat(bps, samples, axis=0))
@@ -120,11 +121,11 @@ def grasps(vertices, faces, assets: Assets, samples: int = 10, seed: int | None 
     t1 = time.perf_counter()
     for _ in range(REFINE_ITERATIONS):
         r = _rotmats(pose)
-        _, h2o = _posed(assets, r, trans, points)
+        _, h2o = _posed(assets, r, trans, index)
         out = assets.refine.refine_step(h2o, r[:, 1:], r[:, 0], trans)
         pose, trans = out["pose_6d"], out["trans"]
     final = _rotmats(pose)
-    verts, h2o = _posed(assets, final, trans, points)
+    verts, h2o = _posed(assets, final, trans, index)
     t2 = time.perf_counter()
     return {"global_orient": final[:, 0], "hand_pose": final[:, 1:], "transl": trans, "vertices": verts,
             "aa": rotations.matrix_to_aa(final.reshape(-1, 3, 3).astype(np.float32)).reshape(samples, 16, 3),

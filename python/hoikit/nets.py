@@ -160,6 +160,22 @@ def bps_encode(basis, points) -> np.ndarray:
     return _native.bps_encode(b, p)
 
 
+class PointIndex:
+    """Points (P, 3) in a kd-tree, for many nearest-distance queries against the same points."""
+
+    def __init__(self, points):
+        p = _array("points", points, (None, 3))
+        if len(p) < 1:
+            raise ValueError("points holds no points")
+        self._i = _native.PointIndex(p)
+
+    def distances(self, queries) -> np.ndarray:
+        """(…, 3) queries → (…) distances to the nearest indexed point."""
+        q = np.asarray(queries, dtype=np.float64)
+        flat = _array("queries", q.reshape(-1, 3) if q.ndim >= 1 and q.shape[-1] == 3 else q, (None, 3))
+        return self._i.distances(flat).reshape(q.shape[:-1])
+
+
 def sample_ids(n_vertices: int, k: int, seed: int = 100) -> np.ndarray:
     """``k`` distinct vertex ids as ``np.random.RandomState(seed).choice(n, k, replace=False)``
     draws them: the official object-point sampling (seed 100, k = 2048)."""

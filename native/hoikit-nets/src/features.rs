@@ -279,3 +279,20 @@ pub fn bps_distances(basis: &[f32], points: &[f32], rows: usize) -> Vec<f32> {
         .flat_map_iter(|r| nearest(&tree(&points[3 * p * r..3 * p * (r + 1)]), points3(basis)))
         .collect()
 }
+
+/// An object's points kept in a kd-tree, for many distance queries against the same points
+/// (GrabNet's BPS encoding, then its hand vertices at every refinement step).
+pub struct PointIndex {
+    tree: ImmutableKdTree<f32, 3>,
+}
+
+impl PointIndex {
+    pub fn new(points: &[f32]) -> PointIndex {
+        PointIndex { tree: tree(points) }
+    }
+
+    /// Each query point's distance to the nearest indexed point.
+    pub fn distances(&self, queries: &[f32]) -> Vec<f32> {
+        queries.par_chunks(3 * 256).flat_map_iter(|c| nearest(&self.tree, points3(c))).collect()
+    }
+}

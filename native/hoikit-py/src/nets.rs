@@ -1,6 +1,6 @@
 //! The thesis' networks (`hoikit_nets`): loading and one forward pass, argument conversion only.
 use super::array;
-use hoikit_nets::features::{anet_apply, anet_inputs, bps_distances, cnet_inputs, rnet_inputs, AnetSequence, CnetSequence, ANET_WIDTH, CNET_WIDTH, RNET_WIDTH};
+use hoikit_nets::features::{anet_apply, anet_inputs, bps_distances, PointIndex, cnet_inputs, rnet_inputs, AnetSequence, CnetSequence, ANET_WIDTH, CNET_WIDTH, RNET_WIDTH};
 use hoikit_nets::net::{Kind, Net};
 use hoikit_nets::bps;
 use hoikit_nets::Checkpoint;
@@ -211,9 +211,38 @@ fn bps_encode<'py>(py: Python<'py>, basis: PyReadonlyArrayDyn<'py, f32>, points:
     array(py, out, vec![rows, n])
 }
 
+/// Points in a kd-tree for repeated nearest-distance queries (shapes checked by hoikit.nets).
+#[pyclass(name = "PointIndex", module = "hoikit._native", frozen)]
+pub struct PyPointIndex {
+    inner: PointIndex,
+    len: usize,
+}
+
+#[pymethods]
+impl PyPointIndex {
+    #[new]
+    fn new(py: Python<'_>, points: PyReadonlyArrayDyn<'_, f32>) -> PyResult<Self> {
+        let p = slice(&points, "points")?.to_vec();
+        let len = p.len() / 3;
+        Ok(PyPointIndex { inner: py.detach(|| PointIndex::new(&p)), len })
+    }
+    #[getter]
+    fn len(&self) -> usize {
+        self.len
+    }
+    /// (N, 3) queries → (N,) distances to the nearest indexed point.
+    fn distances<'py>(&self, py: Python<'py>, queries: PyReadonlyArrayDyn<'py, f32>) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+        let q = slice(&queries, "queries")?;
+        let n = q.len() / 3;
+        let out = py.detach(|| self.inner.distances(q));
+        array(py, out, vec![n])
+    }
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("CheckpointError", m.py().get_type::<CheckpointError>())?;
     m.add_class::<PyNet>()?;
+    m.add_class::<PyPointIndex>()?;
     for f in [
         wrap_pyfunction!(nets_load, m)?,
         wrap_pyfunction!(bps_sphere, m)?,
