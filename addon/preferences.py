@@ -5,9 +5,9 @@ from bpy.props import StringProperty
 ADDON_PACKAGE = __package__
 
 CHECKPOINT_FILES = (
-    "GrabNet: coarsenet.pt, refinenet.pt",
-    "GOAL: GNet_model.pt, MNet_model.pt",
-    "GRIP: cnet.pt, rnet.pt, anet.pt",
+    "GRIP: cnet.pt, rnet.pt, anet.pt (snapshots/); verts_ids_0512.npy, rhand_smplx_ids.npy, lhand_smplx_ids.npy (consts/)",
+    "GrabNet: coarsenet.pt, refinenet.pt, bps.npz (and MANO_RIGHT in the MANO folder)",
+    "GOAL: GNet_model.pt, MNet_model.pt (not used yet)",
 )
 
 
@@ -41,7 +41,7 @@ class HoikitPreferences(bpy.types.AddonPreferences):
         box.label(text="Expects MANO_RIGHT and MANO_LEFT model files (for hand features)")
         box = layout.box()
         box.prop(self, "checkpoints_dir")
-        box.label(text="For the neural features (GRIP now; GrabNet and GOAL to come), see hoikit checkpoints DIR:")
+        box.label(text="For the neural features; `hoikit checkpoints DIR` says which are verified:")
         for line in CHECKPOINT_FILES:
             box.label(text=line)
 
