@@ -124,28 +124,8 @@ def param_count(kind) -> int:
 
 
 def random_state(kind, seed=0) -> "collections.OrderedDict[str, np.ndarray]":
-    """A random but well-conditioned state_dict, float32 (num_batches_tracked int64 scalars):
-    Linear weights ~ N(0, 1/fan_in), biases ~ N(0, 0.05²); BatchNorm weight ~ U(0.7, 1.3),
-    bias ~ N(0, 0.05²), running_mean ~ N(0, 0.05²), running_var ~ U(0.5, 2)."""
-    rng = np.random.default_rng(seed)
-    items = spec(kind)
-    batchnorms = {key.rsplit(".", 1)[0] for key, _ in items if key.endswith(".running_mean")}
-    out = collections.OrderedDict()
-    for key, shape in items:
-        module, field = key.rsplit(".", 1)
-        if field == "num_batches_tracked":
-            out[key] = np.array(rng.integers(1, 10**6), dtype=np.int64)
-        elif field == "running_var":
-            out[key] = rng.uniform(0.5, 2.0, shape).astype(np.float32)
-        elif field == "weight" and module in batchnorms:
-            out[key] = rng.uniform(0.7, 1.3, shape).astype(np.float32)
-        elif field == "weight":
-            w = rng.standard_normal(shape, dtype=np.float32)
-            w *= np.float32(1.0 / np.sqrt(shape[1]))
-            out[key] = w
-        else:  # biases, running_mean
-            out[key] = (0.05 * rng.standard_normal(shape, dtype=np.float32)).astype(np.float32)
-    return out
+    """A random but well-conditioned state_dict (``grip_reference.random_state_of``)."""
+    return _grip.random_state_of(spec(kind), seed)
 
 
 # the rhm_train.* entries an official RefineNet checkpoint may carry (appendix A), bs = batch

@@ -126,20 +126,21 @@ def param_count(kind) -> int:
     return sum(int(np.prod(shape)) for key, shape in spec(kind) if not is_buffer(key))
 
 
-def random_state(kind, seed=0) -> "collections.OrderedDict[str, np.ndarray]":
-    """A random but well-conditioned state_dict: Linear weights ~ N(0, 1/fan_in), biases
-    ~ N(0, 0.05²), BN weight ~ U(0.7, 1.3), bias ~ N(0, 0.05²), running_mean ~ N(0, 0.05²),
-    running_var ~ U(0.5, 2) (positive), num_batches_tracked a random int64 scalar. float32."""
+def random_state_of(items, seed=0) -> "collections.OrderedDict[str, np.ndarray]":
+    """A random but well-conditioned state_dict for the (key, shape) ``items``: Linear weights
+    ~ N(0, 1/fan_in), biases ~ N(0, 0.05²), BN weight ~ U(0.7, 1.3), bias ~ N(0, 0.05²),
+    running_mean ~ N(0, 0.05²), running_var ~ U(0.5, 2) (positive), num_batches_tracked a random
+    int64 scalar. float32."""
     rng = np.random.default_rng(seed)
+    batchnorms = {key.rsplit(".", 1)[0] for key, _ in items if key.endswith(".running_mean")}
     out = collections.OrderedDict()
-    for key, shape in spec(kind):
-        field = key.rsplit(".", 1)[1]
-        is_bn = key.rsplit(".", 1)[0].split(".")[-1] in ("dec_bn1", "bn1", "bn2", "enc_bn", "dec_bn")
+    for key, shape in items:
+        module, field = key.rsplit(".", 1)
         if field == "num_batches_tracked":
             out[key] = np.array(rng.integers(1, 10**6), dtype=np.int64)
         elif field == "running_var":
             out[key] = rng.uniform(0.5, 2.0, shape).astype(np.float32)
-        elif field == "weight" and is_bn:
+        elif field == "weight" and module in batchnorms:
             out[key] = rng.uniform(0.7, 1.3, shape).astype(np.float32)
         elif field == "weight":
             w = rng.standard_normal(shape, dtype=np.float32)
@@ -148,6 +149,11 @@ def random_state(kind, seed=0) -> "collections.OrderedDict[str, np.ndarray]":
         else:  # biases, running_mean
             out[key] = (0.05 * rng.standard_normal(shape, dtype=np.float32)).astype(np.float32)
     return out
+
+
+def random_state(kind, seed=0) -> "collections.OrderedDict[str, np.ndarray]":
+    """``random_state_of`` the GRIP network ``kind``'s state dict."""
+    return random_state_of(spec(kind), seed)
 
 
 def random_input(kind, batch, seed=0) -> np.ndarray:
