@@ -113,6 +113,10 @@ class Model:
         )
         return (verts[0], joints[0]) if unbatched else (verts, joints)
 
+    def subset(self, ids, betas=None, correctives: bool = True) -> "Subset":
+        """The vertices ``ids`` at fixed ``betas``, posed with their gradient (``Subset``)."""
+        return Subset(self, ids, betas, correctives)
+
     def full_pose(self, global_orient=None, *args, use_pca=True, num_pca_comps=6, flat_hand_mean=False, **parts):
         """Full axis-angle pose (N,J,3) as smplx's SMPLX.forward / MANO.forward assemble it."""
         opts = dict(use_pca=use_pca, num_pca_comps=num_pca_comps, flat_hand_mean=flat_hand_mean)
@@ -170,3 +174,23 @@ class Model:
             arrays[f"hands_components{tag}"] = self.hand_components(side)
             arrays[f"hands_mean{tag}"] = self.hand_mean(side)
         np.savez_compressed(path, **arrays)
+
+
+class Subset:
+    """A few vertices of a model at fixed shape, posed in f64 with their reverse-mode gradient:
+    ``forward(poses, transl)`` → (F, n, 3) and ``gradient(poses, dL/dv)`` → (dL/dposes (F, J, 3),
+    dL/dtransl (F, 3)), poses in axis-angle. What gradient-based pose optimisation needs."""
+
+    def __init__(self, model: "Model", ids, betas=None, correctives: bool = True):
+        ids = np.asarray(ids).ravel()
+        if ids.size and (not np.issubdtype(ids.dtype, np.integer) or ids.min() < 0):
+            raise ValueError("ids must be non-negative vertex numbers")
+        b = [] if betas is None else [float(x) for x in np.ravel(betas)]
+        self.ids = ids.astype(np.int64)
+        self._s = _native.Subset(model._m, b, [int(i) for i in ids], correctives)
+
+    def forward(self, poses, transl) -> np.ndarray:
+        return self._s.forward(np.ascontiguousarray(poses, np.float64), np.ascontiguousarray(transl, np.float64))
+
+    def gradient(self, poses, grad) -> tuple[np.ndarray, np.ndarray]:
+        return self._s.gradient(np.ascontiguousarray(poses, np.float64), np.ascontiguousarray(grad, np.float64))

@@ -175,6 +175,12 @@ class PointIndex:
         flat = _array("queries", q.reshape(-1, 3) if q.ndim >= 1 and q.shape[-1] == 3 else q, (None, 3))
         return self._i.distances(flat).reshape(q.shape[:-1])
 
+    def nearest(self, queries) -> np.ndarray:
+        """(…, 3) queries → (…) index of the nearest indexed point (int64)."""
+        q = np.asarray(queries, dtype=np.float64)
+        flat = _array("queries", q.reshape(-1, 3) if q.ndim >= 1 and q.shape[-1] == 3 else q, (None, 3))
+        return self._i.nearest(flat).astype(np.int64).reshape(q.shape[:-1])
+
 
 def sample_ids(n_vertices: int, k: int, seed: int = 100) -> np.ndarray:
     """``k`` distinct vertex ids as ``np.random.RandomState(seed).choice(n, k, replace=False)``
