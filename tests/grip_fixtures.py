@@ -31,3 +31,52 @@ def write_assets_folder(root: Path, model, writer=tf.write_pt_zip) -> Path:
     np.save(root / "consts" / "rhand_smplx_ids.npy", mano["right"])
     np.save(root / "consts" / "lhand_smplx_ids.npy", mano["left"])
     return root
+
+
+
+IDENTITY_6D = np.array([1, 0, 0, 0, 1, 0], np.float32)  # row 6D of the identity
+
+
+def _constant_heads(state, heads: dict):
+    """The output heads' weights zeroed and their biases set: the network then outputs exactly
+    those biases, whatever its input (a scripted network with the official layout)."""
+    for name, bias in heads.items():
+        state[f"{name}.weight"][:] = 0.0
+        state[f"{name}.bias"][:] = np.asarray(bias, np.float32).ravel()
+    return state
+
+
+def scripted_goal_states(goal_transl, walk_m_per_frame=0.02, gaze=(0.0, 0.0, 1.0)):
+    """GNet that always decodes the rest pose at ``goal_transl`` (GNet's frame), hand offsets 0 and
+    ``gaze``; MNet that keeps the current pose and walks forward (+z of its frame) by
+    ``walk_m_per_frame``, its sampled vertices carried along."""
+    import grabnet_goal_reference as goal_ref
+
+    k = np.arange(1, 11, dtype=np.float32)
+    walk = np.zeros((10, 3), np.float32)
+    walk[:, 2] = walk_m_per_frame * k
+    gnet = _constant_heads(goal_ref.random_state("goal_gnet", seed=40), {
+        "dec_pose": np.tile(IDENTITY_6D, 55), "dec_trans": goal_transl, "dec_dist": np.zeros(297), "dec_gaze": gaze})
+    mnet = _constant_heads(goal_ref.random_state("goal_mnet", seed=41), {
+        "dec_pose": np.tile(IDENTITY_6D, 550), "dec_trans": walk,
+        "dec_xyz": np.repeat(walk[:, None] * 100.0, 400, axis=1), "dec_dist": np.zeros(2970)})
+    return gnet, mnet
+
+
+def write_goal_folder(root: Path, model, writer=tf.write_pt_zip, states=None) -> Path:
+    """``root``/snapshots/{gnet,mnet}.pt (random weights, or ``states`` = (gnet, mnet)) and the
+    vertex lists GOAL reads."""
+    import grabnet_goal_reference as goal_ref
+
+    (root / "snapshots").mkdir(parents=True, exist_ok=True)
+    if states is None:
+        states = goal_ref.random_state("goal_gnet", seed=30), goal_ref.random_state("goal_mnet", seed=31)
+    for name, state in zip(("gnet", "mnet"), states):
+        writer(root / "snapshots" / f"{name}.pt", state)
+    (root / "consts").mkdir(parents=True, exist_ok=True)
+    mano = {s: hand_ids(model, s, 778) for s in ("right", "left")}
+    others = np.setdiff1d(np.arange(model.num_vertices), np.concatenate(list(mano.values())))[::40][:202]
+    ids400 = np.sort(np.concatenate([mano["right"][::7][:99], mano["left"][::7][:99], others]))
+    np.save(root / "consts" / "verts_ids_0512.npy", ids400)
+    np.save(root / "consts" / "rhand_smplx_ids.npy", mano["right"])
+    return root

@@ -13,8 +13,10 @@ from hoikit.cli import main
 def test_an_empty_folder_lists_everything_as_missing(tmp_path, capsys):
     items = checkpoints.survey(tmp_path)
     assert {i.name for i in items} >= {"cnet.pt", "rnet.pt", "anet.pt", "verts_ids_0512.npy"}
-    assert all(i.status == "missing" and checkpoints.SITES[i.needed_by] in i.detail for i in items)
-    assert {"coarsenet.pt", "refinenet.pt", "bps.npz"} <= {i.name for i in items if i.needed_by == "GrabNet"}
+    assert all(i.status == "missing" and i.site in i.detail for i in items)
+    assert {"coarsenet.pt", "refinenet.pt", "bps.npz"} <= {i.name for i in checkpoints.of_feature(items, "GrabNet")}
+    assert {"gnet.pt", "mnet.pt", "verts_ids_0512.npy", "rhand_smplx_ids.npy"} == {
+        i.name for i in checkpoints.of_feature(items, "GOAL")}
     assert not checkpoints.ready(items)
     assert main(["checkpoints", str(tmp_path)]) == 3
     out = capsys.readouterr().out

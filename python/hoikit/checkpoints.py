@@ -1,5 +1,5 @@
 """The licensed files the neural features need, and what a user's checkpoints folder holds
-(GRIP's and GrabNet's).
+(GRIP's, GrabNet's and GOAL's).
 
 The networks' weights and their constant files are under the authors' non-commercial licences:
 hoikit cannot ship or download them. A user downloads them from the project websites and puts
@@ -20,19 +20,22 @@ from pathlib import Path
 
 GRIP_SITE = "https://grip.is.tue.mpg.de"
 GRABNET_SITE = "https://grab.is.tue.mpg.de"
-SITES = {"GRIP": GRIP_SITE, "GrabNet": GRABNET_SITE}
+GOAL_SITE = "https://goal.is.tue.mpg.de"
+SITES = {"GRIP": GRIP_SITE, "GrabNet": GRABNET_SITE, "GOAL": GOAL_SITE}
 
-# (file, what it is, needed by, md5 or the network kind that verifies it)
+# (file, what it is, needed by ("+" between features sharing it), md5 or the network kind that verifies it)
 NETWORKS = (
     ("cnet.pt", "GRIP CNet: hand motion from body and object motion", "GRIP", "grip_cnet"),
     ("rnet.pt", "GRIP RNet: refines the hands near the object", "GRIP", "grip_rnet"),
     ("anet.pt", "GRIP ANet: denoises the arms", "GRIP", "grip_anet"),
     ("coarsenet.pt", "GrabNet CoarseNet: grasps from latent draws", "GrabNet", "grabnet_coarsenet"),
     ("refinenet.pt", "GrabNet RefineNet: refines them", "GrabNet", "grabnet_refinenet"),
+    ("gnet.pt", "GOAL GNet: a whole-body grasp of the object", "GOAL", "goal_gnet"),
+    ("mnet.pt", "GOAL MNet: the motion towards it", "GOAL", "goal_mnet"),
 )
 CONSTANTS = (
-    ("verts_ids_0512.npy", "the 400 sampled SMPL-X vertices (99 on each hand)", "GRIP", "2df326d9a8880841dbbb30426f6ab758"),
-    ("rhand_smplx_ids.npy", "right MANO vertex → SMPL-X vertex", "GRIP", "e516bc898ec1b4400faf0e7f513149e0"),
+    ("verts_ids_0512.npy", "the 400 sampled SMPL-X vertices (99 on each hand)", "GRIP+GOAL", "2df326d9a8880841dbbb30426f6ab758"),
+    ("rhand_smplx_ids.npy", "right MANO vertex → SMPL-X vertex", "GRIP+GOAL", "e516bc898ec1b4400faf0e7f513149e0"),
     ("lhand_smplx_ids.npy", "left MANO vertex → SMPL-X vertex", "GRIP", "366778e0980168618ee10ed31f555431"),
     ("bps.npz", "GrabNet's 4096-point object basis (not reproducible from a seed)", "GrabNet",
      "4637aad21960916fbdc1711cf0b6382f"),
@@ -51,6 +54,13 @@ class Item:
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
+
+    def needed_for(self, feature: str) -> bool:
+        return feature in self.needed_by.split("+")
+
+    @property
+    def site(self) -> str:
+        return SITES[self.needed_by.split("+")[0]]
 
 
 def _find(folder: Path, name: str) -> Path | None:
@@ -96,21 +106,25 @@ def survey(folder) -> list[Item]:
         for name, what, needed_by, key in table:
             path = _find(folder, name)
             if path is None:
-                items.append(Item(name, what, needed_by, "missing",
-                                  detail=f"download it from {SITES[needed_by]} and put it in {folder}"))
+                site = SITES[needed_by.split("+")[0]]
+                items.append(Item(name, what, needed_by, "missing", detail=f"download it from {site} and put it in {folder}"))
                 continue
             status, detail = check(path, key)
             items.append(Item(name, what, needed_by, status, str(path), detail))
     return items
 
 
+def of_feature(items: list[Item], feature: str) -> list[Item]:
+    return [i for i in items if i.needed_for(feature)]
+
+
 def ready(items: list[Item], feature: str = "GRIP") -> bool:
-    return all(i.status == "verified" for i in items if i.needed_by == feature)
+    return all(i.status == "verified" for i in of_feature(items, feature))
 
 
 def missing_message(items: list[Item], feature: str = "GRIP") -> str:
     """One line for a disabled operator: which files to put where."""
-    bad = [i for i in items if i.needed_by == feature and i.status != "verified"]
+    bad = [i for i in of_feature(items, feature) if i.status != "verified"]
     if not bad:
         return f"{feature}: all files verified"
     return f"{feature} needs " + ", ".join(f"{i.name} ({i.status})" for i in bad) + f" from {SITES[feature]}"

@@ -388,6 +388,85 @@ def _add_grabnet_verb(verbs) -> None:
     g.set_defaults(run=_grabnet)
 
 
+def _parse_pose(text: str) -> tuple[np.ndarray, np.ndarray]:
+    """"x,y,z" or "x,y,z,rx,ry,rz" (metres, axis-angle radians) → (R, t)."""
+    import numpy as np
+
+    from . import rotations
+
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) not in (3, 6) or not np.isfinite(v).all():
+        raise ValueError(f"--object-pose must be X,Y,Z or X,Y,Z,RX,RY,RZ (metres, radians), got {text!r}")
+    r = rotations.aa_to_matrix(np.array(v[3:6] or [0, 0, 0], np.float32)).astype(np.float64)
+    return r, np.array(v[:3])
+
+
+def _goal(args) -> int:
+    """hoikit goal: GOAL's approach and grasp of an object from a body's start, written as takes."""
+    import numpy as np
+
+    from . import contact, goal, mesh
+
+    start = goal.read_start(args.body, args.frame, args.model)
+    vertices, triangles = mesh.load_mesh(args.object, args.node)
+    rotation, translation = _parse_pose(args.object_pose)
+    assets = goal.load_assets(args.checkpoints)
+    b = np.zeros(goal.BETAS, np.float32)
+    if start.betas is not None:
+        b[:min(goal.BETAS, np.size(start.betas))] = np.ravel(start.betas)[:goal.BETAS]
+    root = np.asarray(start.model.joints_rest(b)[0], np.float64)
+    aa, t = goal.to_y_up(start.aa, start.transl, root, start.up)
+    to_y = goal.Z_UP_TO_Y_UP if start.up == "z" else np.eye(3)
+    results = goal.generate(start.model, aa, t, b, vertices, to_y @ rotation, to_y @ translation, assets,
+                            samples=args.samples, seed=args.seed)
+    fps = args.fps or start.framerate
+    outs, report = [], {"body": str(args.body), "object": str(args.object), "samples": []}
+    for k, r in enumerate(results):
+        out = Path(args.out) if len(results) == 1 else Path(args.out).with_name(f"{Path(args.out).stem}_{k + 1}.npz")
+        p, tr = goal.from_y_up(r["aa"], r["transl"], root, start.up)
+        p, tr = goal.resampled(p, tr, fps)
+        n = len(p)
+        contact.write_take(out, model=start.body, poses=p, trans=tr, object_rotations=np.repeat(rotation[None], n, 0),
+                           object_translations=np.repeat(translation[None], n, 0), framerate=fps,
+                           object_vertices=vertices, object_faces=triangles, object_name=Path(args.object).stem,
+                           betas=None if start.body == "open" else b, up_axis=start.up)
+        outs.append(out)
+        report["samples"].append({"out": str(out), "frames": n, "ended": r["ended"], "reached": r["reached"],
+                                  "grasp_energy": [r["grasp_energy"][0], r["grasp_energy"][-1]],
+                                  "seconds": r["seconds"], "warnings": r["warnings"]})
+        print(f"GOAL sample {k + 1}: {n} frames at {fps:g} fps, {r['ended']} → {out}")
+    if start.body == "open":
+        report["open_body"] = goal.OPEN_BODY_NOTE
+        print(f"note: {goal.OPEN_BODY_NOTE}")
+    for w in results[0]["warnings"]:
+        print(f"warning: {w}")
+    _write_report(args.report, report)
+    return 0
+
+
+def _add_goal_verb(verbs) -> None:
+    g = verbs.add_parser("goal", help="GOAL: a body's walk to an object and its grasp (SMPL-X, checkpoints)")
+    g.add_argument("--body", required=True, metavar="BODY.npz",
+                   help="where the motion starts: a hoikit take or an AMASS/SMPL-X .npz (its frames up to --frame)")
+    g.add_argument("--frame", type=int, default=None, help="the start frame (default: the last)")
+    g.add_argument("--model", default=None, help="the SMPL-X .npz (default: the take's; needed for AMASS files and "
+                                                 "open-body takes, whose motion then comes from SMPL-X)")
+    g.add_argument("--object", required=True, metavar="MESH", help="OBJ, glTF or GLB, metres")
+    g.add_argument("--node", default=None, help="glTF node (default: the whole scene)")
+    g.add_argument("--object-pose", required=True, metavar="X,Y,Z[,RX,RY,RZ]",
+                   help="where the object is, in the body's coordinates (metres; axis-angle radians); write --object-pose=-1,0,2 when it starts with a minus")
+    g.add_argument("--checkpoints", required=True, metavar="DIR", help="gnet.pt, mnet.pt and the vertex lists")
+    g.add_argument("--samples", type=int, default=1, help="latent draws, one motion each (default 1)")
+    g.add_argument("--seed", type=int, default=None, help="the draws' seed (default: random)")
+    g.add_argument("--fps", type=float, default=None, help="the output frame rate (default: the body's)")
+    g.add_argument("--out", required=True, metavar="TAKE.npz", help="a take (with --samples N: TAKE_1.npz …)")
+    g.add_argument("--report", metavar="REPORT.json")
+    g.set_defaults(run=_goal)
+
+
 def _checkpoints(args) -> int:
     """hoikit checkpoints: what a checkpoints folder holds for the neural features."""
     from . import checkpoints
@@ -398,7 +477,7 @@ def _checkpoints(args) -> int:
     else:
         for i in items:
             where = f"  {i.path}" if i.path else ""
-            print(f"{i.status:9} {i.name:22} {i.needed_by:6} {i.what}{where}")
+            print(f"{i.status:9} {i.name:22} {i.needed_by:9} {i.what}{where}")
             if i.status != "verified":
                 print(f"{'':9} {i.detail}")
         for feature in checkpoints.SITES:
@@ -519,6 +598,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_checkpoints_verb(verbs)
     _add_grip_verb(verbs)
     _add_grabnet_verb(verbs)
+    _add_goal_verb(verbs)
     return p
 
 

@@ -45,7 +45,7 @@ def load_assets(folder, mano, verify_md5: bool = True) -> Assets:
     ``verify_md5=False`` accepts another basis file than the official one (tests)."""
     from . import load_model
 
-    items = {i.name: i for i in checkpoints.survey(folder) if i.needed_by == "GrabNet"}
+    items = {i.name: i for i in checkpoints.of_feature(checkpoints.survey(folder), "GrabNet")}
     bad = [i for i in items.values() if i.status == "missing" or (i.status == "wrong" and
                                                                    (i.name.endswith(".pt") or verify_md5))]
     if bad:

@@ -50,7 +50,7 @@ class Assets:
 def load_assets(folder, verify_md5: bool = True) -> Assets:
     """The networks and constant files from a checkpoints folder (``hoikit checkpoints``).
     ``verify_md5=False`` accepts constant files other than the official ones (tests)."""
-    items = {i.name: i for i in checkpoints.survey(folder) if i.needed_by == "GRIP"}
+    items = {i.name: i for i in checkpoints.of_feature(checkpoints.survey(folder), "GRIP")}
     bad = [i for i in items.values() if i.status == "missing" or (i.status == "wrong" and
                                                                    (i.name.endswith(".pt") or verify_md5))]
     if bad:
