@@ -63,6 +63,20 @@ def scripted_goal_states(goal_transl, walk_m_per_frame=0.02, gaze=(0.0, 0.0, 1.0
     return gnet, mnet
 
 
+def goal_vertex_lists(model) -> tuple[np.ndarray, np.ndarray]:
+    """The 400 sampled vertices (99 on each hand) and the right hand's 778, on the test body."""
+    mano = {s: hand_ids(model, s, 778) for s in ("right", "left")}
+    others = np.setdiff1d(np.arange(model.num_vertices), np.concatenate(list(mano.values())))[::40][:202]
+    return np.sort(np.concatenate([mano["right"][::7][:99], mano["left"][::7][:99], others])), mano["right"]
+
+
+def rest_right_hand(model) -> np.ndarray:
+    """The centre of the rest pose's 99 sampled right-hand vertices."""
+    ids400, right = goal_vertex_lists(model)
+    v, _ = model.forward(np.zeros((model.num_joints, 3), np.float32))
+    return v[ids400[np.isin(ids400, right)]].mean(axis=0).astype(np.float64)
+
+
 def write_goal_folder(root: Path, model, writer=tf.write_pt_zip, states=None) -> Path:
     """``root``/snapshots/{gnet,mnet}.pt (random weights, or ``states`` = (gnet, mnet)) and the
     vertex lists GOAL reads."""
@@ -74,9 +88,7 @@ def write_goal_folder(root: Path, model, writer=tf.write_pt_zip, states=None) ->
     for name, state in zip(("gnet", "mnet"), states):
         writer(root / "snapshots" / f"{name}.pt", state)
     (root / "consts").mkdir(parents=True, exist_ok=True)
-    mano = {s: hand_ids(model, s, 778) for s in ("right", "left")}
-    others = np.setdiff1d(np.arange(model.num_vertices), np.concatenate(list(mano.values())))[::40][:202]
-    ids400 = np.sort(np.concatenate([mano["right"][::7][:99], mano["left"][::7][:99], others]))
+    ids400, right = goal_vertex_lists(model)
     np.save(root / "consts" / "verts_ids_0512.npy", ids400)
-    np.save(root / "consts" / "rhand_smplx_ids.npy", mano["right"])
+    np.save(root / "consts" / "rhand_smplx_ids.npy", right)
     return root

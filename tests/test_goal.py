@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import hoikit
-from grip_fixtures import scripted_goal_states, write_goal_folder
+from grip_fixtures import rest_right_hand, scripted_goal_states, write_goal_folder
 from hoikit import checkpoints, contact, goal, nets
 from hoikit.cli import main
 
@@ -38,17 +38,12 @@ def random_assets(smplx, tmp_path_factory):
     return root, goal.load_assets(root, verify_md5=False)
 
 
-def rest_hand(model, assets):
-    v, _ = model.forward(np.zeros((55, 3), np.float32))
-    return v[assets.sampled[assets.right_hand]].mean(axis=0).astype(np.float64)
-
-
 @pytest.fixture(scope="module")
-def scripted(smplx, random_assets, tmp_path_factory):
+def scripted(smplx, tmp_path_factory):
     """Scripted networks and an object where the rest-pose right hand is 0.9 m ahead (+z) of the
     start: GNet's goal is the rest pose standing 0.9 m ahead, MNet walks there."""
     model = smplx[1]
-    obj = rest_hand(model, random_assets[1]) + [0.0, 0.0, 0.9]
+    obj = rest_right_hand(model) + [0.0, 0.0, 0.9]
     goal_in_gnet_frame = np.array([0.0, 0.0, 0.9]) - [obj[0], 0.0, obj[2]]  # GNet's frame: object at x = z = 0
     root = write_goal_folder(tmp_path_factory.mktemp("goal_scripted"), model,
                              states=scripted_goal_states(goal_in_gnet_frame, WALK))
