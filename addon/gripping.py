@@ -60,17 +60,21 @@ def _stamp(folder):
     return tuple(stamp)
 
 
-def survey(context):
-    """(ready, one-line message) for the preferences' checkpoints folder."""
+FEATURE_FILES = {"GRIP": "cnet.pt, rnet.pt, anet.pt + consts", "GOAL": "gnet.pt, mnet.pt + consts",
+                 "GrabNet": "coarsenet.pt, refinenet.pt, bps.npz"}
+
+
+def survey(context, feature="GRIP"):
+    """(ready, one-line message) for `feature`'s files in the preferences' checkpoints folder."""
     _, checkpoints, _ = hoikit_modules()
     folder = checkpoints_folder(context)
     if not folder or not os.path.isdir(folder):
-        return False, "Set the Checkpoints folder in the add-on preferences (GRIP: cnet.pt, rnet.pt, anet.pt + consts)"
+        return False, f"Set the Checkpoints folder in the add-on preferences ({feature}: {FEATURE_FILES[feature]})"
     stamp = _stamp(folder)
     if folder not in _status or _status[folder][0] != stamp:
         _status[folder] = (stamp, checkpoints.survey(folder))
     items = _status[folder][1]
-    return checkpoints.ready(items), checkpoints.missing_message(items)
+    return checkpoints.ready(items, feature), checkpoints.missing_message(items, feature)
 
 
 def assets(context):

@@ -7,7 +7,7 @@ ADDON_PACKAGE = __package__
 CHECKPOINT_FILES = (
     "GRIP: cnet.pt, rnet.pt, anet.pt (snapshots/); verts_ids_0512.npy, rhand_smplx_ids.npy, lhand_smplx_ids.npy (consts/)",
     "GrabNet: coarsenet.pt, refinenet.pt, bps.npz (and MANO_RIGHT in the MANO folder)",
-    "GOAL: GNet_model.pt, MNet_model.pt (not used yet)",
+    "GOAL: gnet.pt, mnet.pt (snapshots/); verts_ids_0512.npy, rhand_smplx_ids.npy (consts/)",
 )
 
 

@@ -263,7 +263,8 @@ def test_scripted_networks_walk_to_the_goal_and_stop_there(smplx, scripted):
     hand = body.hand.forward(r["aa"][-2:-1], r["transl"][-2:-1])[0]
     goal_hand = body.hand.forward(r["goal_aa"][None], r["goal_transl"][None])[0]
     assert np.linalg.norm(hand - goal_hand, axis=1).mean() < 0.02  # the last generated frame meets the goal
-    assert seen[-1][0] == steps + 1 and all(t == seen[0][1] for _, t in seen)
+    assert [d for d, _ in seen] == [*range(1, steps + 2), 1 + goal.MAX_STEPS]  # an early stop finishes the bar
+    assert all(t == 1 + goal.MAX_STEPS for _, t in seen)
 
 
 def test_the_walk_follows_the_start_bodys_facing(smplx, scripted):

@@ -414,26 +414,19 @@ def _goal(args) -> int:
     vertices, triangles = mesh.load_mesh(args.object, args.node)
     rotation, translation = _parse_pose(args.object_pose)
     assets = goal.load_assets(args.checkpoints)
-    b = np.zeros(goal.BETAS, np.float32)
-    if start.betas is not None:
-        b[:min(goal.BETAS, np.size(start.betas))] = np.ravel(start.betas)[:goal.BETAS]
-    root = np.asarray(start.model.joints_rest(b)[0], np.float64)
-    aa, t = goal.to_y_up(start.aa, start.transl, root, start.up)
-    to_y = goal.Z_UP_TO_Y_UP if start.up == "z" else np.eye(3)
-    results = goal.generate(start.model, aa, t, b, vertices, to_y @ rotation, to_y @ translation, assets,
-                            samples=args.samples, seed=args.seed)
     fps = args.fps or start.framerate
-    outs, report = [], {"body": str(args.body), "object": str(args.object), "samples": []}
+    results = goal.generate_in_frame(start.model, start.aa, start.transl, start.betas, start.up, vertices, rotation,
+                                     translation, assets, samples=args.samples, seed=args.seed, framerate=fps)
+    b = None if start.body == "open" or start.betas is None else np.ravel(start.betas)[:goal.BETAS]
+    report = {"body": str(args.body), "object": str(args.object), "samples": []}
     for k, r in enumerate(results):
         out = Path(args.out) if len(results) == 1 else Path(args.out).with_name(f"{Path(args.out).stem}_{k + 1}.npz")
-        p, tr = goal.from_y_up(r["aa"], r["transl"], root, start.up)
-        p, tr = goal.resampled(p, tr, fps)
+        p, tr = r["aa"], r["transl"]
         n = len(p)
         contact.write_take(out, model=start.body, poses=p, trans=tr, object_rotations=np.repeat(rotation[None], n, 0),
                            object_translations=np.repeat(translation[None], n, 0), framerate=fps,
                            object_vertices=vertices, object_faces=triangles, object_name=Path(args.object).stem,
-                           betas=None if start.body == "open" else b, up_axis=start.up)
-        outs.append(out)
+                           betas=b, up_axis=start.up)
         report["samples"].append({"out": str(out), "frames": n, "ended": r["ended"], "reached": r["reached"],
                                   "grasp_energy": [r["grasp_energy"][0], r["grasp_energy"][-1]],
                                   "seconds": r["seconds"], "warnings": r["warnings"]})

@@ -430,38 +430,39 @@ def generate(model, start_aa, start_transl, betas, object_vertices, object_rotat
         raise GoalError(f"samples must be at least 1, got {samples}")
     body = Body.of(model, betas, assets)
     h_aa, h_t = _history(start_aa, start_transl)
-    ov = np.asarray(object_vertices, np.float64)
-    _object_index(ov)
     t_obj = np.asarray(object_translation, np.float64).reshape(3)
-    world = ov @ np.asarray(object_rotation, np.float64).reshape(3, 3).T + t_obj
+    world = np.asarray(object_vertices, np.float64) @ np.asarray(object_rotation, np.float64).reshape(3, 3).T + t_obj
     index = _object_index(world)
     warnings = check_placement(body, h_aa[-1], h_t[-1], t_obj)
     shift = np.array([t_obj[0], 0.0, t_obj[2]])  # GNet's frame: the object at x = z = 0
     z = np.random.RandomState(seed).normal(size=(samples, LATENT))
-    total = samples * (2 + MAX_STEPS)
+    per_sample = 1 + MAX_STEPS  # the grasp optimisation, then at most MAX_STEPS MNet steps
     done = [0]
 
-    def tick():
-        done[0] += 1
-        if progress is not None and progress(done[0], total) is False:
+    def tick(to=None):
+        done[0] = done[0] + 1 if to is None else to
+        if progress is not None and progress(done[0], samples * per_sample) is False:
             raise GoalError("cancelled")
 
     t0 = time.perf_counter()
-    nets_out = gnet_decode(assets, gnet_inputs(body.betas, _object_index(world - shift), t_obj - shift, assets.basis, z))
+    gnet_index = _object_index(world - shift)
+    nets_out = gnet_decode(assets, gnet_inputs(body.betas, gnet_index, t_obj - shift, assets.basis, z))
     gnet_s = time.perf_counter() - t0
     results = []
     for s in range(samples):
-        results.append(_one(body, assets, index, world, shift, {k: v[s] for k, v in nets_out.items()}, h_aa, h_t,
-                            t_obj, tick))
+        results.append(_one(body, assets, (index, world), (gnet_index, shift), {k: v[s] for k, v in nets_out.items()},
+                            h_aa, h_t, t_obj, tick))
         results[-1]["seconds"]["gnet"] = round(gnet_s / samples, 4)
+        tick(to=(s + 1) * per_sample)  # a roll-out that stopped early finishes its share
         results[-1]["warnings"] = list(warnings)
     return results
 
 
-def _one(body, assets, index, world, shift, net, h_aa, h_t, t_obj, tick) -> dict:
+def _one(body, assets, objects, gnet_frame, net, h_aa, h_t, t_obj, tick) -> dict:
+    """One sample: GNet's grasp optimised, then MNet's roll-out to it."""
+    (index, world), (gnet_index, shift) = objects, gnet_frame
     times = {}
     t0 = time.perf_counter()
-    gnet_index = _object_index(world - shift)
     aa, t, grasp_energy = optimise_grasp(body, assets, gnet_index, world - shift, net)
     goal = {"aa": aa, "transl": t + shift, "offsets": net["offsets"]}
     times["grasp_optimisation"] = round(time.perf_counter() - t0, 4)
@@ -603,3 +604,45 @@ def to_y_up(aa, transl, root, up: str) -> tuple[np.ndarray, np.ndarray]:
 
 def from_y_up(aa, transl, root, up: str) -> tuple[np.ndarray, np.ndarray]:
     return rotate_body(aa, transl, Z_UP_TO_Y_UP.T, root) if up == "z" else (np.asarray(aa), np.asarray(transl))
+
+
+def generate_in_frame(model, start_aa, start_transl, betas, up: str, object_vertices, object_rotation,
+                      object_translation, assets: Assets, samples: int = 1, seed: int | None = None,
+                      framerate: float = FPS, progress=None) -> list[dict]:
+    """``generate`` for a body and object given in a frame whose up axis is ``up`` ("y" or "z",
+    the start at 30 frames/s); each motion's ``aa`` and ``transl`` come back in that frame at
+    ``framerate``."""
+    b = np.zeros(BETAS, np.float32)
+    given = np.ravel([] if betas is None else betas)[:BETAS]
+    b[:len(given)] = given
+    root = np.asarray(model.joints_rest(b)[0], np.float64)
+    aa, t = to_y_up(start_aa, start_transl, root, up)
+    turn = Z_UP_TO_Y_UP if up == "z" else np.eye(3)
+    rotation = turn @ np.asarray(object_rotation, np.float64).reshape(3, 3)
+    results = generate(model, aa, t, b, object_vertices, rotation, turn @ np.asarray(object_translation, np.float64),
+                       assets, samples=samples, seed=seed, progress=progress)
+    for r in results:
+        p, tr = from_y_up(r["aa"], r["transl"], root, up)
+        r["aa"], r["transl"] = resampled(p, tr, framerate)
+        r["framerate"] = framerate
+    return results
+
+
+def generate_take(take, assets: Assets, model=None, samples: int = 1, seed: int | None = None, progress=None
+                  ) -> tuple[list[dict], dict]:
+    """GOAL from a take's last frame (and the 1/3 s before it) to its object where it is at that
+    frame, at the take's frame rate. For a take on the open body, ``model`` is the SMPL-X model GOAL
+    runs on (mean shape) and the motion is the open body's, an approximation the report states.
+    Returns the motions (``generate``) and a report."""
+    m = take.resolve_model(model)
+    on_open = take.model == "open" and m.kind != "open"
+    aa, t = start_from(take.poses, take.trans, take.framerate)
+    results = generate_in_frame(m, aa, t, None if on_open else take.betas, take.up_axis, take.object_vertices,
+                                take.object_rotations[-1], take.object_translations[-1], assets, samples, seed,
+                                take.framerate, progress)
+    report = {"samples": [{"frames": len(r["aa"]), "ended": r["ended"], "reached": r["reached"],
+                           "seconds": r["seconds"]} for r in results],
+              "warnings": results[0]["warnings"], "framerate": take.framerate}
+    if on_open:
+        report["open_body"] = OPEN_BODY_NOTE
+    return results, report
