@@ -1,9 +1,12 @@
 #!/usr/bin/env python3
 """GrabNet benchmark (run by hand; issue 13): the time of one grasp (object preparation, BPS,
 CoarseNet, three RefineNet steps with the MANO hand posed in between) on the CPU, against the
-issue's 20 ms. Random weights in the official format (the cost does not depend on the values),
-the test MANO hand, a stand-in basis, the YCB mustard bottle. A numpy matrix product of
-CoarseNet's decoder size is timed in the same run as the baseline.
+issue's 20 ms. The networks are the official layout with scripted heads (tests/grip_fixtures.py):
+the hand sits on the object as a real grasp does. With random heads it lands metres away and each
+of its distance queries costs ~10× more (a kd-tree search far from the points), which no real
+grasp pays; the networks' own cost does not depend on the values. The test MANO hand, a stand-in
+basis, the YCB mustard bottle. A numpy matrix product of CoarseNet's decoder size is timed in the
+same run as the baseline.
 
     .venv/bin/python scripts/bench_grabnet.py [--repeat 5]
 """
@@ -21,9 +24,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "python"))
 sys.path.insert(0, str(REPO / "tests"))
 
-import grabnet_goal_reference as ref  # noqa: E402
 import hoikit  # noqa: E402
 import torch_format as tf  # noqa: E402
+from grip_fixtures import scripted_grabnet_states  # noqa: E402
 from hoikit import grabnet, mesh, nets  # noqa: E402
 from hoikit.testbody import write_test_mano  # noqa: E402
 
@@ -37,13 +40,17 @@ def main(argv=None):
     v, f = mesh.load_mesh(REPO / "tests" / "data" / "meshes" / "ycb_006_mustard_bottle.obj")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        tf.write_safetensors(tmp / "coarsenet.pt", ref.random_state("grabnet_coarsenet", seed=1))
-        tf.write_safetensors(tmp / "refinenet.pt", ref.random_state("grabnet_refinenet", seed=2))
-        np.savez(tmp / "bps.npz", basis=nets.bps_sphere(4096, 0.15, seed=7))
         mano = hoikit.load_model(write_test_mano(tmp / "MANO_RIGHT.npz"))
+        rest, _ = mano.forward(np.zeros((16, 3), np.float32))
+        coarse, refine = scripted_grabnet_states(-rest.mean(axis=0) + [0.0, 0.0, 0.04])  # the palm on the bottle
+        tf.write_safetensors(tmp / "coarsenet.pt", coarse)
+        tf.write_safetensors(tmp / "refinenet.pt", refine)
+        np.savez(tmp / "bps.npz", basis=nets.bps_sphere(4096, 0.15, seed=7))
         assets = grabnet.load_assets(tmp, mano, verify_md5=False)
-        runs = [grabnet.grasps(v, f, assets, samples=1, seed=k)["seconds"] for k in range(args.repeat)]
+        grasps = [grabnet.grasps(v, f, assets, samples=1, seed=k) for k in range(args.repeat)]
+        runs, contact = [g["seconds"] for g in grasps], float(grasps[0]["contact_m"][0])
     best = min(runs, key=lambda s: s["total"])
+    print(f"the hand's nearest vertex to the object: {contact * 1e3:.1f} mm")
     w = np.random.default_rng(0).standard_normal((4112, 512)).astype(np.float32)
     t = time.perf_counter()
     for _ in range(10):

@@ -92,3 +92,16 @@ def write_goal_folder(root: Path, model, writer=tf.write_pt_zip, states=None) ->
     np.save(root / "consts" / "verts_ids_0512.npy", ids400)
     np.save(root / "consts" / "rhand_smplx_ids.npy", right)
     return root
+
+
+def scripted_grabnet_states(transl):
+    """CoarseNet that always decodes the flat MANO hand at ``transl`` (GrabNet's column 6D of the
+    identity is 1, 0, 0, 1, 0, 0) and RefineNet that keeps it (its steps are residuals): a hand where
+    a real grasp would be, for timing the distance queries as they run on real grasps."""
+    import grabnet_goal_reference as goal_ref
+
+    coarse = _constant_heads(goal_ref.random_state("grabnet_coarsenet", seed=1), {
+        "dec_pose": np.tile(np.array([1, 0, 0, 1, 0, 0], np.float32), 16), "dec_trans": transl})
+    refine = _constant_heads(goal_ref.random_state("grabnet_refinenet", seed=2),
+                             {"out_p": np.zeros(96), "out_t": np.zeros(3)})
+    return coarse, refine

@@ -69,10 +69,10 @@ def prepare_object(vertices, faces) -> tuple[np.ndarray, np.ndarray, float]:
     f = np.asarray(faces, np.int64)
     if v.ndim != 2 or v.shape[1] != 3 or len(v) < 3 or not np.all(np.isfinite(v)):
         raise GrabNetError("the object needs at least 3 finite vertices (V, 3)")
-    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1) if len(f) else np.zeros(0)
+    area = _areas(v, f)
     if not area.sum() > 0:
         raise GrabNetError("the object's mesh is degenerate (no triangle has an area)")
-    far = float(np.linalg.norm(v, axis=1).max())
+    far = float(np.sqrt(np.einsum("ij,ij->i", v, v).max()))
     scale = far / SCALED_RADIUS_M if far > MAX_RADIUS_M else 1.0
     centre = (v.min(axis=0) + v.max(axis=0)) / 2
     local = (v - centre) / scale
@@ -85,6 +85,15 @@ def prepare_object(vertices, faces) -> tuple[np.ndarray, np.ndarray, float]:
     a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
     t = local[f[tri]]
     return t[:, 0] + a * (t[:, 1] - t[:, 0]) + b * (t[:, 2] - t[:, 0]), centre, scale
+
+
+def _areas(v, f) -> np.ndarray:
+    if not len(f):
+        return np.zeros(0)
+    a, b, c = (v[f[:, k]].T for k in range(3))
+    e1, e2 = b - a, c - a
+    cross = (e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0])
+    return 0.5 * np.sqrt(cross[0] ** 2 + cross[1] ** 2 + cross[2] ** 2)
 
 
 def _rotmats(pose_6d) -> np.ndarray:
