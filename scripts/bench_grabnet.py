@@ -49,6 +49,7 @@ def main(argv=None):
         assets = grabnet.load_assets(tmp, mano, verify_md5=False)
         grasps = [grabnet.grasps(v, f, assets, samples=1, seed=k) for k in range(args.repeat)]
         runs, contact = [g["seconds"] for g in grasps], float(grasps[0]["contact_m"][0])
+        ten = min(grabnet.grasps(v, f, assets, samples=10, seed=k)["seconds"]["total"] for k in range(args.repeat))
     best = min(runs, key=lambda s: s["total"])
     print(f"the hand's nearest vertex to the object: {contact * 1e3:.1f} mm")
     w = np.random.default_rng(0).standard_normal((4112, 512)).astype(np.float32)
@@ -59,6 +60,7 @@ def main(argv=None):
     print(f"GrabNet, one grasp: {best['total'] * 1e3:.1f} ms (prepare {best['prepare'] * 1e3:.1f}, CoarseNet "
           f"{best['coarsenet'] * 1e3:.1f}, RefineNet ×3 with MANO {best['refinenet'] * 1e3:.1f}); "
           f"target <= {TARGET_S * 1e3:.0f} ms: {'met' if best['total'] <= TARGET_S else 'NOT met'}")
+    print(f"ten samples in one call: {ten * 1e3:.1f} ms, {ten * 1e2:.1f} ms a grasp")
     print(f"baseline (same run): numpy 1×4112 @ 4112×512 {base * 1e3:.3f} ms")
 
 
