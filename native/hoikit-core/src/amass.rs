@@ -41,11 +41,7 @@ pub fn read(path: &Path) -> Result<AmassSequence> {
     if nt != n {
         return Err(bad(format!("key 'trans' has {nt} frames, 'poses' has {n}")));
     }
-    let full_pose = if width == SMPLH_WIDTH {
-        smplh_to_smplx(&poses)
-    } else {
-        poses
-    };
+    let full_pose = if width == SMPLH_WIDTH { smplh_to_smplx(&poses) } else { poses };
     Ok(AmassSequence {
         full_pose,
         trans,
@@ -73,26 +69,14 @@ fn matrix(ar: &mut NpzValues, key: &str, width: Option<usize>) -> Result<(Vec<f3
     let path = ar.path().to_path_buf();
     let bad = |m: String| ModelError::invalid(&path, format!("key '{key}' {m}"));
     let v = ar.require(key)?;
-    let a = v
-        .as_array()
-        .ok_or_else(|| bad(format!("is a {}, not an array", v.type_name())))?;
+    let a = v.as_array().ok_or_else(|| bad(format!("is a {}, not an array", v.type_name())))?;
     let data = a.to_f32().ok_or_else(|| bad("is not numeric".into()))?;
     let (rows, cols) = match a.shape[..] {
         [r, c] if width.is_none_or(|w| w == c) => (r, c),
-        _ => {
-            return Err(bad(format!(
-                "has shape {:?}, expected (N, {})",
-                a.shape,
-                width.map_or("K".into(), |w| w.to_string())
-            )))
-        }
+        _ => return Err(bad(format!("has shape {:?}, expected (N, {})", a.shape, width.map_or("K".into(), |w| w.to_string())))),
     };
     if let Some(i) = data.iter().position(|x| !x.is_finite()) {
-        return Err(bad(format!(
-            "has a non-finite value at frame {}, column {}",
-            i / cols,
-            i % cols
-        )));
+        return Err(bad(format!("has a non-finite value at frame {}, column {}", i / cols, i % cols)));
     }
     Ok((data, rows, cols))
 }
@@ -115,43 +99,23 @@ fn betas(ar: &mut NpzValues) -> Result<Vec<f32>> {
 fn rate(ar: &mut NpzValues) -> Result<f64> {
     let path = ar.path().to_path_buf();
     let Some(&key) = RATE_KEYS.iter().find(|k| ar.has(k)) else {
-        return Err(ModelError::invalid(
-            &path,
-            format!(
-                "missing the frame rate (key '{}')",
-                RATE_KEYS.join("' or '")
-            ),
-        ));
+        return Err(ModelError::invalid(&path, format!("missing the frame rate (key '{}')", RATE_KEYS.join("' or '"))));
     };
     let v = ar.require(key)?;
     match v.as_f64() {
         Some(r) if r.is_finite() && r > 0.0 => Ok(r),
-        _ => Err(ModelError::invalid(
-            &path,
-            format!(
-                "key '{key}' must be a positive number, got {}",
-                describe(&v)
-            ),
-        )),
+        _ => Err(ModelError::invalid(&path, format!("key '{key}' must be a positive number, got {}", describe(&v)))),
     }
 }
 
 fn gender(ar: &mut NpzValues) -> Result<String> {
     let v = ar.require("gender")?;
-    let s = v.as_str().ok_or_else(|| {
-        ModelError::invalid(
-            ar.path(),
-            format!("key 'gender' must be a string, got {}", describe(&v)),
-        )
-    })?;
-    Ok(s.trim_matches(|c: char| c == '\0' || c.is_whitespace())
-        .to_string())
+    let s = v.as_str().ok_or_else(|| ModelError::invalid(ar.path(), format!("key 'gender' must be a string, got {}", describe(&v))))?;
+    Ok(s.trim_matches(|c: char| c == '\0' || c.is_whitespace()).to_string())
 }
 
 fn check_surface_model(ar: &mut NpzValues, from_width: &str) -> Result<()> {
-    let Some(v) = ar.get("surface_model_type")? else {
-        return Ok(());
-    };
+    let Some(v) = ar.get("surface_model_type")? else { return Ok(()) };
     let declared = v.as_str().unwrap_or("").trim().to_lowercase();
     if declared != from_width {
         return Err(ModelError::invalid(

@@ -34,29 +34,14 @@ pub enum Channel {
 }
 
 impl Channel {
-    const ALL: [Channel; 6] = [
-        Self::Xposition,
-        Self::Yposition,
-        Self::Zposition,
-        Self::Xrotation,
-        Self::Yrotation,
-        Self::Zrotation,
-    ];
+    const ALL: [Channel; 6] =
+        [Self::Xposition, Self::Yposition, Self::Zposition, Self::Xrotation, Self::Yrotation, Self::Zrotation];
 
     pub fn name(self) -> &'static str {
-        [
-            "Xposition",
-            "Yposition",
-            "Zposition",
-            "Xrotation",
-            "Yrotation",
-            "Zrotation",
-        ][self as usize]
+        ["Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation"][self as usize]
     }
     fn parse(s: &str) -> Option<Self> {
-        Self::ALL
-            .into_iter()
-            .find(|c| c.name().eq_ignore_ascii_case(s))
+        Self::ALL.into_iter().find(|c| c.name().eq_ignore_ascii_case(s))
     }
     pub fn axis(self) -> usize {
         self as usize % 3
@@ -136,36 +121,24 @@ impl Bvh {
         &self.motion[frame * c..(frame + 1) * c]
     }
 
-    fn joint_channels<'a>(
-        &'a self,
-        j: usize,
-        row: &'a [f64],
-    ) -> impl Iterator<Item = (Channel, &'a f64)> + 'a {
-        self.channels[j]
-            .iter()
-            .copied()
-            .zip(&row[self.first_channel[j]..])
+    fn joint_channels<'a>(&'a self, j: usize, row: &'a [f64]) -> impl Iterator<Item = (Channel, &'a f64)> + 'a {
+        self.channels[j].iter().copied().zip(&row[self.first_channel[j]..])
     }
 
     fn local_rotation(&self, j: usize, row: &[f64]) -> DMat3 {
-        self.joint_channels(j, row)
-            .filter(|(ch, _)| ch.is_rotation())
-            .fold(DMat3::IDENTITY, |r, (ch, &deg)| {
-                let a = deg.to_radians();
-                r * match ch.axis() {
-                    0 => DMat3::from_rotation_x(a),
-                    1 => DMat3::from_rotation_y(a),
-                    _ => DMat3::from_rotation_z(a),
-                }
-            })
+        self.joint_channels(j, row).filter(|(ch, _)| ch.is_rotation()).fold(DMat3::IDENTITY, |r, (ch, &deg)| {
+            let a = deg.to_radians();
+            r * match ch.axis() {
+                0 => DMat3::from_rotation_x(a),
+                1 => DMat3::from_rotation_y(a),
+                _ => DMat3::from_rotation_z(a),
+            }
+        })
     }
 
     fn local_translation(&self, j: usize, row: &[f64]) -> DVec3 {
         let mut t = self.offsets[j];
-        for (ch, &v) in self
-            .joint_channels(j, row)
-            .filter(|(ch, _)| !ch.is_rotation())
-        {
+        for (ch, &v) in self.joint_channels(j, row).filter(|(ch, _)| !ch.is_rotation()) {
             match self.position_mode {
                 PositionMode::Replace => t[ch.axis()] = v,
                 PositionMode::Add => t[ch.axis()] += v,
@@ -179,10 +152,7 @@ impl Bvh {
         for j in 0..out.len() {
             let (r, t) = (self.local_rotation(j, row), self.local_translation(j, row));
             let (g, p) = match self.parents[j] {
-                Some(p) => (
-                    world_rot[p] * r,
-                    DVec3::from_array(out[p]) + world_rot[p] * t,
-                ),
+                Some(p) => (world_rot[p] * r, DVec3::from_array(out[p]) + world_rot[p] * t),
                 None => (r, t),
             };
             world_rot.push(g);
@@ -191,23 +161,14 @@ impl Bvh {
     }
 
     /// Runs `f(motion row, per-joint output)` for each frame of `frames`, in parallel.
-    fn per_frame<T: Copy + Default + Send>(
-        &self,
-        frames: Range<usize>,
-        f: impl Fn(&[f64], &mut [T]) + Sync,
-    ) -> Result<Vec<T>> {
+    fn per_frame<T: Copy + Default + Send>(&self, frames: Range<usize>, f: impl Fn(&[f64], &mut [T]) + Sync) -> Result<Vec<T>> {
         if frames.start > frames.end || frames.end > self.num_frames {
-            let msg = format!(
-                "frames {}..{} are outside the file's 0..{}",
-                frames.start, frames.end, self.num_frames
-            );
+            let msg = format!("frames {}..{} are outside the file's 0..{}", frames.start, frames.end, self.num_frames);
             return Err(ModelError::invalid(&self.source, msg));
         }
         let j = self.num_joints();
         let mut out = vec![T::default(); frames.len() * j];
-        out.par_chunks_mut(j)
-            .zip(frames.into_par_iter())
-            .for_each(|(o, fr)| f(self.row(fr), o));
+        out.par_chunks_mut(j).zip(frames.into_par_iter()).for_each(|(o, fr)| f(self.row(fr), o));
         Ok(out)
     }
 
@@ -215,11 +176,7 @@ impl Bvh {
     pub fn local_rotations(&self, frames: Range<usize>) -> Result<Vec<Mat3>> {
         self.per_frame(frames, |row, out: &mut [Mat3]| {
             for (j, o) in out.iter_mut().enumerate() {
-                *o = self
-                    .local_rotation(j, row)
-                    .transpose()
-                    .to_cols_array()
-                    .map(|x| x as f32);
+                *o = self.local_rotation(j, row).transpose().to_cols_array().map(|x| x as f32);
             }
         })
     }
@@ -248,11 +205,7 @@ pub fn read(path: &Path) -> Result<Bvh> {
 pub fn parse(path: &Path, data: &[u8]) -> Result<Bvh> {
     let text = String::from_utf8_lossy(data);
     let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
-    let mut p = Parser {
-        path,
-        tokens: Tokens::new(text),
-        skel: Skeleton::default(),
-    };
+    let mut p = Parser { path, tokens: Tokens::new(text), skel: Skeleton::default() };
     p.keyword("HIERARCHY")?;
     p.hierarchy()?;
     let (num_frames, frame_time) = p.motion_header()?;
@@ -284,14 +237,8 @@ struct Tokens<'a> {
 
 impl<'a> Tokens<'a> {
     fn new(text: &'a str) -> Self {
-        let lines = text
-            .split('\n')
-            .flat_map(|l| l.strip_suffix('\r').unwrap_or(l).split('\r'));
-        Tokens {
-            lines: Box::new(lines.enumerate().map(|(i, l)| (i + 1, l))),
-            line: 0,
-            rest: "".split_ascii_whitespace(),
-        }
+        let lines = text.split('\n').flat_map(|l| l.strip_suffix('\r').unwrap_or(l).split('\r'));
+        Tokens { lines: Box::new(lines.enumerate().map(|(i, l)| (i + 1, l))), line: 0, rest: "".split_ascii_whitespace() }
     }
     fn next(&mut self) -> Option<&'a str> {
         loop {
@@ -365,9 +312,7 @@ impl<'a> Parser<'a> {
         ModelError::invalid(self.path, format!("line {}: {msg}", self.tokens.line))
     }
     fn token(&mut self, expected: &str) -> Result<&'a str> {
-        self.tokens
-            .next()
-            .ok_or_else(|| self.err(format!("the file ends where {expected} was expected")))
+        self.tokens.next().ok_or_else(|| self.err(format!("the file ends where {expected} was expected")))
     }
     fn keyword(&mut self, kw: &str) -> Result<()> {
         let t = self.token(&format!("'{kw}'"))?;
@@ -384,20 +329,11 @@ impl<'a> Parser<'a> {
     fn describe(&self, node: Node) -> String {
         match node {
             Node::Joint(j) => format!("joint '{}'", self.skel.names[j]),
-            Node::EndSite(e) => format!(
-                "the End Site of '{}'",
-                self.skel.names[self.skel.end_sites[e].parent]
-            ),
+            Node::EndSite(e) => format!("the End Site of '{}'", self.skel.names[self.skel.end_sites[e].parent]),
         }
     }
     fn open(&self, node: Node) -> Open {
-        Open {
-            node,
-            line: self.tokens.line,
-            has_offset: false,
-            has_channels: false,
-            has_children: false,
-        }
+        Open { node, line: self.tokens.line, has_offset: false, has_channels: false, has_children: false }
     }
 
     /// Reads blocks up to and including the MOTION keyword.
@@ -406,11 +342,7 @@ impl<'a> Parser<'a> {
         loop {
             let Some(tok) = self.tokens.next() else {
                 return Err(match stack.last() {
-                    Some(o) => self.err(format!(
-                        "the file ends inside {} opened at line {} (missing '}}')",
-                        self.describe(o.node),
-                        o.line
-                    )),
+                    Some(o) => self.err(format!("the file ends inside {} opened at line {} (missing '}}')", self.describe(o.node), o.line)),
                     None => self.err("the file has no MOTION section"),
                 });
             };
@@ -425,17 +357,8 @@ impl<'a> Parser<'a> {
                 "CHANNELS" => self.channels(stack.last_mut()).map(|_| None)?,
                 "}" => self.close(stack.pop()).map(|_| None)?,
                 "MOTION" if stack.is_empty() && !self.skel.names.is_empty() => return Ok(()),
-                "MOTION" => {
-                    return Err(self.err(
-                        "MOTION inside the hierarchy (a '}' is missing, or there is no ROOT)",
-                    ))
-                }
-                _ => {
-                    return Err(self.err(format!(
-                        "unexpected {} (expected JOINT, End Site, OFFSET, CHANNELS or '}}')",
-                        quote(tok)
-                    )))
-                }
+                "MOTION" => return Err(self.err("MOTION inside the hierarchy (a '}' is missing, or there is no ROOT)")),
+                _ => return Err(self.err(format!("unexpected {} (expected JOINT, End Site, OFFSET, CHANNELS or '}}')", quote(tok)))),
             };
             stack.extend(opened);
         }
@@ -446,20 +369,14 @@ impl<'a> Parser<'a> {
             return Err(self.err(format!("ROOT inside {}", self.describe(o.node))));
         }
         if !self.skel.names.is_empty() {
-            return Err(
-                self.err("a second ROOT: files with more than one skeleton are not supported")
-            );
+            return Err(self.err("a second ROOT: files with more than one skeleton are not supported"));
         }
         self.joint(None, "ROOT")
     }
 
     fn parent_of_child(&self, top: Option<&mut Open>, what: &str) -> Result<usize> {
         match top {
-            Some(Open {
-                node: Node::Joint(j),
-                has_children,
-                ..
-            }) => {
+            Some(Open { node: Node::Joint(j), has_children, .. }) => {
                 *has_children = true;
                 Ok(*j)
             }
@@ -482,10 +399,7 @@ impl<'a> Parser<'a> {
         let mut words = self.tokens.rest_of_line();
         self.open_brace(&mut words)?;
         if words.is_empty() {
-            return Err(ModelError::invalid(
-                self.path,
-                format!("line {}: {kw} without a name", open.line),
-            ));
+            return Err(ModelError::invalid(self.path, format!("line {}: {kw} without a name", open.line)));
         }
         let s = &mut self.skel;
         s.names.push(words.join(" "));
@@ -503,17 +417,12 @@ impl<'a> Parser<'a> {
         let open = self.open(Node::EndSite(self.skel.end_sites.len()));
         let mut words = self.tokens.rest_of_line();
         self.open_brace(&mut words)?;
-        self.skel.end_sites.push(EndSite {
-            parent,
-            offset: [0.0; 3],
-        });
+        self.skel.end_sites.push(EndSite { parent, offset: [0.0; 3] });
         Ok(open)
     }
 
     fn offset(&mut self, top: Option<&mut Open>) -> Result<()> {
-        let Some(o) = top else {
-            return Err(self.err("OFFSET outside the ROOT"));
-        };
+        let Some(o) = top else { return Err(self.err("OFFSET outside the ROOT")) };
         if o.has_offset {
             return Err(self.err(format!("a second OFFSET in {}", self.describe(o.node))));
         }
@@ -532,38 +441,22 @@ impl<'a> Parser<'a> {
     fn channels(&mut self, top: Option<&mut Open>) -> Result<()> {
         let what = match top.as_deref() {
             None => Some("outside the ROOT".to_string()),
-            Some(Open {
-                node: Node::EndSite(_),
-                ..
-            }) => Some("in an End Site".to_string()),
-            Some(o) if o.has_channels => {
-                Some(format!("a second time in {}", self.describe(o.node)))
-            }
-            Some(o) if o.has_children => Some(format!(
-                "after the first child of {}",
-                self.describe(o.node)
-            )),
+            Some(Open { node: Node::EndSite(_), .. }) => Some("in an End Site".to_string()),
+            Some(o) if o.has_channels => Some(format!("a second time in {}", self.describe(o.node))),
+            Some(o) if o.has_children => Some(format!("after the first child of {}", self.describe(o.node))),
             Some(_) => None,
         };
         if let Some(what) = what {
             return Err(self.err(format!("CHANNELS {what}")));
         }
         let (o, line) = (top.unwrap(), self.tokens.line);
-        let Node::Joint(j) = o.node else {
-            unreachable!("checked above")
-        };
+        let Node::Joint(j) = o.node else { unreachable!("checked above") };
         let t = self.token("the channel count")?;
-        let n: usize = t
-            .parse()
-            .map_err(|_| self.err(format!("channel count {} is not a whole number", quote(t))))?;
+        let n: usize = t.parse().map_err(|_| self.err(format!("channel count {} is not a whole number", quote(t))))?;
         for _ in 0..n {
             let t = self.token("a channel name")?;
-            let ch = Channel::parse(t).ok_or_else(|| {
-                self.err(format!(
-                    "{} is not a channel name (CHANNELS on line {line} lists {n})",
-                    quote(t)
-                ))
-            })?;
+            let ch = Channel::parse(t)
+                .ok_or_else(|| self.err(format!("{} is not a channel name (CHANNELS on line {line} lists {n})", quote(t))))?;
             self.skel.channels[j].push(ch);
         }
         self.skel.num_channels += n;
@@ -572,28 +465,20 @@ impl<'a> Parser<'a> {
     }
 
     fn close(&self, popped: Option<Open>) -> Result<()> {
-        let Some(o) = popped else {
-            return Err(self.err("'}' without a matching '{'"));
-        };
+        let Some(o) = popped else { return Err(self.err("'}' without a matching '{'")) };
         let missing = match o.node {
             _ if !o.has_offset => "OFFSET",
             Node::Joint(_) if !o.has_channels => "CHANNELS",
             _ => return Ok(()),
         };
-        Err(self.err(format!(
-            "{} (opened at line {}) has no {missing}",
-            self.describe(o.node),
-            o.line
-        )))
+        Err(self.err(format!("{} (opened at line {}) has no {missing}", self.describe(o.node), o.line)))
     }
 
     /// `Frames: N` and `Frame Time: dt` (any float form, e.g. `.0083333`).
     fn motion_header(&mut self) -> Result<(usize, f64)> {
         self.keyword("Frames:")?;
         let t = self.token("the frame count")?;
-        let frames: usize = t
-            .parse()
-            .map_err(|_| self.err(format!("frame count {} is not a whole number", quote(t))))?;
+        let frames: usize = t.parse().map_err(|_| self.err(format!("frame count {} is not a whole number", quote(t))))?;
         self.keyword("Frame")?;
         self.keyword("Time:")?;
         let dt = self.number("Frame Time")?;
@@ -604,9 +489,7 @@ impl<'a> Parser<'a> {
             return Err(self.err("unexpected text after the frame time"));
         }
         if self.skel.num_channels == 0 && frames > 0 {
-            return Err(self.err(format!(
-                "the skeleton has no channels, yet the file declares {frames} frames"
-            )));
+            return Err(self.err(format!("the skeleton has no channels, yet the file declares {frames} frames")));
         }
         Ok((frames, dt))
     }
@@ -624,21 +507,13 @@ impl<'a> Parser<'a> {
             }
             match values.len() - start {
                 0 => continue,
-                _ if seen == frames => {
-                    return Err(self.err(format!("more frame lines than 'Frames: {frames}'")))
-                }
-                n if n != c => {
-                    return Err(self.err(format!(
-                        "frame {seen} has {n} values, expected {c} (one per channel)"
-                    )))
-                }
+                _ if seen == frames => return Err(self.err(format!("more frame lines than 'Frames: {frames}'"))),
+                n if n != c => return Err(self.err(format!("frame {seen} has {n} values, expected {c} (one per channel)"))),
                 _ => seen += 1,
             }
         }
         if seen < frames {
-            return Err(self.err(format!(
-                "the file ends after {seen} of the {frames} frames it declares"
-            )));
+            return Err(self.err(format!("the file ends after {seen} of the {frames} frames it declares")));
         }
         Ok(values)
     }
@@ -650,9 +525,7 @@ mod tests {
     use std::path::PathBuf;
 
     fn test_data(name: &str) -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../tests/data/bvh")
-            .join(name)
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/bvh").join(name)
     }
 
     fn two_joints(root_channels: &str, values: &str) -> String {
@@ -667,123 +540,65 @@ mod tests {
     }
 
     fn child_world(root_channels: &str, values: &str) -> [f64; 3] {
-        parse_str(&two_joints(root_channels, values))
-            .unwrap()
-            .world_positions(0..1)
-            .unwrap()[1]
+        parse_str(&two_joints(root_channels, values)).unwrap().world_positions(0..1).unwrap()[1]
     }
 
     fn assert_close(a: [f64; 3], b: [f64; 3]) {
-        assert!(
-            a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12),
-            "{a:?} != {b:?}"
-        );
+        assert!(a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12), "{a:?} != {b:?}");
     }
 
     #[test]
     fn reads_the_cmu_file() {
         let b = read(&test_data("cmu_01_01.bvh")).unwrap();
-        assert_eq!(
-            (b.num_joints(), b.num_channels(), b.num_frames),
-            (31, 96, 2752)
-        );
+        assert_eq!((b.num_joints(), b.num_channels(), b.num_frames), (31, 96, 2752));
         assert_eq!((b.frame_time, b.end_sites.len()), (0.0083333, 7));
         let names: Vec<_> = b.channels[0].iter().map(|c| c.name()).collect();
-        assert_eq!(
-            names,
-            [
-                "Xposition",
-                "Yposition",
-                "Zposition",
-                "Zrotation",
-                "Yrotation",
-                "Xrotation"
-            ]
-        );
-        assert!(b.channels[1..]
-            .iter()
-            .all(|c| c == &[Channel::Zrotation, Channel::Yrotation, Channel::Xrotation]));
+        assert_eq!(names, ["Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation"]);
+        assert!(b.channels[1..].iter().all(|c| c == &[Channel::Zrotation, Channel::Yrotation, Channel::Xrotation]));
         assert_eq!(&b.motion[..3], &[9.3722, 17.8693, -17.3198]);
         assert_eq!(b.position_mode, PositionMode::Replace);
-        assert_eq!(
-            b.world_positions(0..1).unwrap()[0],
-            [9.3722, 17.8693, -17.3198]
-        );
+        assert_eq!(b.world_positions(0..1).unwrap()[0], [9.3722, 17.8693, -17.3198]);
     }
 
     #[test]
     fn makehuman_position_channels_are_deltas_to_the_offset() {
         let b = read(&test_data("makehuman_default163_pose.bvh")).unwrap();
-        assert_eq!(
-            (
-                b.num_joints(),
-                b.num_channels(),
-                b.num_frames,
-                b.end_sites.len()
-            ),
-            (163, 891, 1, 49)
-        );
+        assert_eq!((b.num_joints(), b.num_channels(), b.num_frames, b.end_sites.len()), (163, 891, 1, 49));
         // 134 joints with 6 channels: the root and 133 others.
         assert_eq!(b.channels.iter().filter(|c| c.len() == 6).count(), 134);
         assert_eq!(b.position_mode, PositionMode::Add);
         let t = b.local_translations(0..1).unwrap();
         for j in (1..163).filter(|&j| b.channels[j].len() == 6) {
-            let d = (0..3)
-                .map(|k| (t[j][k] - b.offsets[j][k]).abs())
-                .fold(0.0, f64::max);
+            let d = (0..3).map(|k| (t[j][k] - b.offsets[j][k]).abs()).fold(0.0, f64::max);
             assert!(d < 1e-3, "{}: {d}", b.joint_names[j]);
         }
     }
 
     #[test]
     fn quarter_turn_about_z_moves_the_child_onto_y() {
-        assert_close(
-            child_world("3 Zrotation Yrotation Xrotation", "90 0 0"),
-            [0.0, 1.0, 0.0],
-        );
+        assert_close(child_world("3 Zrotation Yrotation Xrotation", "90 0 0"), [0.0, 1.0, 0.0]);
     }
 
     #[test]
     fn rotation_is_the_product_in_channel_order() {
         // Rx(90)·Ry(90)·x̂ = ŷ, but Ry(90)·Rx(90)·x̂ = −ẑ.
-        assert_close(
-            child_world("3 Xrotation Yrotation Zrotation", "90 90 0"),
-            [0.0, 1.0, 0.0],
-        );
-        assert_close(
-            child_world("3 Zrotation Yrotation Xrotation", "0 90 90"),
-            [0.0, 0.0, -1.0],
-        );
-        let r = parse_str(&two_joints("3 Zrotation Yrotation Xrotation", "0 90 90"))
-            .unwrap()
-            .local_rotations(0..1)
-            .unwrap()[0];
+        assert_close(child_world("3 Xrotation Yrotation Zrotation", "90 90 0"), [0.0, 1.0, 0.0]);
+        assert_close(child_world("3 Zrotation Yrotation Xrotation", "0 90 90"), [0.0, 0.0, -1.0]);
+        let r = parse_str(&two_joints("3 Zrotation Yrotation Xrotation", "0 90 90")).unwrap().local_rotations(0..1).unwrap()[0];
         let want = [0.0, 1.0, 0.0, 0.0, 0.0, -1.0, -1.0, 0.0, 0.0]; // Ry(90)·Rx(90), row-major
-        assert!(
-            r.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-6),
-            "{r:?}"
-        );
+        assert!(r.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-6), "{r:?}");
     }
 
     #[test]
     fn root_position_channels_replace_the_offset() {
-        let text = two_joints(
-            "6 Zposition Xposition Yposition Zrotation Yrotation Xrotation",
-            "3 1 2 0 0 0",
-        )
-        .replace("OFFSET 0 0 0", "OFFSET 5 5 5");
+        let text = two_joints("6 Zposition Xposition Yposition Zrotation Yrotation Xrotation", "3 1 2 0 0 0").replace("OFFSET 0 0 0", "OFFSET 5 5 5");
         let b = parse_str(&text).unwrap();
-        assert_eq!(
-            b.world_positions(0..1).unwrap(),
-            vec![[1.0, 2.0, 3.0], [2.0, 2.0, 3.0]]
-        );
+        assert_eq!(b.world_positions(0..1).unwrap(), vec![[1.0, 2.0, 3.0], [2.0, 2.0, 3.0]]);
     }
 
     #[test]
     fn crlf_tabs_extra_whitespace_and_brace_on_the_keyword_line() {
-        let text = two_joints("3 Zrotation Yrotation Xrotation", "90  0\t0   ")
-            .replace('\n', "\r\n")
-            .replace("ROOT a\r\n{", "ROOT a {");
+        let text = two_joints("3 Zrotation Yrotation Xrotation", "90  0\t0   ").replace('\n', "\r\n").replace("ROOT a\r\n{", "ROOT a {");
         let b = parse_str(&format!("\u{feff}{text}\r\n\r\n")).unwrap();
         assert_close(b.world_positions(0..1).unwrap()[1], [0.0, 1.0, 0.0]);
         let cr_only = two_joints("3 Zrotation Yrotation Xrotation", "90 0 0").replace('\n', "\r");
@@ -794,86 +609,29 @@ mod tests {
     fn bad_files_name_the_line_and_the_problem() {
         let good = two_joints("3 Zrotation Yrotation Xrotation", "90 0 0");
         let cases: Vec<(String, &str)> = vec![
-            (
-                good[..good.find("End Site").unwrap()].to_string(),
-                "line 10: the file ends inside joint 'b' opened at line 6",
-            ),
-            (
-                good[..good.find("MOTION").unwrap()].to_string(),
-                "no MOTION section",
-            ),
-            (
-                good.replace("90 0 0", "90 0"),
-                "line 19: frame 0 has 2 values, expected 3",
-            ),
-            (
-                good.replace("Frames: 1", "Frames: 3"),
-                "the file ends after 1 of the 3 frames",
-            ),
-            (
-                good.replace("Frames: 1", "Frames: 1000000000000"),
-                "after 1 of the 1000000000000 frames",
-            ),
-            (
-                good.replace("90 0 0", "90 abc 0"),
-                "line 19: frame 0: 'abc' is not a number",
-            ),
-            (
-                good.replace("90 0 0", "90 nan 0"),
-                "'nan' is not a finite number",
-            ),
-            (
-                good.replace("90 0 0", "90 0 -inf"),
-                "'-inf' is not a finite number",
-            ),
-            (
-                good.replace("90 0 0", "90 0 0\n1 2 3"),
-                "line 20: more frame lines than 'Frames: 1'",
-            ),
-            (
-                good.replace("OFFSET 1 0 0\n\t\tCHANNELS", "OFFSET 1 0 x\n\t\tCHANNELS"),
-                "line 8: OFFSET: 'x' is not a number",
-            ),
-            (
-                good.replace("\t\tCHANNELS 0\n", ""),
-                "joint 'b' (opened at line 6) has no CHANNELS",
-            ),
-            (
-                good.replace("CHANNELS 3 Zrotation", "CHANNELS 3 Wrotation"),
-                "'Wrotation' is not a channel name",
-            ),
-            (
-                good.replace("CHANNELS 3", "CHANNELS 99999999999999"),
-                "'JOINT' is not a channel name",
-            ),
-            (
-                good.replace("Frame Time: 0.04", "Frame Time: 0"),
-                "Frame Time 0 is not positive",
-            ),
-            (
-                good.replace("MOTION", "}\nMOTION"),
-                "line 16: '}' without a matching '{'",
-            ),
-            (
-                good.replace("MOTION", "ROOT c\n{\nOFFSET 0 0 0\nCHANNELS 0\n}\nMOTION"),
-                "line 16: a second ROOT",
-            ),
-            (
-                good.replace("\t\t}\n\t}\n", "\t\t}\n"),
-                "MOTION inside the hierarchy",
-            ),
+            (good[..good.find("End Site").unwrap()].to_string(), "line 10: the file ends inside joint 'b' opened at line 6"),
+            (good[..good.find("MOTION").unwrap()].to_string(), "no MOTION section"),
+            (good.replace("90 0 0", "90 0"), "line 19: frame 0 has 2 values, expected 3"),
+            (good.replace("Frames: 1", "Frames: 3"), "the file ends after 1 of the 3 frames"),
+            (good.replace("Frames: 1", "Frames: 1000000000000"), "after 1 of the 1000000000000 frames"),
+            (good.replace("90 0 0", "90 abc 0"), "line 19: frame 0: 'abc' is not a number"),
+            (good.replace("90 0 0", "90 nan 0"), "'nan' is not a finite number"),
+            (good.replace("90 0 0", "90 0 -inf"), "'-inf' is not a finite number"),
+            (good.replace("90 0 0", "90 0 0\n1 2 3"), "line 20: more frame lines than 'Frames: 1'"),
+            (good.replace("OFFSET 1 0 0\n\t\tCHANNELS", "OFFSET 1 0 x\n\t\tCHANNELS"), "line 8: OFFSET: 'x' is not a number"),
+            (good.replace("\t\tCHANNELS 0\n", ""), "joint 'b' (opened at line 6) has no CHANNELS"),
+            (good.replace("CHANNELS 3 Zrotation", "CHANNELS 3 Wrotation"), "'Wrotation' is not a channel name"),
+            (good.replace("CHANNELS 3", "CHANNELS 99999999999999"), "'JOINT' is not a channel name"),
+            (good.replace("Frame Time: 0.04", "Frame Time: 0"), "Frame Time 0 is not positive"),
+            (good.replace("MOTION", "}\nMOTION"), "line 16: '}' without a matching '{'"),
+            (good.replace("MOTION", "ROOT c\n{\nOFFSET 0 0 0\nCHANNELS 0\n}\nMOTION"), "line 16: a second ROOT"),
+            (good.replace("\t\t}\n\t}\n", "\t\t}\n"), "MOTION inside the hierarchy"),
             (good.replace("JOINT b", "JOINT b\n{"), "unexpected '{'"),
-            (
-                good.replace("HIERARCHY", "HIERARCHX"),
-                "line 1: expected 'HIERARCHY', found 'HIERARCHX'",
-            ),
+            (good.replace("HIERARCHY", "HIERARCHX"), "line 1: expected 'HIERARCHY', found 'HIERARCHX'"),
         ];
         for (text, want) in cases {
             let e = parse_str(&text).unwrap_err().to_string();
-            assert!(
-                e.starts_with("test.bvh: ") && e.contains(want),
-                "{e:?} lacks {want:?}"
-            );
+            assert!(e.starts_with("test.bvh: ") && e.contains(want), "{e:?} lacks {want:?}");
         }
     }
 
@@ -882,23 +640,14 @@ mod tests {
         let depth = 20_000;
         let mut text = String::from("HIERARCHY\n");
         for i in 0..depth {
-            text += &format!(
-                "{} j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 1 Zrotation\n",
-                if i == 0 { "ROOT" } else { "JOINT" }
-            );
+            text += &format!("{} j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 1 Zrotation\n", if i == 0 { "ROOT" } else { "JOINT" });
         }
         text += &"}\n".repeat(depth);
         text += &format!("MOTION\nFrames: 1\nFrame Time: 1\n{}\n", "0 ".repeat(depth));
         let b = parse_str(&text).unwrap();
-        assert_eq!(
-            b.world_positions(0..1).unwrap()[depth - 1],
-            [0.0, depth as f64, 0.0]
-        );
+        assert_eq!(b.world_positions(0..1).unwrap()[depth - 1], [0.0, depth as f64, 0.0]);
         let unbalanced = text.replacen("}\n", "", 1);
-        assert!(parse_str(&unbalanced)
-            .unwrap_err()
-            .to_string()
-            .contains("MOTION inside the hierarchy"));
+        assert!(parse_str(&unbalanced).unwrap_err().to_string().contains("MOTION inside the hierarchy"));
     }
 
     struct XorShift(u64);
@@ -912,22 +661,8 @@ mod tests {
     }
 
     const NASTY: [&[u8]; 16] = [
-        b"nan",
-        b"inf",
-        b"1e308",
-        b"-1e308",
-        b"1000000000000",
-        b"18446744073709551616",
-        b"{",
-        b"}",
-        b"JOINT x",
-        b"End Site",
-        b"ROOT",
-        b"MOTION",
-        b"CHANNELS 6",
-        b"OFFSET",
-        b"\r",
-        b"\xff\xfe",
+        b"nan", b"inf", b"1e308", b"-1e308", b"1000000000000", b"18446744073709551616", b"{", b"}", b"JOINT x",
+        b"End Site", b"ROOT", b"MOTION", b"CHANNELS 6", b"OFFSET", b"\r", b"\xff\xfe",
     ];
 
     fn mutate(rng: &mut XorShift, data: &mut Vec<u8>) {
@@ -949,25 +684,13 @@ mod tests {
     #[test]
     fn mutated_files_never_panic() {
         let cmu = std::fs::read_to_string(test_data("cmu_01_01.bvh")).unwrap();
-        let cmu_head: String = cmu
-            .lines()
-            .take(196)
-            .map(|l| format!("{l}\n"))
-            .collect::<String>()
-            .replace("Frames: 2752", "Frames: 8");
+        let cmu_head: String = cmu.lines().take(196).map(|l| format!("{l}\n")).collect::<String>().replace("Frames: 2752", "Frames: 8");
         let seeds = [
             cmu_head.into_bytes(),
             std::fs::read(test_data("makehuman_default163_pose.bvh")).unwrap(),
-            two_joints(
-                "6 Xposition Yposition Zposition Zrotation Yrotation Xrotation",
-                "1 2 3 90 0 0",
-            )
-            .into_bytes(),
+            two_joints("6 Xposition Yposition Zposition Zrotation Yrotation Xrotation", "1 2 3 90 0 0").into_bytes(),
         ];
-        let iters: usize = std::env::var("BVH_FUZZ_ITERS")
-            .ok()
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(1500);
+        let iters: usize = std::env::var("BVH_FUZZ_ITERS").ok().and_then(|s| s.parse().ok()).unwrap_or(1500);
         let mut rng = XorShift(0x9E37_79B9_7F4A_7C15);
         for i in 0..iters {
             let mut data = seeds[i % seeds.len()].clone();
@@ -984,10 +707,7 @@ mod tests {
             if run.is_err() {
                 let out = std::env::temp_dir().join("bvh_fuzz_crash.bvh");
                 std::fs::write(&out, &data).unwrap();
-                panic!(
-                    "iteration {i}: the parser panicked; input saved to {}",
-                    out.display()
-                );
+                panic!("iteration {i}: the parser panicked; input saved to {}", out.display());
             }
         }
     }

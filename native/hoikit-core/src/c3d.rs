@@ -98,9 +98,7 @@ impl Reader<'_> {
                 f.read_exact(buf)
             }
             Reader::Bytes(b) => {
-                let src = usize::try_from(offset)
-                    .ok()
-                    .and_then(|o| b.get(o..o.checked_add(buf.len())?));
+                let src = usize::try_from(offset).ok().and_then(|o| b.get(o..o.checked_add(buf.len())?));
                 buf.copy_from_slice(src.ok_or(std::io::ErrorKind::UnexpectedEof)?);
                 Ok(())
             }
@@ -108,26 +106,15 @@ impl Reader<'_> {
     }
 
     /// `n` bytes at `offset`, or an error naming `what` when the file is too short.
-    fn region(
-        &mut self,
-        name: &str,
-        len: u64,
-        offset: u64,
-        n: usize,
-        what: &str,
-    ) -> Result<Vec<u8>> {
+    fn region(&mut self, name: &str, len: u64, offset: u64, n: usize, what: &str) -> Result<Vec<u8>> {
         if offset.saturating_add(n as u64) > len {
             return Err(ModelError::invalid(
                 name,
-                format!(
-                    "{what} (bytes {offset}..{}) runs past the end of the file ({len} bytes)",
-                    offset + n as u64
-                ),
+                format!("{what} (bytes {offset}..{}) runs past the end of the file ({len} bytes)", offset + n as u64),
             ));
         }
         let mut buf = vec![0u8; n];
-        self.read_at(offset, &mut buf)
-            .map_err(|e| ModelError::io(name, e))?;
+        self.read_at(offset, &mut buf).map_err(|e| ModelError::io(name, e))?;
         Ok(buf)
     }
 }
@@ -178,69 +165,36 @@ fn parse(name: String, source: Source) -> Result<C3d> {
     let bad = |m: String| ModelError::invalid(&name, m);
     let (mut r, len) = source.open(&name)?;
     if len < BLOCK as u64 {
-        let what = if len == 0 {
-            "the file is empty".to_string()
-        } else {
-            format!("the file is {len} bytes")
-        };
-        return Err(bad(format!(
-            "not a C3D file: {what}, shorter than the 512-byte header"
-        )));
+        let what = if len == 0 { "the file is empty".to_string() } else { format!("the file is {len} bytes") };
+        return Err(bad(format!("not a C3D file: {what}, shorter than the 512-byte header")));
     }
     let head = r.region(&name, len, 0, BLOCK, "header")?;
     if head[1] != KEY {
-        return Err(bad(format!(
-            "not a C3D file: byte 2 is 0x{:02x}, expected 0x50",
-            head[1]
-        )));
+        return Err(bad(format!("not a C3D file: byte 2 is 0x{:02x}, expected 0x50", head[1])));
     }
     if head[0] == 0 {
         return Err(bad("the header's parameter block number is 0".into()));
     }
     let param_at = (head[0] as u64 - 1) * BLOCK as u64;
     let intro = r.region(&name, len, param_at, 4, "the parameter section")?;
-    let processor = Processor::from_code(intro[3]).ok_or_else(|| {
-        bad(format!(
-            "unknown processor type {} in the parameter section (84 Intel, 85 DEC, 86 MIPS)",
-            intro[3]
-        ))
-    })?;
+    let processor = Processor::from_code(intro[3])
+        .ok_or_else(|| bad(format!("unknown processor type {} in the parameter section (84 Intel, 85 DEC, 86 MIPS)", intro[3])))?;
     let header = header::parse(&head, processor);
     let mut warnings = vec![];
     let blocks = param_blocks(intro[2], head[0], header.data_start, &mut warnings)
         .ok_or_else(|| bad("the parameter section declares 0 blocks".into()))?;
-    let section = r.region(
-        &name,
-        len,
-        param_at,
-        blocks * BLOCK,
-        &format!("the parameter section ({blocks} blocks)"),
-    )?;
-    let params =
-        params::parse(&section, param_at as usize, processor, &mut warnings).map_err(bad)?;
-    let file = meta::FileInfo {
-        processor,
-        header,
-        len,
-    };
+    let section = r.region(&name, len, param_at, blocks * BLOCK, &format!("the parameter section ({blocks} blocks)"))?;
+    let params = params::parse(&section, param_at as usize, processor, &mut warnings).map_err(bad)?;
+    let file = meta::FileInfo { processor, header, len };
     meta::build(name.clone(), source, file, params, warnings).map_err(bad)
 }
 
 /// The parameter block count; a count of 0 (some writers) is taken as "up to the data section".
-fn param_blocks(
-    declared: u8,
-    param_block: u8,
-    data_start: u16,
-    warnings: &mut Vec<String>,
-) -> Option<usize> {
+fn param_blocks(declared: u8, param_block: u8, data_start: u16, warnings: &mut Vec<String>) -> Option<usize> {
     if declared > 0 {
         return Some(declared as usize);
     }
-    let span = (data_start as usize)
-        .checked_sub(param_block as usize)
-        .filter(|&n| n > 0)?;
-    warnings.push(format!(
-        "the parameter section declares 0 blocks; read the {span} blocks before the data section"
-    ));
+    let span = (data_start as usize).checked_sub(param_block as usize).filter(|&n| n > 0)?;
+    warnings.push(format!("the parameter section declares 0 blocks; read the {span} blocks before the data section"));
     Some(span)
 }

@@ -6,24 +6,15 @@ pub enum ModelError {
     #[error("{file}: {msg}")]
     Invalid { file: String, msg: String },
     #[error("{file}: {source}")]
-    Io {
-        file: String,
-        source: std::io::Error,
-    },
+    Io { file: String, source: std::io::Error },
 }
 
 impl ModelError {
     pub fn invalid(file: impl AsRef<Path>, msg: impl Into<String>) -> Self {
-        ModelError::Invalid {
-            file: file.as_ref().display().to_string(),
-            msg: msg.into(),
-        }
+        ModelError::Invalid { file: file.as_ref().display().to_string(), msg: msg.into() }
     }
     pub fn io(file: impl AsRef<Path>, source: std::io::Error) -> Self {
-        ModelError::Io {
-            file: file.as_ref().display().to_string(),
-            source,
-        }
+        ModelError::Io { file: file.as_ref().display().to_string(), source }
     }
 }
 

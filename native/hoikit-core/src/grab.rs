@@ -99,23 +99,13 @@ const BODY_PARAMS: [(&str, Width); 10] = [
     ("expression", Any),
     ("fullpose", Fixed(165)),
 ];
-const HAND_PARAMS: [(&str, Width); 4] = [
-    ("global_orient", Fixed(3)),
-    ("hand_pose", HandComponents),
-    ("transl", Fixed(3)),
-    ("fullpose", Any),
-];
+const HAND_PARAMS: [(&str, Width); 4] = [("global_orient", Fixed(3)), ("hand_pose", HandComponents), ("transl", Fixed(3)), ("fullpose", Any)];
 const RIGID_PARAMS: [(&str, Width); 2] = [("transl", Fixed(3)), ("global_orient", Fixed(3))];
 
 /// Reads a sequence; with `meshes`, also the templates and meshes it references (an error names
 /// the sequence and the missing path). Without, only the `.npz` is read.
 pub fn read(path: &Path, meshes: bool) -> Result<GrabSequence> {
-    let mut r = Reader {
-        ar: NpzValues::open(path)?,
-        path,
-        n: 0,
-        comps: 0,
-    };
+    let mut r = Reader { ar: NpzValues::open(path)?, path, n: 0, comps: 0 };
     let n_frames = r.count("n_frames")?;
     let n_comps = r.count("n_comps")?;
     (r.n, r.comps) = (n_frames, n_comps);
@@ -157,19 +147,12 @@ impl Reader<'_> {
 
     fn string(&mut self, key: &str) -> Result<String> {
         let v = self.ar.require(key)?;
-        v.as_str()
-            .map(str::to_string)
-            .ok_or_else(|| self.bad(key, format!("must be a string, got a {}", v.type_name())))
+        v.as_str().map(str::to_string).ok_or_else(|| self.bad(key, format!("must be a string, got a {}", v.type_name())))
     }
 
     fn number(&mut self, key: &str) -> Result<f64> {
         let v = self.ar.require(key)?;
-        v.as_f64().filter(|x| x.is_finite()).ok_or_else(|| {
-            self.bad(
-                key,
-                format!("must be a number, got a {}", v.item().type_name()),
-            )
-        })
+        v.as_f64().filter(|x| x.is_finite()).ok_or_else(|| self.bad(key, format!("must be a number, got a {}", v.item().type_name())))
     }
 
     fn count(&mut self, key: &str) -> Result<usize> {
@@ -192,16 +175,12 @@ impl Reader<'_> {
     fn dict(&mut self, key: &str) -> Result<Value> {
         match self.ar.require(key)?.into_item() {
             v @ Value::Dict(_) => Ok(v),
-            other => Err(self.bad(
-                key,
-                format!("must hold a dict, got a {}", other.type_name()),
-            )),
+            other => Err(self.bad(key, format!("must hold a dict, got a {}", other.type_name()))),
         }
     }
 
     fn entry<'v>(&self, d: &'v Value, key: &str, name: &str) -> Result<&'v Value> {
-        d.get(name)
-            .ok_or_else(|| ModelError::invalid(self.path, format!("key '{key}' has no '{name}'")))
+        d.get(name).ok_or_else(|| ModelError::invalid(self.path, format!("key '{key}' has no '{name}'")))
     }
 
     fn params(&self, d: &Value, key: &str, spec: &[(&str, Width)]) -> Result<Params> {
@@ -209,19 +188,14 @@ impl Reader<'_> {
         let mut out = Params::default();
         for &(name, width) in spec {
             let full = format!("{key}.params.{name}");
-            let v = params
-                .get(name)
-                .ok_or_else(|| ModelError::invalid(self.path, format!("missing '{full}'")))?;
-            out.0
-                .push((name.to_string(), self.frames(v, &full, width)?));
+            let v = params.get(name).ok_or_else(|| ModelError::invalid(self.path, format!("missing '{full}'")))?;
+            out.0.push((name.to_string(), self.frames(v, &full, width)?));
         }
         Ok(out)
     }
 
     fn frames(&self, v: &Value, key: &str, width: Width) -> Result<Frames> {
-        let a = v
-            .as_array()
-            .ok_or_else(|| self.bad(key, format!("must be an array, got a {}", v.type_name())))?;
+        let a = v.as_array().ok_or_else(|| self.bad(key, format!("must be an array, got a {}", v.type_name())))?;
         let data = a.to_f32().ok_or_else(|| self.bad(key, "is not numeric"))?;
         let want = match width {
             Fixed(w) => Some(w),
@@ -231,107 +205,59 @@ impl Reader<'_> {
         let ok = matches!(a.shape[..], [t, w] if t == self.n && want.is_none_or(|x| x == w));
         if !ok {
             let cols = want.map_or("K".to_string(), |w| w.to_string());
-            return Err(self.bad(
-                key,
-                format!(
-                    "has shape {:?}, expected (n_frames, {cols}) = ({}, {cols})",
-                    a.shape, self.n
-                ),
-            ));
+            return Err(self.bad(key, format!("has shape {:?}, expected (n_frames, {cols}) = ({}, {cols})", a.shape, self.n)));
         }
         if let Some(i) = data.iter().position(|x| !x.is_finite()) {
             return Err(self.bad(key, format!("has a non-finite value at flat index {i}")));
         }
-        Ok(Frames {
-            width: a.shape[1],
-            data,
-        })
+        Ok(Frames { width: a.shape[1], data })
     }
 
     fn path_string(&self, d: &Value, key: &str, name: &str) -> Result<String> {
         let v = self.entry(d, key, name)?;
-        v.as_str()
-            .map(str::to_string)
-            .ok_or_else(|| self.bad(&format!("{key}.{name}"), "must be a path string"))
+        v.as_str().map(str::to_string).ok_or_else(|| self.bad(&format!("{key}.{name}"), "must be a path string"))
     }
 
     fn subject(&mut self, key: &str, spec: &[(&str, Width)]) -> Result<Subject> {
         let d = self.dict(key)?;
         let params = self.params(&d, key, spec)?;
-        Ok(Subject {
-            params,
-            vtemp: self.path_string(&d, key, "vtemp")?,
-            vtemp_path: None,
-            template: vec![],
-        })
+        Ok(Subject { params, vtemp: self.path_string(&d, key, "vtemp")?, vtemp_path: None, template: vec![] })
     }
 
     fn rigid(&mut self, key: &str, mesh_key: &str) -> Result<Rigid> {
         let d = self.dict(key)?;
         let params = self.params(&d, key, &RIGID_PARAMS)?;
-        Ok(Rigid {
-            params,
-            mesh: self.path_string(&d, key, mesh_key)?,
-            mesh_path: None,
-            geometry: Mesh::default(),
-        })
+        Ok(Rigid { params, mesh: self.path_string(&d, key, mesh_key)?, mesh_path: None, geometry: Mesh::default() })
     }
 
     fn labels(&self, contact: &mut Value, name: &str) -> Result<Labels> {
         let full = format!("contact.{name}");
-        let v = contact.take(name).ok_or_else(|| {
-            ModelError::invalid(self.path, format!("key 'contact' has no '{name}'"))
-        })?;
-        let Value::Array(a) = v.into_item() else {
-            return Err(self.bad(&full, "must be an array"));
-        };
-        let (shape, data) = (
-            a.shape.clone(),
-            a.into_i32()
-                .ok_or_else(|| self.bad(&full, "must hold integer labels"))?,
-        );
+        let v = contact.take(name).ok_or_else(|| ModelError::invalid(self.path, format!("key 'contact' has no '{name}'")))?;
+        let Value::Array(a) = v.into_item() else { return Err(self.bad(&full, "must be an array")) };
+        let (shape, data) = (a.shape.clone(), a.into_i32().ok_or_else(|| self.bad(&full, "must hold integer labels"))?);
         match shape[..] {
             [t, w] if t == self.n => Ok(Labels { data, width: w }),
-            _ => Err(self.bad(
-                &full,
-                format!("has shape {shape:?}, expected ({}, vertices)", self.n),
-            )),
+            _ => Err(self.bad(&full, format!("has shape {shape:?}, expected ({}, vertices)", self.n))),
         }
     }
 }
 
 fn load_meshes(seq: &mut GrabSequence) -> Result<()> {
     let path = seq.path.clone();
-    for (what, s) in [
-        ("body", &mut seq.body),
-        ("lhand", &mut seq.lhand),
-        ("rhand", &mut seq.rhand),
-    ] {
+    for (what, s) in [("body", &mut seq.body), ("lhand", &mut seq.lhand), ("rhand", &mut seq.rhand)] {
         let p = find_mesh(&path, &s.vtemp, &format!("{what}.vtemp"))?;
-        s.template = ply::read_vertices(&p)
-            .map_err(|e| ModelError::invalid(&path, format!("{what}.vtemp: {e}")))?;
+        s.template = ply::read_vertices(&p).map_err(|e| ModelError::invalid(&path, format!("{what}.vtemp: {e}")))?;
         s.vtemp_path = Some(p);
     }
-    for (what, r) in [
-        ("object.object_mesh", &mut seq.object),
-        ("table.table_mesh", &mut seq.table),
-    ] {
+    for (what, r) in [("object.object_mesh", &mut seq.object), ("table.table_mesh", &mut seq.table)] {
         let p = find_mesh(&path, &r.mesh, what)?;
-        r.geometry =
-            ply::read_mesh(&p).map_err(|e| ModelError::invalid(&path, format!("{what}: {e}")))?;
+        r.geometry = ply::read_mesh(&p).map_err(|e| ModelError::invalid(&path, format!("{what}: {e}")))?;
         r.mesh_path = Some(p);
     }
-    let checks = [
-        ("object", &seq.contact_object, &seq.object.geometry.vertices),
-        ("body", &seq.contact_body, &seq.body.template),
-    ];
+    let checks = [("object", &seq.contact_object, &seq.object.geometry.vertices), ("body", &seq.contact_body, &seq.body.template)];
     for (what, labels, verts) in checks {
         if labels.width != verts.len() / 3 {
-            let msg = format!(
-                "key 'contact.{what}' has {} columns, the {what} mesh has {} vertices",
-                labels.width,
-                verts.len() / 3
-            );
+            let msg = format!("key 'contact.{what}' has {} columns, the {what} mesh has {} vertices", labels.width, verts.len() / 3);
             return Err(ModelError::invalid(&path, msg));
         }
     }
@@ -348,12 +274,7 @@ pub fn mesh_candidates(seq: &Path, rel: &str) -> Vec<PathBuf> {
     let rel = Path::new(rel.trim_start_matches("./"));
     let grab_root = dir.parent().and_then(Path::parent);
     let next_to = rel.file_name().map(|name| dir.join(name));
-    for p in grab_root
-        .into_iter()
-        .chain(dir.ancestors())
-        .map(|base| base.join(rel))
-        .chain(next_to)
-    {
+    for p in grab_root.into_iter().chain(dir.ancestors()).map(|base| base.join(rel)).chain(next_to) {
         if !out.contains(&p) {
             out.push(p);
         }
@@ -366,14 +287,8 @@ fn find_mesh(seq: &Path, rel: &str, what: &str) -> Result<PathBuf> {
     if let Some(found) = tried.iter().find(|p| p.is_file()) {
         return Ok(found.clone());
     }
-    let first = tried
-        .first()
-        .map(|p| p.display().to_string())
-        .unwrap_or_default();
-    let next_to = tried
-        .last()
-        .map(|p| p.display().to_string())
-        .unwrap_or_default();
+    let first = tried.first().map(|p| p.display().to_string()).unwrap_or_default();
+    let next_to = tried.last().map(|p| p.display().to_string()).unwrap_or_default();
     Err(ModelError::invalid(
         seq,
         format!("{what} '{rel}' not found: looked for {first} (GRAB layout <root>/grab/sN/<seq>.npz), in every folder above the sequence, and {next_to}"),
@@ -386,20 +301,16 @@ pub fn rigid_vertices(mesh: &[f32], orient: &[f32], transl: &[f32]) -> Vec<f32> 
     let v3 = mesh.len() / 3 * 3;
     let frames = orient.len().min(transl.len()) / 3;
     let mut out = vec![0f32; frames * v3];
-    out.par_chunks_mut(v3.max(1))
-        .enumerate()
-        .take(frames)
-        .for_each(|(f, dst)| {
-            let r = aa_to_mat([orient[3 * f], orient[3 * f + 1], orient[3 * f + 2]]).map(f64::from);
-            let t = &transl[3 * f..3 * f + 3];
-            for (o, p) in dst.chunks_exact_mut(3).zip(mesh.chunks_exact(3)) {
-                let p = [p[0], p[1], p[2]].map(f64::from);
-                for i in 0..3 {
-                    o[i] =
-                        (p[0] * r[i] + p[1] * r[3 + i] + p[2] * r[6 + i] + f64::from(t[i])) as f32;
-                }
+    out.par_chunks_mut(v3.max(1)).enumerate().take(frames).for_each(|(f, dst)| {
+        let r = aa_to_mat([orient[3 * f], orient[3 * f + 1], orient[3 * f + 2]]).map(f64::from);
+        let t = &transl[3 * f..3 * f + 3];
+        for (o, p) in dst.chunks_exact_mut(3).zip(mesh.chunks_exact(3)) {
+            let p = [p[0], p[1], p[2]].map(f64::from);
+            for i in 0..3 {
+                o[i] = (p[0] * r[i] + p[1] * r[3 + i] + p[2] * r[6 + i] + f64::from(t[i])) as f32;
             }
-        });
+        }
+    });
     out
 }
 
@@ -438,17 +349,9 @@ mod tests {
 
     #[test]
     fn mesh_paths_follow_the_grab_layout() {
-        let c = mesh_candidates(
-            Path::new("/data/GRAB/grab/s1/apple_eat_1.npz"),
-            "tools/object_meshes/contact_meshes/apple.ply",
-        );
-        assert_eq!(
-            c[0],
-            Path::new("/data/GRAB/tools/object_meshes/contact_meshes/apple.ply")
-        );
+        let c = mesh_candidates(Path::new("/data/GRAB/grab/s1/apple_eat_1.npz"), "tools/object_meshes/contact_meshes/apple.ply");
+        assert_eq!(c[0], Path::new("/data/GRAB/tools/object_meshes/contact_meshes/apple.ply"));
         assert_eq!(c.last().unwrap(), Path::new("/data/GRAB/grab/s1/apple.ply"));
-        assert!(c.contains(&PathBuf::from(
-            "/data/GRAB/grab/s1/tools/object_meshes/contact_meshes/apple.ply"
-        )));
+        assert!(c.contains(&PathBuf::from("/data/GRAB/grab/s1/tools/object_meshes/contact_meshes/apple.ply")));
     }
 }

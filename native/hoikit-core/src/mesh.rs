@@ -39,8 +39,7 @@ impl TriMesh {
     pub fn append(&mut self, other: &TriMesh) {
         let base = self.positions.len() as u32;
         self.positions.extend_from_slice(&other.positions);
-        self.triangles
-            .extend(other.triangles.iter().map(|t| t.map(|i| i + base)));
+        self.triangles.extend(other.triangles.iter().map(|t| t.map(|i| i + base)));
     }
 }
 
@@ -74,18 +73,11 @@ pub struct MeshFile {
 /// name, or else of the one node whose name ends in `_<node>` (`cup_small_01` finds
 /// `tea_set_01_cup_small_01`); the result stays in world coordinates.
 pub fn load(path: &Path, node: Option<&str>) -> Result<MeshFile> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     match ext.as_str() {
         "obj" => load_obj(path, node),
         "gltf" | "glb" => load_gltf(path, node),
-        _ => Err(ModelError::invalid(
-            path,
-            "unsupported mesh format (expected .obj, .gltf or .glb)",
-        )),
+        _ => Err(ModelError::invalid(path, "unsupported mesh format (expected .obj, .gltf or .glb)")),
     }
 }
 
@@ -96,22 +88,11 @@ pub fn inspect(path: &Path, node: Option<&str>) -> Result<Report> {
 
 fn load_obj(path: &Path, node: Option<&str>) -> Result<MeshFile> {
     if let Some(n) = node {
-        return Err(ModelError::invalid(
-            path,
-            format!("node '{n}' asked for, but OBJ files have no nodes"),
-        ));
+        return Err(ModelError::invalid(path, format!("node '{n}' asked for, but OBJ files have no nodes")));
     }
     let obj = obj::read(path)?;
-    let mesh = TriMesh {
-        triangles: obj.triangles(),
-        positions: obj.positions,
-    };
-    Ok(MeshFile {
-        format: Format::Obj,
-        mesh,
-        nodes: vec![],
-        warnings: vec![],
-    })
+    let mesh = TriMesh { triangles: obj.triangles(), positions: obj.positions };
+    Ok(MeshFile { format: Format::Obj, mesh, nodes: vec![], warnings: vec![] })
 }
 
 fn load_gltf(path: &Path, node: Option<&str>) -> Result<MeshFile> {
@@ -121,53 +102,30 @@ fn load_gltf(path: &Path, node: Option<&str>) -> Result<MeshFile> {
         gltf::Gltf::from_slice(&bytes).map_err(|e| bad(format!("not a valid glTF file: {e}")))?;
     let dir = path.parent().unwrap_or(Path::new(""));
     let buffers = read_buffers(&document, blob, dir).map_err(bad)?;
-    let target = node
-        .map(|n| find_node(&document, n))
-        .transpose()
-        .map_err(bad)?;
+    let target = node.map(|n| find_node(&document, n)).transpose().map_err(bad)?;
     let mut walk = SceneWalk::new(&buffers, target, document.nodes().len());
     for root in scene_roots(&document) {
-        walk.visit(root, Mat4::IDENTITY, target.is_none())
-            .map_err(bad)?;
+        walk.visit(root, Mat4::IDENTITY, target.is_none()).map_err(bad)?;
     }
     if let Some(t) = target.filter(|&t| !walk.visited[t]) {
-        return Err(bad(format!(
-            "node {t} ('{}') is not part of the scene",
-            node.unwrap_or("")
-        )));
+        return Err(bad(format!("node {t} ('{}') is not part of the scene", node.unwrap_or(""))));
     }
     let mut mesh = TriMesh::default();
     walk.nodes.iter().for_each(|n| mesh.append(&n.mesh));
-    Ok(MeshFile {
-        format: Format::Gltf,
-        mesh,
-        nodes: walk.nodes,
-        warnings: walk.warnings,
-    })
+    Ok(MeshFile { format: Format::Gltf, mesh, nodes: walk.nodes, warnings: walk.warnings })
 }
 
 /// Buffer bytes from the GLB binary chunk, base64 data URIs, or files relative to the glTF.
-fn read_buffers(
-    doc: &gltf::Document,
-    mut blob: Option<Vec<u8>>,
-    dir: &Path,
-) -> std::result::Result<Vec<Vec<u8>>, String> {
+fn read_buffers(doc: &gltf::Document, mut blob: Option<Vec<u8>>, dir: &Path) -> std::result::Result<Vec<Vec<u8>>, String> {
     doc.buffers()
         .map(|b| {
             let data = match b.source() {
-                gltf::buffer::Source::Bin => blob
-                    .take()
-                    .ok_or("the GLB binary chunk is missing".to_string()),
+                gltf::buffer::Source::Bin => blob.take().ok_or("the GLB binary chunk is missing".to_string()),
                 gltf::buffer::Source::Uri(uri) => read_uri(uri, dir),
             }
             .map_err(|e| format!("buffer {}: {e}", b.index()))?;
             if data.len() < b.length() {
-                return Err(format!(
-                    "buffer {} has {} bytes, the file declares {} (truncated?)",
-                    b.index(),
-                    data.len(),
-                    b.length()
-                ));
+                return Err(format!("buffer {} has {} bytes, the file declares {} (truncated?)", b.index(), data.len(), b.length()));
             }
             Ok(data)
         })
@@ -176,21 +134,13 @@ fn read_buffers(
 
 fn read_uri(uri: &str, dir: &Path) -> std::result::Result<Vec<u8>, String> {
     if let Some(data) = uri.strip_prefix("data:") {
-        let (_, encoded) = data
-            .split_once(";base64,")
-            .ok_or("only base64 data URIs are supported")?;
+        let (_, encoded) = data.split_once(";base64,").ok_or("only base64 data URIs are supported")?;
         return decode_base64(encoded).ok_or_else(|| "bad base64 in its data URI".into());
     }
-    if uri
-        .split_once(':')
-        .is_some_and(|(scheme, _)| !scheme.contains('/'))
-    {
-        return Err(format!(
-            "unsupported URI '{uri}' (only relative paths and data URIs)"
-        ));
+    if uri.split_once(':').is_some_and(|(scheme, _)| !scheme.contains('/')) {
+        return Err(format!("unsupported URI '{uri}' (only relative paths and data URIs)"));
     }
-    let file =
-        dir.join(percent_decode(uri).ok_or_else(|| format!("bad percent-encoding in '{uri}'"))?);
+    let file = dir.join(percent_decode(uri).ok_or_else(|| format!("bad percent-encoding in '{uri}'"))?);
     std::fs::read(&file).map_err(|e| format!("cannot read {}: {e}", file.display()))
 }
 
@@ -235,38 +185,23 @@ fn percent_decode(uri: &str) -> Option<String> {
 
 fn find_node(doc: &gltf::Document, name: &str) -> std::result::Result<usize, String> {
     let named = |pred: &dyn Fn(&str) -> bool| -> Vec<usize> {
-        doc.nodes()
-            .filter(|n| n.name().is_some_and(pred))
-            .map(|n| n.index())
-            .collect()
+        doc.nodes().filter(|n| n.name().is_some_and(pred)).map(|n| n.index()).collect()
     };
     let exact = named(&|s| s == name);
     let suffix = format!("_{name}");
-    let hits = if exact.is_empty() {
-        named(&|s| s.ends_with(&suffix))
-    } else {
-        exact
-    };
+    let hits = if exact.is_empty() { named(&|s| s.ends_with(&suffix)) } else { exact };
     match hits[..] {
         [i] => Ok(i),
         [] => {
-            let names: Vec<String> = doc
-                .nodes()
-                .filter(|n| n.mesh().is_some())
-                .map(|n| node_name(&n))
-                .collect();
-            Err(format!(
-                "no node named '{name}' (mesh nodes: {})",
-                names.join(", ")
-            ))
+            let names: Vec<String> = doc.nodes().filter(|n| n.mesh().is_some()).map(|n| node_name(&n)).collect();
+            Err(format!("no node named '{name}' (mesh nodes: {})", names.join(", ")))
         }
         _ => Err(format!("{} nodes match the name '{name}'", hits.len())),
     }
 }
 
 fn node_name(node: &gltf::Node) -> String {
-    node.name()
-        .map_or_else(|| format!("node {}", node.index()), str::to_string)
+    node.name().map_or_else(|| format!("node {}", node.index()), str::to_string)
 }
 
 fn scene_roots(doc: &gltf::Document) -> Vec<gltf::Node<'_>> {
@@ -274,9 +209,7 @@ fn scene_roots(doc: &gltf::Document) -> Vec<gltf::Node<'_>> {
         return scene.nodes().collect();
     }
     let mut is_child = vec![false; doc.nodes().len()];
-    doc.nodes()
-        .flat_map(|n| n.children())
-        .for_each(|c| is_child[c.index()] = true);
+    doc.nodes().flat_map(|n| n.children()).for_each(|c| is_child[c.index()] = true);
     doc.nodes().filter(|n| !is_child[n.index()]).collect()
 }
 
@@ -291,28 +224,14 @@ struct SceneWalk<'b> {
 
 impl<'b> SceneWalk<'b> {
     fn new(buffers: &'b [Vec<u8>], target: Option<usize>, node_count: usize) -> Self {
-        SceneWalk {
-            buffers,
-            target,
-            visited: vec![false; node_count],
-            nodes: vec![],
-            warnings: vec![],
-        }
+        SceneWalk { buffers, target, visited: vec![false; node_count], nodes: vec![], warnings: vec![] }
     }
 
     /// `selected`: whether this node lies in the selected subtree (its meshes are kept).
-    fn visit(
-        &mut self,
-        node: gltf::Node,
-        parent: Mat4,
-        selected: bool,
-    ) -> std::result::Result<(), String> {
+    fn visit(&mut self, node: gltf::Node, parent: Mat4, selected: bool) -> std::result::Result<(), String> {
         // The hierarchy must be a forest; a cycle would otherwise recurse forever.
         if std::mem::replace(&mut self.visited[node.index()], true) {
-            return Err(format!(
-                "node {} is reached twice (a cycle or a shared child)",
-                node.index()
-            ));
+            return Err(format!("node {} is reached twice (a cycle or a shared child)", node.index()));
         }
         let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
         let selected = selected || self.target == Some(node.index());
@@ -321,56 +240,32 @@ impl<'b> SceneWalk<'b> {
             let mesh = self.node_mesh(&mesh, world, &name)?;
             self.nodes.push(NodeMesh { name, mesh });
         }
-        node.children()
-            .try_for_each(|c| self.visit(c, world, selected))
+        node.children().try_for_each(|c| self.visit(c, world, selected))
     }
 
-    fn node_mesh(
-        &mut self,
-        mesh: &gltf::Mesh,
-        world: Mat4,
-        node: &str,
-    ) -> std::result::Result<TriMesh, String> {
+    fn node_mesh(&mut self, mesh: &gltf::Mesh, world: Mat4, node: &str) -> std::result::Result<TriMesh, String> {
         let mut out = TriMesh::default();
         for prim in mesh.primitives() {
             let at = format!("node '{node}', primitive {}", prim.index());
             if prim.mode() != gltf::mesh::Mode::Triangles {
-                self.warnings.push(format!(
-                    "{at}: mode {:?} skipped (only triangles are read)",
-                    prim.mode()
-                ));
+                self.warnings.push(format!("{at}: mode {:?} skipped (only triangles are read)", prim.mode()));
                 continue;
             }
-            append_primitive(&prim, world, self.buffers, &mut out)
-                .map_err(|e| format!("{at}: {e}"))?;
+            append_primitive(&prim, world, self.buffers, &mut out).map_err(|e| format!("{at}: {e}"))?;
         }
         Ok(out)
     }
 }
 
-fn append_primitive(
-    prim: &gltf::Primitive,
-    world: Mat4,
-    buffers: &[Vec<u8>],
-    out: &mut TriMesh,
-) -> std::result::Result<(), String> {
-    let positions = prim
-        .get(&gltf::Semantic::Positions)
-        .ok_or("no POSITION attribute")?;
+fn append_primitive(prim: &gltf::Primitive, world: Mat4, buffers: &[Vec<u8>], out: &mut TriMesh) -> std::result::Result<(), String> {
+    let positions = prim.get(&gltf::Semantic::Positions).ok_or("no POSITION attribute")?;
     check_accessor(&positions, Dimensions::Vec3, &[DataType::F32])?;
     if let Some(ix) = prim.indices() {
-        check_accessor(
-            &ix,
-            Dimensions::Scalar,
-            &[DataType::U8, DataType::U16, DataType::U32],
-        )?;
+        check_accessor(&ix, Dimensions::Scalar, &[DataType::U8, DataType::U16, DataType::U32])?;
     }
     let reader = prim.reader(|b| buffers.get(b.index()).map(Vec::as_slice));
     let base = out.positions.len();
-    for p in reader
-        .read_positions()
-        .ok_or("POSITION accessor has no data in its buffer")?
-    {
+    for p in reader.read_positions().ok_or("POSITION accessor has no data in its buffer")? {
         let q = world.transform_point3(Vec3::from(p));
         if !q.is_finite() {
             return Err("non-finite vertex position".into());
@@ -379,11 +274,7 @@ fn append_primitive(
     }
     let count = (out.positions.len() - base) as u32;
     let indices: Vec<u32> = match prim.indices() {
-        Some(_) => reader
-            .read_indices()
-            .ok_or("index accessor has no data in its buffer")?
-            .into_u32()
-            .collect(),
+        Some(_) => reader.read_indices().ok_or("index accessor has no data in its buffer")?.into_u32().collect(),
         None => (0..count).collect(),
     };
     if !indices.len().is_multiple_of(3) {
@@ -396,43 +287,22 @@ fn append_primitive(
     let flip = world.determinant() < 0.0;
     let b = base as u32;
     out.triangles.extend(indices.chunks_exact(3).map(|t| {
-        if flip {
-            [t[0] + b, t[2] + b, t[1] + b]
-        } else {
-            [t[0] + b, t[1] + b, t[2] + b]
-        }
+        if flip { [t[0] + b, t[2] + b, t[1] + b] } else { [t[0] + b, t[1] + b, t[2] + b] }
     }));
     Ok(())
 }
 
 /// Rejects accessors the gltf readers would misread or panic on (wrong type, zero count, strides).
-fn check_accessor(
-    a: &gltf::Accessor,
-    dims: Dimensions,
-    types: &[DataType],
-) -> std::result::Result<(), String> {
+fn check_accessor(a: &gltf::Accessor, dims: Dimensions, types: &[DataType]) -> std::result::Result<(), String> {
     if a.dimensions() != dims || !types.contains(&a.data_type()) {
-        return Err(format!(
-            "accessor {} is {:?} {:?}, expected {dims:?} of {types:?}",
-            a.index(),
-            a.dimensions(),
-            a.data_type()
-        ));
+        return Err(format!("accessor {} is {:?} {:?}, expected {dims:?} of {types:?}", a.index(), a.dimensions(), a.data_type()));
     }
-    let stride_ok = a
-        .view()
-        .and_then(|v| v.stride())
-        .is_none_or(|s| s >= a.size());
+    let stride_ok = a.view().and_then(|v| v.stride()).is_none_or(|s| s >= a.size());
     let sparse_ok = a.sparse().is_none_or(|s| {
-        s.count() > 0
-            && s.indices().view().stride().is_none()
-            && s.values().view().stride().is_none()
+        s.count() > 0 && s.indices().view().stride().is_none() && s.values().view().stride().is_none()
     });
     if a.count() == 0 || !stride_ok || !sparse_ok {
-        return Err(format!(
-            "accessor {} has a zero count or a bad byte stride",
-            a.index()
-        ));
+        return Err(format!("accessor {} has a zero count or a bad byte stride", a.index()));
     }
     Ok(())
 }
@@ -457,21 +327,14 @@ pub struct MeshStats {
 impl MeshStats {
     pub fn of(mesh: &TriMesh) -> MeshStats {
         let welded = weld(mesh);
-        let solid: Vec<[u32; 3]> = welded
-            .triangles
-            .iter()
-            .copied()
-            .filter(|t| t[0] != t[1] && t[1] != t[2] && t[2] != t[0])
-            .collect();
+        let solid: Vec<[u32; 3]> = welded.triangles.iter().copied().filter(|t| t[0] != t[1] && t[1] != t[2] && t[2] != t[0]).collect();
         let mut warnings = Vec::new();
         let degenerate = welded.triangles.len() - solid.len();
         if degenerate > 0 {
             warnings.push(format!("{degenerate} degenerate triangles (a repeated corner after welding) left out of the topology"));
         }
         let topo = Topology::of(welded.positions.len(), &solid);
-        let volume_cm3 = topo
-            .watertight
-            .then(|| volume_cm3(&welded, &solid, &mut warnings));
+        let volume_cm3 = topo.watertight.then(|| volume_cm3(&welded, &solid, &mut warnings));
         warnings.extend(topo.problem());
         MeshStats {
             vertices: mesh.positions.len(),
@@ -503,15 +366,8 @@ pub fn weld(mesh: &TriMesh) -> TriMesh {
             })
         })
         .collect();
-    let triangles = mesh
-        .triangles
-        .iter()
-        .map(|t| t.map(|i| remap[i as usize]))
-        .collect();
-    TriMesh {
-        positions,
-        triangles,
-    }
+    let triangles = mesh.triangles.iter().map(|t| t.map(|i| remap[i as usize])).collect();
+    TriMesh { positions, triangles }
 }
 
 fn corners(m: &TriMesh, t: [u32; 3], origin: DVec3) -> [DVec3; 3] {
@@ -520,27 +376,15 @@ fn corners(m: &TriMesh, t: [u32; 3], origin: DVec3) -> [DVec3; 3] {
 
 fn area(m: &TriMesh) -> f64 {
     // fold, not sum: an empty f64 sum is −0
-    m.triangles
-        .iter()
-        .map(|&t| corners(m, t, DVec3::ZERO))
-        .fold(0.0, |sum, [a, b, c]| {
-            sum + (b - a).cross(c - a).length() / 2.0
-        })
+    m.triangles.iter().map(|&t| corners(m, t, DVec3::ZERO)).fold(0.0, |sum, [a, b, c]| sum + (b - a).cross(c - a).length() / 2.0)
 }
 
 /// |signed volume| in cm³, taken about the first vertex to keep round-off small far from the origin.
 fn volume_cm3(m: &TriMesh, triangles: &[[u32; 3]], warnings: &mut Vec<String>) -> f64 {
     let origin = Vec3::from(m.positions[triangles[0][0] as usize]).as_dvec3();
-    let signed: f64 = triangles
-        .iter()
-        .map(|&t| corners(m, t, origin))
-        .map(|[a, b, c]| a.dot(b.cross(c)))
-        .sum::<f64>()
-        / 6.0;
+    let signed: f64 = triangles.iter().map(|&t| corners(m, t, origin)).map(|[a, b, c]| a.dot(b.cross(c))).sum::<f64>() / 6.0;
     if signed < 0.0 {
-        warnings.push(
-            "triangles face inward (negative signed volume); volume is its absolute value".into(),
-        );
+        warnings.push("triangles face inward (negative signed volume); volume is its absolute value".into());
     }
     signed.abs() * 1e6
 }
@@ -548,10 +392,7 @@ fn volume_cm3(m: &TriMesh, triangles: &[[u32; 3]], warnings: &mut Vec<String>) -
 fn bounding_box(positions: &[[f32; 3]]) -> Option<[[f32; 3]; 2]> {
     let first = *positions.first()?;
     Some(positions.iter().fold([first, first], |[lo, hi], p| {
-        [
-            std::array::from_fn(|k| lo[k].min(p[k])),
-            std::array::from_fn(|k| hi[k].max(p[k])),
-        ]
+        [std::array::from_fn(|k| lo[k].min(p[k])), std::array::from_fn(|k| hi[k].max(p[k]))]
     }))
 }
 
@@ -569,19 +410,10 @@ impl Topology {
         let edges = EdgeCensus::of(triangles);
         let (used, components) = used_vertices_and_components(vertex_count, triangles);
         let watertight = !triangles.is_empty() && edges.is_closed();
-        let euler = (!triangles.is_empty())
-            .then(|| used as i64 - edges.edges as i64 + triangles.len() as i64);
+        let euler = (!triangles.is_empty()).then(|| used as i64 - edges.edges as i64 + triangles.len() as i64);
         let c = components as i64;
-        let genus = euler
-            .filter(|&chi| watertight && (2 * c - chi) % 2 == 0)
-            .map(|chi| c - chi / 2);
-        Topology {
-            edges,
-            watertight,
-            euler,
-            genus,
-            components,
-        }
+        let genus = euler.filter(|&chi| watertight && (2 * c - chi) % 2 == 0).map(|chi| c - chi / 2);
+        Topology { edges, watertight, euler, genus, components }
     }
     fn problem(&self) -> Option<String> {
         match (self.euler, self.watertight) {
@@ -657,9 +489,7 @@ fn used_vertices_and_components(vertex_count: usize, triangles: &[[u32; 3]]) -> 
         }
     }
     let used_count = used.iter().filter(|&&u| u).count();
-    let components = (0..vertex_count as u32)
-        .filter(|&v| used[v as usize] && root(&mut parent, v) == v)
-        .count();
+    let components = (0..vertex_count as u32).filter(|&v| used[v as usize] && root(&mut parent, v) == v).count();
     (used_count, components)
 }
 
@@ -686,20 +516,9 @@ impl Report {
     pub fn new(file: &MeshFile) -> Report {
         let mut stats = MeshStats::of(&file.mesh);
         stats.warnings.splice(0..0, file.warnings.iter().cloned());
-        let nodes = (file.format == Format::Gltf).then(|| {
-            file.nodes
-                .iter()
-                .map(|n| NodeStats {
-                    name: n.name.clone(),
-                    stats: MeshStats::of(&n.mesh),
-                })
-                .collect()
-        });
-        Report {
-            format: file.format,
-            stats,
-            nodes,
-        }
+        let nodes = (file.format == Format::Gltf)
+            .then(|| file.nodes.iter().map(|n| NodeStats { name: n.name.clone(), stats: MeshStats::of(&n.mesh) }).collect());
+        Report { format: file.format, stats, nodes }
     }
 
     pub fn to_json(&self) -> String {
@@ -713,9 +532,7 @@ mod tests {
     use std::path::PathBuf;
 
     fn test_data(rel: &str) -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../tests/data/meshes")
-            .join(rel)
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/meshes").join(rel)
     }
     fn temp(name: &str, bytes: &[u8]) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("hoikit-mesh-{}", std::process::id()));
@@ -725,49 +542,23 @@ mod tests {
         p
     }
 
-    const CUBE_CORNERS: [[f32; 3]; 8] = [
-        [0., 0., 0.],
-        [1., 0., 0.],
-        [1., 1., 0.],
-        [0., 1., 0.],
-        [0., 0., 1.],
-        [1., 0., 1.],
-        [1., 1., 1.],
-        [0., 1., 1.],
-    ];
+    const CUBE_CORNERS: [[f32; 3]; 8] =
+        [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.], [0., 0., 1.], [1., 0., 1.], [1., 1., 1.], [0., 1., 1.]];
     /// Outward-facing quads of the unit cube.
-    const CUBE_QUADS: [[u32; 4]; 6] = [
-        [0, 3, 2, 1],
-        [4, 5, 6, 7],
-        [0, 1, 5, 4],
-        [2, 3, 7, 6],
-        [1, 2, 6, 5],
-        [0, 4, 7, 3],
-    ];
+    const CUBE_QUADS: [[u32; 4]; 6] = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [2, 3, 7, 6], [1, 2, 6, 5], [0, 4, 7, 3]];
 
     fn quads_mesh(positions: Vec<[f32; 3]>, quads: &[[u32; 4]]) -> TriMesh {
         let mut triangles = vec![];
-        quads
-            .iter()
-            .for_each(|q| obj::fan_triangles(q, &mut triangles));
-        TriMesh {
-            positions,
-            triangles,
-        }
+        quads.iter().for_each(|q| obj::fan_triangles(q, &mut triangles));
+        TriMesh { positions, triangles }
     }
     fn cube() -> TriMesh {
         quads_mesh(CUBE_CORNERS.to_vec(), &CUBE_QUADS)
     }
     /// Each face with its own four vertices, as along UV seams.
     fn seam_split_cube() -> TriMesh {
-        let positions = CUBE_QUADS
-            .iter()
-            .flatten()
-            .map(|&i| CUBE_CORNERS[i as usize])
-            .collect();
-        let quads: Vec<[u32; 4]> = (0..6)
-            .map(|f| std::array::from_fn(|k| 4 * f + k as u32))
-            .collect();
+        let positions = CUBE_QUADS.iter().flatten().map(|&i| CUBE_CORNERS[i as usize]).collect();
+        let quads: Vec<[u32; 4]> = (0..6).map(|f| std::array::from_fn(|k| 4 * f + k as u32)).collect();
         quads_mesh(positions, &quads)
     }
     /// A torus of n × n quads (R = 1, r = 0.25), closed and outward-facing.
@@ -781,10 +572,7 @@ mod tests {
             })
             .collect();
         let at = |i: u32, j: u32| (i % n) * n + j % n;
-        let quads: Vec<[u32; 4]> = (0..n * n)
-            .map(|k| (k / n, k % n))
-            .map(|(i, j)| [at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)])
-            .collect();
+        let quads: Vec<[u32; 4]> = (0..n * n).map(|k| (k / n, k % n)).map(|(i, j)| [at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)]).collect();
         quads_mesh(positions, &quads)
     }
 
@@ -806,10 +594,7 @@ mod tests {
         assert!(!s.watertight);
         assert_eq!((s.volume_cm3, s.genus, s.euler), (None, None, Some(1)));
         assert!((s.area_m2 - 5.0).abs() < 1e-12);
-        assert_eq!(
-            s.warnings,
-            ["not watertight: 4 boundary, 0 non-manifold and 0 inconsistently oriented edges"]
-        );
+        assert_eq!(s.warnings, ["not watertight: 4 boundary, 0 non-manifold and 0 inconsistently oriented edges"]);
     }
 
     #[test]
@@ -853,11 +638,7 @@ mod tests {
         m.triangles[0].swap(1, 2);
         let s = MeshStats::of(&m);
         assert!(!s.watertight && s.volume_cm3.is_none());
-        assert!(
-            s.warnings[0].contains("0 boundary, 0 non-manifold and 3 inconsistently"),
-            "{:?}",
-            s.warnings
-        );
+        assert!(s.warnings[0].contains("0 boundary, 0 non-manifold and 3 inconsistently"), "{:?}", s.warnings);
         let mut m = cube();
         m.triangles.push([0, 1, 6]);
         assert!(MeshStats::of(&m).warnings[0].contains("non-manifold"));
@@ -872,56 +653,18 @@ mod tests {
         let s = MeshStats::of(&m);
         assert!(s.watertight && s.volume_cm3.is_some());
         assert_eq!(s.triangles, 14);
-        assert!(
-            s.warnings[0].starts_with("2 degenerate triangles"),
-            "{:?}",
-            s.warnings
-        );
-        let only_degenerate = TriMesh {
-            positions: vec![[1.0, 2.0, 3.0]; 3],
-            triangles: vec![[0, 1, 2]],
-        };
+        assert!(s.warnings[0].starts_with("2 degenerate triangles"), "{:?}", s.warnings);
+        let only_degenerate = TriMesh { positions: vec![[1.0, 2.0, 3.0]; 3], triangles: vec![[0, 1, 2]] };
         let s = MeshStats::of(&only_degenerate);
-        assert_eq!(
-            (
-                s.watertight,
-                s.volume_cm3,
-                s.euler,
-                s.genus,
-                s.area_m2,
-                s.components
-            ),
-            (false, None, None, None, 0.0, 0)
-        );
+        assert_eq!((s.watertight, s.volume_cm3, s.euler, s.genus, s.area_m2, s.components), (false, None, None, None, 0.0, 0));
         assert_eq!(s.warnings.last().unwrap(), "no triangles");
-        let collinear = TriMesh {
-            positions: vec![[0.0; 3], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]],
-            triangles: vec![[0, 1, 2]],
-        };
+        let collinear = TriMesh { positions: vec![[0.0; 3], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]], triangles: vec![[0, 1, 2]] };
         let s = MeshStats::of(&collinear);
         assert_eq!((s.area_m2, s.euler), (0.0, Some(1)));
         let s = MeshStats::of(&TriMesh::default());
-        assert_eq!(
-            (
-                s.vertices,
-                s.triangles,
-                s.bbox,
-                s.area_m2,
-                s.watertight,
-                s.euler
-            ),
-            (0, 0, None, 0.0, false, None)
-        );
-        assert_eq!(
-            Report::new(&MeshFile {
-                format: Format::Obj,
-                mesh: TriMesh::default(),
-                nodes: vec![],
-                warnings: vec![]
-            })
-            .to_json(),
-            r#"{"format":"obj","vertices":0,"triangles":0,"bbox":null,"watertight":false,"volume_cm3":null,"area_m2":0.0,"euler":null,"genus":null,"components":0,"warnings":["no triangles"]}"#
-        );
+        assert_eq!((s.vertices, s.triangles, s.bbox, s.area_m2, s.watertight, s.euler), (0, 0, None, 0.0, false, None));
+        assert_eq!(Report::new(&MeshFile { format: Format::Obj, mesh: TriMesh::default(), nodes: vec![], warnings: vec![] }).to_json(),
+            r#"{"format":"obj","vertices":0,"triangles":0,"bbox":null,"watertight":false,"volume_cm3":null,"area_m2":0.0,"euler":null,"genus":null,"components":0,"warnings":["no triangles"]}"#);
     }
 
     #[test]
@@ -931,34 +674,15 @@ mod tests {
         assert!(decode_base64("a*b").is_none());
         assert_eq!(percent_decode("my%20cube.bin").unwrap(), "my cube.bin");
         assert!(percent_decode("bad%2").is_none() && percent_decode("bad%zz").is_none());
-        assert_eq!(
-            read_uri(
-                "data:application/octet-stream;base64,AAEC/w==",
-                Path::new("")
-            )
-            .unwrap(),
-            [0, 1, 2, 255]
-        );
-        assert!(read_uri("data:text/plain,hi", Path::new(""))
-            .unwrap_err()
-            .contains("only base64"));
+        assert_eq!(read_uri("data:application/octet-stream;base64,AAEC/w==", Path::new("")).unwrap(), [0, 1, 2, 255]);
+        assert!(read_uri("data:text/plain,hi", Path::new("")).unwrap_err().contains("only base64"));
     }
 
     /// `name` (a .gltf) and `name.bin` with the unit cube as mesh 0; `nodes`: the JSON node list.
     fn cube_gltf(name: &str, nodes: &str) -> PathBuf {
         let m = cube();
-        let mut bin: Vec<u8> = m
-            .positions
-            .iter()
-            .flatten()
-            .flat_map(|x| x.to_le_bytes())
-            .collect();
-        bin.extend(
-            m.triangles
-                .iter()
-                .flatten()
-                .flat_map(|&i| (i as u16).to_le_bytes()),
-        );
+        let mut bin: Vec<u8> = m.positions.iter().flatten().flat_map(|x| x.to_le_bytes()).collect();
+        bin.extend(m.triangles.iter().flatten().flat_map(|&i| (i as u16).to_le_bytes()));
         let uri = format!("{name}.bin");
         temp(&uri, &bin);
         let json = format!(
@@ -979,97 +703,36 @@ mod tests {
         let path = cube_gltf("two.gltf", nodes);
         let f = load(&path, None).unwrap();
         assert_eq!(f.format, Format::Gltf);
-        assert_eq!(
-            f.nodes.iter().map(|n| n.name.as_str()).collect::<Vec<_>>(),
-            ["set_box_a", "set_box_b"]
-        );
+        assert_eq!(f.nodes.iter().map(|n| n.name.as_str()).collect::<Vec<_>>(), ["set_box_a", "set_box_b"]);
         assert_eq!((f.mesh.positions.len(), f.mesh.triangles.len()), (16, 24));
-        assert_eq!(
-            f.warnings,
-            [
-                "node 'set_box_a', primitive 1: mode Lines skipped (only triangles are read)",
-                "node 'set_box_b', primitive 1: mode Lines skipped (only triangles are read)"
-            ]
-        );
+        assert_eq!(f.warnings, ["node 'set_box_a', primitive 1: mode Lines skipped (only triangles are read)", "node 'set_box_b', primitive 1: mode Lines skipped (only triangles are read)"]);
         let a = MeshStats::of(&f.nodes[0].mesh);
-        assert_eq!(
-            a.bbox,
-            Some([[8.0, 0.0, 0.0], [10.0, 1.0, 1.0]]),
-            "parent translation after the child's mirror"
-        );
-        assert!(
-            a.watertight && a.warnings.is_empty(),
-            "mirroring keeps the winding outward: {:?}",
-            a.warnings
-        );
+        assert_eq!(a.bbox, Some([[8.0, 0.0, 0.0], [10.0, 1.0, 1.0]]), "parent translation after the child's mirror");
+        assert!(a.watertight && a.warnings.is_empty(), "mirroring keeps the winding outward: {:?}", a.warnings);
         assert!((a.volume_cm3.unwrap() - 2e6).abs() < 1e-3);
         let b = load(&path, Some("box_b")).unwrap();
-        assert_eq!(
-            MeshStats::of(&b.mesh).bbox,
-            Some([[10.0, 5.0, 0.0], [11.0, 6.0, 1.0]])
-        );
-        assert_eq!(
-            load(&path, Some("root")).unwrap().nodes.len(),
-            2,
-            "a node brings its subtree"
-        );
+        assert_eq!(MeshStats::of(&b.mesh).bbox, Some([[10.0, 5.0, 0.0], [11.0, 6.0, 1.0]]));
+        assert_eq!(load(&path, Some("root")).unwrap().nodes.len(), 2, "a node brings its subtree");
         let e = load(&path, Some("box")).unwrap_err().to_string();
-        assert!(
-            e.contains("two.gltf")
-                && e.contains("no node named 'box' (mesh nodes: set_box_a, set_box_b)"),
-            "{e}"
-        );
+        assert!(e.contains("two.gltf") && e.contains("no node named 'box' (mesh nodes: set_box_a, set_box_b)"), "{e}");
         let r = inspect(&path, None).unwrap();
-        assert_eq!(
-            (r.stats.components, r.nodes.as_ref().unwrap().len()),
-            (2, 2)
-        );
-        assert!(r
-            .to_json()
-            .contains(r#""nodes":[{"name":"set_box_a","vertices":8,"#));
+        assert_eq!((r.stats.components, r.nodes.as_ref().unwrap().len()), (2, 2));
+        assert!(r.to_json().contains(r#""nodes":[{"name":"set_box_a","vertices":8,"#));
     }
 
     #[test]
     fn gltf_buffer_problems_name_the_file() {
         let nodes = r#"[{"mesh":0}]"#;
         let json = std::fs::read_to_string(cube_gltf("base.gltf", nodes)).unwrap();
-        let e = load(
-            &temp(
-                "missing.gltf",
-                json.replace("base.gltf.bin", "nothere.bin").as_bytes(),
-            ),
-            None,
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(
-            e.contains("missing.gltf: buffer 0: cannot read") && e.contains("nothere.bin"),
-            "{e}"
-        );
-        let e = load(
-            &temp(
-                "http.gltf",
-                json.replace("base.gltf.bin", "https://example.com/c.bin")
-                    .as_bytes(),
-            ),
-            None,
-        )
-        .unwrap_err()
-        .to_string();
+        let e = load(&temp("missing.gltf", json.replace("base.gltf.bin", "nothere.bin").as_bytes()), None).unwrap_err().to_string();
+        assert!(e.contains("missing.gltf: buffer 0: cannot read") && e.contains("nothere.bin"), "{e}");
+        let e = load(&temp("http.gltf", json.replace("base.gltf.bin", "https://example.com/c.bin").as_bytes()), None).unwrap_err().to_string();
         assert!(e.contains("unsupported URI"), "{e}");
         let path = cube_gltf("short.gltf", nodes);
         temp("short.gltf.bin", &[0u8; 100]);
         let e = load(&path, None).unwrap_err().to_string();
-        assert!(
-            e.contains("short.gltf: buffer 0 has 100 bytes, the file declares 168"),
-            "{e}"
-        );
-        let e = load(
-            &temp("cut.gltf", br#"{"asset":{"version":"2.0"},"nodes":[{"#),
-            None,
-        )
-        .unwrap_err()
-        .to_string();
+        assert!(e.contains("short.gltf: buffer 0 has 100 bytes, the file declares 168"), "{e}");
+        let e = load(&temp("cut.gltf", br#"{"asset":{"version":"2.0"},"nodes":[{"#), None).unwrap_err().to_string();
         assert!(e.contains("cut.gltf: not a valid glTF file"), "{e}");
         let e = load(&temp("x.stl", b""), None).unwrap_err().to_string();
         assert!(e.contains("x.stl: unsupported mesh format"), "{e}");
@@ -1079,54 +742,15 @@ mod tests {
     fn bad_accessors_are_errors_not_panics() {
         let path = cube_gltf("idx.gltf", r#"[{"mesh":0}]"#);
         let json = std::fs::read_to_string(&path).unwrap();
-        let e = load(
-            &temp(
-                "idx2.gltf",
-                json.replace(r#""count":36"#, r#""count":35"#).as_bytes(),
-            ),
-            None,
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(
-            e.contains("primitive 0: 35 indices, not a multiple of 3"),
-            "{e}"
-        );
-        let e = load(
-            &temp(
-                "idx3.gltf",
-                json.replace(r#""count":8"#, r#""count":0"#).as_bytes(),
-            ),
-            None,
-        )
-        .unwrap_err()
-        .to_string();
+        let e = load(&temp("idx2.gltf", json.replace(r#""count":36"#, r#""count":35"#).as_bytes()), None).unwrap_err().to_string();
+        assert!(e.contains("primitive 0: 35 indices, not a multiple of 3"), "{e}");
+        let e = load(&temp("idx3.gltf", json.replace(r#""count":8"#, r#""count":0"#).as_bytes()), None).unwrap_err().to_string();
         assert!(e.contains("zero count"), "{e}");
-        let e = load(
-            &temp(
-                "idx4.gltf",
-                json.replace(r#""count":8"#, r#""count":7"#).as_bytes(),
-            ),
-            None,
-        )
-        .unwrap_err()
-        .to_string();
+        let e = load(&temp("idx4.gltf", json.replace(r#""count":8"#, r#""count":7"#).as_bytes()), None).unwrap_err().to_string();
         assert!(e.contains("index 7 out of range (7 vertices)"), "{e}");
-        let e = load(
-            &temp(
-                "idx5.gltf",
-                json.replace(r#""byteLength":96}"#, r#""byteLength":96,"byteStride":4}"#)
-                    .as_bytes(),
-            ),
-            None,
-        )
-        .unwrap_err()
-        .to_string();
+        let e = load(&temp("idx5.gltf", json.replace(r#""byteLength":96}"#, r#""byteLength":96,"byteStride":4}"#).as_bytes()), None).unwrap_err().to_string();
         assert!(e.contains("bad byte stride"), "{e}");
-        let cycle = cube_gltf(
-            "cycle.gltf",
-            r#"[{"mesh":0,"children":[1]},{"children":[0]}]"#,
-        );
+        let cycle = cube_gltf("cycle.gltf", r#"[{"mesh":0,"children":[1]},{"children":[0]}]"#);
         let e = load(&cycle, None).unwrap_err().to_string();
         assert!(e.contains("reached twice"), "{e}");
     }
@@ -1134,22 +758,15 @@ mod tests {
     #[test]
     fn glb_with_embedded_buffer() {
         let json_path = cube_gltf("glb.gltf", r#"[{"mesh":0}]"#);
-        let mut json = std::fs::read_to_string(&json_path)
-            .unwrap()
-            .replace(r#","uri":"glb.gltf.bin""#, "")
-            .into_bytes();
+        let mut json = std::fs::read_to_string(&json_path).unwrap().replace(r#","uri":"glb.gltf.bin""#, "").into_bytes();
         json.resize(json.len().div_ceil(4) * 4, b' ');
         let mut bin = std::fs::read(json_path.with_extension("gltf.bin")).unwrap();
         bin.resize(bin.len().div_ceil(4) * 4, 0);
         let total = 12 + 8 + json.len() + 8 + bin.len();
         let mut glb = b"glTF".to_vec();
-        [2, total as u32, json.len() as u32, 0x4E4F534A]
-            .iter()
-            .for_each(|w: &u32| glb.extend(w.to_le_bytes()));
+        [2, total as u32, json.len() as u32, 0x4E4F534A].iter().for_each(|w: &u32| glb.extend(w.to_le_bytes()));
         glb.extend(&json);
-        [bin.len() as u32, 0x004E4942]
-            .iter()
-            .for_each(|w: &u32| glb.extend(w.to_le_bytes()));
+        [bin.len() as u32, 0x004E4942].iter().for_each(|w: &u32| glb.extend(w.to_le_bytes()));
         glb.extend(&bin);
         let s = inspect(&temp("cube.glb", &glb), None).unwrap();
         assert!(s.stats.watertight && (s.stats.volume_cm3.unwrap() - 1e6).abs() < 1e-3);
@@ -1160,46 +777,18 @@ mod tests {
     fn ycb_meshes_match_the_readme() {
         // (file, vertices, euler, volume cm³, extents m)
         let expected = [
-            (
-                "ycb_006_mustard_bottle.obj",
-                7866,
-                2,
-                611.7,
-                [0.096, 0.058, 0.192],
-            ),
-            (
-                "ycb_035_power_drill.obj",
-                7866,
-                2,
-                580.0,
-                [0.163, 0.123, 0.187],
-            ),
+            ("ycb_006_mustard_bottle.obj", 7866, 2, 611.7, [0.096, 0.058, 0.192]),
+            ("ycb_035_power_drill.obj", 7866, 2, 580.0, [0.163, 0.123, 0.187]),
             ("ycb_011_banana.obj", 7866, 2, 171.4, [0.196, 0.079, 0.038]),
-            (
-                "ycb_037_scissors.obj",
-                7860,
-                -4,
-                46.6,
-                [0.204, 0.087, 0.020],
-            ),
+            ("ycb_037_scissors.obj", 7860, -4, 46.6, [0.204, 0.087, 0.020]),
         ];
         for (file, v, chi, vol, ext) in expected {
             let r = inspect(&test_data(file), None).unwrap();
             let s = &r.stats;
-            assert_eq!(
-                (r.format, s.vertices, s.triangles, s.euler, s.components),
-                (Format::Obj, v, 15728, Some(chi), 1),
-                "{file}"
-            );
-            assert!(
-                s.watertight && (s.volume_cm3.unwrap() / vol - 1.0).abs() < 0.01,
-                "{file}: {s:?}"
-            );
+            assert_eq!((r.format, s.vertices, s.triangles, s.euler, s.components), (Format::Obj, v, 15728, Some(chi), 1), "{file}");
+            assert!(s.watertight && (s.volume_cm3.unwrap() / vol - 1.0).abs() < 0.01, "{file}: {s:?}");
             let [lo, hi] = s.bbox.unwrap();
-            assert!(
-                (0..3).all(|k| ((hi[k] - lo[k]) - ext[k]).abs() < 1e-3),
-                "{file}: {lo:?} {hi:?}"
-            );
+            assert!((0..3).all(|k| ((hi[k] - lo[k]) - ext[k]).abs() < 1e-3), "{file}: {lo:?} {hi:?}");
             assert!(r.nodes.is_none());
         }
     }
@@ -1217,11 +806,6 @@ mod tests {
         assert_eq!((cup.genus, cup.components), (Some(1), 1));
         let [lo, hi] = cup.bbox.unwrap();
         let ext: Vec<f32> = (0..3).map(|k| hi[k] - lo[k]).collect();
-        assert!(
-            ext.iter()
-                .zip([0.107, 0.067, 0.133])
-                .all(|(e, x)| (e - x).abs() < 1e-3),
-            "{ext:?}"
-        );
+        assert!(ext.iter().zip([0.107, 0.067, 0.133]).all(|(e, x)| (e - x).abs() < 1e-3), "{ext:?}");
     }
 }

@@ -48,10 +48,7 @@ pub struct SparseWeights {
 impl SparseWeights {
     /// From a dense V×J matrix, keeping exact non-zeros (no truncation: results stay exact).
     pub fn from_dense(dense: &[f32], v: usize, j: usize) -> Self {
-        let mut s = SparseWeights {
-            offsets: Vec::with_capacity(v + 1),
-            ..Default::default()
-        };
+        let mut s = SparseWeights { offsets: Vec::with_capacity(v + 1), ..Default::default() };
         s.offsets.push(0);
         for row in dense.chunks_exact(j).take(v) {
             for (ji, &w) in row.iter().enumerate() {
@@ -76,10 +73,7 @@ impl SparseWeights {
     }
     pub fn of(&self, vi: usize) -> impl Iterator<Item = (usize, f32)> + '_ {
         let r = self.offsets[vi] as usize..self.offsets[vi + 1] as usize;
-        self.joints[r.clone()]
-            .iter()
-            .zip(&self.weights[r])
-            .map(|(&j, &w)| (j as usize, w))
+        self.joints[r.clone()].iter().zip(&self.weights[r]).map(|(&j, &w)| (j as usize, w))
     }
 }
 
@@ -94,13 +88,7 @@ impl SparseRegressor {
         let rows = dense
             .chunks_exact(v)
             .take(j)
-            .map(|r| {
-                r.iter()
-                    .enumerate()
-                    .filter(|(_, &w)| w != 0.0)
-                    .map(|(i, &w)| (i as u32, w))
-                    .collect()
-            })
+            .map(|r| r.iter().enumerate().filter(|(_, &w)| w != 0.0).map(|(i, &w)| (i as u32, w)).collect())
             .collect();
         SparseRegressor { rows }
     }
@@ -163,11 +151,7 @@ impl BodyModel {
         self.parents.len()
     }
     pub fn num_pose_correctives(&self) -> usize {
-        if self.v_template.is_empty() {
-            0
-        } else {
-            self.posedirs.len() / self.v_template.len()
-        }
+        if self.v_template.is_empty() { 0 } else { self.posedirs.len() / self.v_template.len() }
     }
     pub fn name(&self) -> &str {
         self.source.as_deref().unwrap_or("<model>")
@@ -185,18 +169,12 @@ impl BodyModel {
 
     pub fn check_coeffs(&self, nb: usize, ne: usize) -> Result<()> {
         if nb > self.num_betas {
-            return Err(ModelError::invalid(
-                self.name(),
-                format!("{nb} betas given, the model has {}", self.num_betas),
-            ));
+            return Err(ModelError::invalid(self.name(), format!("{nb} betas given, the model has {}", self.num_betas)));
         }
         if ne > self.num_expression {
             return Err(ModelError::invalid(
                 self.name(),
-                format!(
-                    "{ne} expression coefficients given, the model has {}",
-                    self.num_expression
-                ),
+                format!("{ne} expression coefficients given, the model has {}", self.num_expression),
             ));
         }
         Ok(())
@@ -210,9 +188,7 @@ impl BodyModel {
     pub fn height(&self, betas: &[f32]) -> Result<f32> {
         let v = self.shaped_vertices(betas, &[])?;
         let ys = v.chunks_exact(3).map(|p| p[1]);
-        let (lo, hi) = ys.fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), y| {
-            (l.min(y), h.max(y))
-        });
+        let (lo, hi) = ys.fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), y| (l.min(y), h.max(y)));
         Ok(if lo.is_finite() { hi - lo } else { 0.0 })
     }
 
@@ -224,48 +200,26 @@ impl BodyModel {
             return bad(format!("empty model ({v} vertices, {j} joints)"));
         }
         if self.joint_names.len() != j {
-            return bad(format!(
-                "{} joint names for {j} joints",
-                self.joint_names.len()
-            ));
+            return bad(format!("{} joint names for {j} joints", self.joint_names.len()));
         }
         for (i, &p) in self.parents.iter().enumerate() {
             if (i == 0) != (p < 0) || p >= i as i32 {
                 return bad(format!("joint {i} has parent {p}: the root must be joint 0 and parents must precede children"));
             }
         }
-        if let Some(f) = self
-            .faces
-            .iter()
-            .find(|f| f.iter().any(|&x| x as usize >= v))
-        {
+        if let Some(f) = self.faces.iter().find(|f| f.iter().any(|&x| x as usize >= v)) {
             return bad(format!("face {f:?} indexes past the {v} vertices"));
         }
-        if self.shapedirs.len() != self.num_betas * v * 3
-            || self.exprdirs.len() != self.num_expression * v * 3
-        {
+        if self.shapedirs.len() != self.num_betas * v * 3 || self.exprdirs.len() != self.num_expression * v * 3 {
             return bad("shape/expression directions do not match the vertex count".into());
         }
         if !self.posedirs.is_empty() && self.posedirs.len() != 9 * (j - 1) * v * 3 {
-            return bad(format!(
-                "posedirs has {} values, expected {}",
-                self.posedirs.len(),
-                9 * (j - 1) * v * 3
-            ));
+            return bad(format!("posedirs has {} values, expected {}", self.posedirs.len(), 9 * (j - 1) * v * 3));
         }
-        if self.weights.offsets.len() != v + 1
-            || self.weights.joints.iter().any(|&x| x as usize >= j)
-        {
+        if self.weights.offsets.len() != v + 1 || self.weights.joints.iter().any(|&x| x as usize >= j) {
             return bad("skinning weights do not match the vertex/joint counts".into());
         }
-        if self.j_regressor.rows.len() != j
-            || self
-                .j_regressor
-                .rows
-                .iter()
-                .flatten()
-                .any(|&(x, _)| x as usize >= v)
-        {
+        if self.j_regressor.rows.len() != j || self.j_regressor.rows.iter().flatten().any(|&(x, _)| x as usize >= v) {
             return bad("joint regressor does not match the vertex/joint counts".into());
         }
         let finite = |xs: &[f32]| xs.iter().all(|x| x.is_finite());
@@ -295,67 +249,21 @@ pub fn add_blend(v: &mut [f32], dirs: &[f32], coeffs: &[f32]) {
 
 /// The 55 SMPL-X joints (smplx `joint_names.py`) and their parents.
 pub const SMPLX_JOINT_NAMES: [&str; 55] = [
-    "pelvis",
-    "left_hip",
-    "right_hip",
-    "spine1",
-    "left_knee",
-    "right_knee",
-    "spine2",
-    "left_ankle",
-    "right_ankle",
-    "spine3",
-    "left_foot",
-    "right_foot",
-    "neck",
-    "left_collar",
-    "right_collar",
-    "head",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-    "jaw",
-    "left_eye_smplhf",
-    "right_eye_smplhf",
-    "left_index1",
-    "left_index2",
-    "left_index3",
-    "left_middle1",
-    "left_middle2",
-    "left_middle3",
-    "left_pinky1",
-    "left_pinky2",
-    "left_pinky3",
-    "left_ring1",
-    "left_ring2",
-    "left_ring3",
-    "left_thumb1",
-    "left_thumb2",
-    "left_thumb3",
-    "right_index1",
-    "right_index2",
-    "right_index3",
-    "right_middle1",
-    "right_middle2",
-    "right_middle3",
-    "right_pinky1",
-    "right_pinky2",
-    "right_pinky3",
-    "right_ring1",
-    "right_ring2",
-    "right_ring3",
-    "right_thumb1",
-    "right_thumb2",
-    "right_thumb3",
+    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2", "left_ankle",
+    "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar", "right_collar", "head",
+    "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist", "jaw",
+    "left_eye_smplhf", "right_eye_smplhf", "left_index1", "left_index2", "left_index3", "left_middle1",
+    "left_middle2", "left_middle3", "left_pinky1", "left_pinky2", "left_pinky3", "left_ring1",
+    "left_ring2", "left_ring3", "left_thumb1", "left_thumb2", "left_thumb3", "right_index1",
+    "right_index2", "right_index3", "right_middle1", "right_middle2", "right_middle3", "right_pinky1",
+    "right_pinky2", "right_pinky3", "right_ring1", "right_ring2", "right_ring3", "right_thumb1",
+    "right_thumb2", "right_thumb3",
 ];
 
 pub const SMPLX_PARENTS: [i32; 55] = [
-    -1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 15, 15, 15, 20, 25,
-    26, 20, 28, 29, 20, 31, 32, 20, 34, 35, 20, 37, 38, 21, 40, 41, 21, 43, 44, 21, 46, 47, 21, 49,
-    50, 21, 52, 53,
+    -1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 15, 15, 15, 20, 25, 26,
+    20, 28, 29, 20, 31, 32, 20, 34, 35, 20, 37, 38, 21, 40, 41, 21, 43, 44, 21, 46, 47, 21, 49, 50,
+    21, 52, 53,
 ];
 
 pub const MANO_JOINT_NAMES: [&str; 16] = [

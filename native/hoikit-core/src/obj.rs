@@ -49,9 +49,7 @@ impl ObjMesh {
     }
     /// Faces of group `g` (an index into `groups`).
     pub fn group_faces(&self, g: usize) -> impl Iterator<Item = &[u32]> + '_ {
-        (0..self.num_faces())
-            .filter(move |&k| self.face_groups[k] as usize == g)
-            .map(|k| self.face(k))
+        (0..self.num_faces()).filter(move |&k| self.face_groups[k] as usize == g).map(|k| self.face(k))
     }
     /// Sorted distinct vertices used by the faces of the named group, or None if there is no such group.
     pub fn group_vertices(&self, name: &str) -> Option<Vec<u32>> {
@@ -96,10 +94,7 @@ pub fn read(path: &Path) -> Result<ObjMesh> {
 
 /// Parse OBJ text; `source` names the file in error messages.
 pub fn parse(text: &str, source: &Path) -> Result<ObjMesh> {
-    let mut mesh = ObjMesh {
-        face_starts: vec![0],
-        ..Default::default()
-    };
+    let mut mesh = ObjMesh { face_starts: vec![0], ..Default::default() };
     let mut group: Option<u32> = None;
     for (n, line) in text.lines().enumerate() {
         let at = |msg: String| ModelError::invalid(source, format!("line {}: {msg}", n + 1));
@@ -112,19 +107,13 @@ pub fn parse(text: &str, source: &Path) -> Result<ObjMesh> {
             }
             Some("g") => {
                 let name = line.trim_start()[1..].trim();
-                group = Some(intern_group(
-                    &mut mesh.groups,
-                    if name.is_empty() { DEFAULT_GROUP } else { name },
-                ));
+                group = Some(intern_group(&mut mesh.groups, if name.is_empty() { DEFAULT_GROUP } else { name }));
             }
             _ => {}
         }
     }
     if mesh.positions.is_empty() {
-        return Err(ModelError::invalid(
-            source,
-            "no vertices (empty or not an OBJ file)",
-        ));
+        return Err(ModelError::invalid(source, "no vertices (empty or not an OBJ file)"));
     }
     Ok(mesh)
 }
@@ -137,19 +126,11 @@ fn intern_group(groups: &mut Vec<String>, name: &str) -> u32 {
     k as u32
 }
 
-fn parse_position<'a>(
-    mut tokens: impl Iterator<Item = &'a str>,
-) -> std::result::Result<[f32; 3], String> {
+fn parse_position<'a>(mut tokens: impl Iterator<Item = &'a str>) -> std::result::Result<[f32; 3], String> {
     let mut p = [0f32; 3];
     for (c, x) in p.iter_mut().enumerate() {
-        let tok = tokens
-            .next()
-            .ok_or_else(|| format!("vertex has {c} coordinates, expected 3"))?;
-        *x = tok
-            .parse::<f32>()
-            .ok()
-            .filter(|v| v.is_finite())
-            .ok_or_else(|| format!("bad coordinate {tok:?}"))?;
+        let tok = tokens.next().ok_or_else(|| format!("vertex has {c} coordinates, expected 3"))?;
+        *x = tok.parse::<f32>().ok().filter(|v| v.is_finite()).ok_or_else(|| format!("bad coordinate {tok:?}"))?;
     }
     Ok(p)
 }
@@ -185,9 +166,7 @@ fn resolve_index(tok: &str, defined: usize) -> std::result::Result<u32, String> 
     let i: i64 = v.parse().map_err(|_| format!("bad face index {tok:?}"))?;
     let zero_based = if i > 0 { i - 1 } else { defined as i64 + i };
     if i == 0 || zero_based < 0 || zero_based >= defined as i64 {
-        return Err(format!(
-            "face index {i} is out of range ({defined} vertices defined so far)"
-        ));
+        return Err(format!("face index {i} is out of range ({defined} vertices defined so far)"));
     }
     Ok(zero_based as u32)
 }
@@ -202,9 +181,7 @@ mod tests {
     }
     /// A file of the repository, relative to its root.
     fn repo_file(rel: &str) -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../..")
-            .join(rel)
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
     }
     fn err(text: &str) -> String {
         parse(text, src()).expect_err("should fail").to_string()
@@ -223,18 +200,11 @@ mod tests {
         assert_eq!(m.face_groups, [0, 1, 2, 1]);
         assert_eq!(m.face(1), [0, 1, 2, 3]);
         assert_eq!(m.face(2), [1, 4, 2]);
-        assert_eq!(
-            m.face(3),
-            [0, 1, 2],
-            "negative indices are relative to the last vertex"
-        );
+        assert_eq!(m.face(3), [0, 1, 2], "negative indices are relative to the last vertex");
         assert_eq!(m.group_vertices("skin").unwrap(), [0, 1, 2, 3]);
         assert_eq!(m.group_vertices("cube").unwrap(), [1, 2, 4]);
         assert!(m.group_vertices("nope").is_none());
-        assert_eq!(
-            m.vertices_by_group(),
-            [vec![0, 1, 2], vec![0, 1, 2, 3], vec![1, 2, 4]]
-        );
+        assert_eq!(m.vertices_by_group(), [vec![0, 1, 2], vec![0, 1, 2, 3], vec![1, 2, 4]]);
     }
 
     #[test]
@@ -242,11 +212,7 @@ mod tests {
         let m = parse(QUADS, src()).unwrap();
         let t = m.triangles();
         assert_eq!(t.len(), 5);
-        assert_eq!(
-            t[1..3],
-            [[0, 1, 2], [0, 2, 3]],
-            "quad split along its 0-2 diagonal"
-        );
+        assert_eq!(t[1..3], [[0, 1, 2], [0, 2, 3]], "quad split along its 0-2 diagonal");
         let mut out = vec![];
         fan_triangles(&[7, 8, 9, 10, 11], &mut out);
         assert_eq!(out, [[7, 8, 9], [7, 9, 10], [7, 10, 11]]);
@@ -254,11 +220,7 @@ mod tests {
 
     #[test]
     fn crlf_and_extra_coordinates() {
-        let m = parse(
-            "v 1 2 3 1.0\r\nv 4 5 6 0.5 0.5 0.5\r\nv 7 8 9\r\nf 1 2 3\r\n",
-            src(),
-        )
-        .unwrap();
+        let m = parse("v 1 2 3 1.0\r\nv 4 5 6 0.5 0.5 0.5\r\nv 7 8 9\r\nf 1 2 3\r\n", src()).unwrap();
         assert_eq!(m.positions[1], [4.0, 5.0, 6.0]);
         assert_eq!(m.num_faces(), 1);
     }
@@ -266,10 +228,7 @@ mod tests {
     #[test]
     fn bad_input_gives_errors_with_line_numbers() {
         let e = err("v 0 0 0\nv 1 0\n");
-        assert!(
-            e.contains("test.obj") && e.contains("line 2") && e.contains("2 coordinates"),
-            "{e}"
-        );
+        assert!(e.contains("test.obj") && e.contains("line 2") && e.contains("2 coordinates"), "{e}");
         assert!(err("v 0 0 0\nv 1 x 0\n").contains("line 2: bad coordinate \"x\""));
         assert!(err("v 0 0 nan\n").contains("bad coordinate"));
         let three = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
@@ -286,33 +245,19 @@ mod tests {
 
     #[test]
     fn missing_file_is_an_io_error() {
-        let e = read(Path::new("/nonexistent/x.obj"))
-            .unwrap_err()
-            .to_string();
+        let e = read(Path::new("/nonexistent/x.obj")).unwrap_err().to_string();
         assert!(e.contains("/nonexistent/x.obj"), "{e}");
     }
 
     #[test]
     fn makehuman_base_mesh() {
-        let m = read(&repo_file(
-            "python/hoikit/data/body_model/makehuman_base.obj",
-        ))
-        .unwrap();
-        assert_eq!(
-            (m.num_vertices(), m.num_faces(), m.groups.len()),
-            (19158, 18486, 139)
-        );
+        let m = read(&repo_file("python/hoikit/data/body_model/makehuman_base.obj")).unwrap();
+        assert_eq!((m.num_vertices(), m.num_faces(), m.groups.len()), (19158, 18486, 139));
         assert!(m.faces().all(|f| f.len() == 4));
         let body = m.group_index("body").unwrap();
         assert_eq!(m.group_faces(body).count(), 13378);
-        assert_eq!(
-            m.groups.iter().filter(|g| g.starts_with("joint-")).count(),
-            125
-        );
-        assert_eq!(
-            m.groups.iter().filter(|g| g.starts_with("helper-")).count(),
-            13
-        );
+        assert_eq!(m.groups.iter().filter(|g| g.starts_with("joint-")).count(), 125);
+        assert_eq!(m.groups.iter().filter(|g| g.starts_with("helper-")).count(), 13);
         assert_eq!(m.group_vertices("joint-pelvis").unwrap().len(), 8);
     }
 

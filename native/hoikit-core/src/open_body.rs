@@ -12,9 +12,7 @@ use glam::{DMat3, DVec3};
 use serde::Deserialize;
 
 use crate::error::{ModelError, Result};
-use crate::model::{
-    BodyModel, ModelKind, SparseRegressor, SparseWeights, SMPLX_JOINT_NAMES, SMPLX_PARENTS,
-};
+use crate::model::{BodyModel, ModelKind, SparseRegressor, SparseWeights, SMPLX_JOINT_NAMES, SMPLX_PARENTS};
 use crate::obj::{self, ObjMesh};
 
 pub const MESH_FILE: &str = "makehuman_base.obj";
@@ -75,29 +73,17 @@ const DROPPED: u32 = u32::MAX;
 
 impl BodyMesh {
     fn extract(mesh: &ObjMesh, path: &Path) -> Result<Self> {
-        let g = mesh
-            .group_index(BODY_GROUP)
-            .ok_or_else(|| ModelError::invalid(path, "no 'body' group"))?;
+        let g = mesh.group_index(BODY_GROUP).ok_or_else(|| ModelError::invalid(path, "no 'body' group"))?;
         let kept = mesh.group_vertices(BODY_GROUP).unwrap_or_default();
         let mut new_index = vec![DROPPED; mesh.num_vertices()];
-        kept.iter()
-            .enumerate()
-            .for_each(|(k, &i)| new_index[i as usize] = k as u32);
+        kept.iter().enumerate().for_each(|(k, &i)| new_index[i as usize] = k as u32);
         let mut faces = Vec::new();
         for poly in mesh.group_faces(g) {
             let poly: Vec<u32> = poly.iter().map(|&i| new_index[i as usize]).collect();
             obj::fan_triangles(&poly, &mut faces);
         }
-        let v_template = kept
-            .iter()
-            .flat_map(|&i| mesh.positions[i as usize].map(to_metres))
-            .collect();
-        Ok(BodyMesh {
-            kept,
-            new_index,
-            faces,
-            v_template,
-        })
+        let v_template = kept.iter().flat_map(|&i| mesh.positions[i as usize].map(to_metres)).collect();
+        Ok(BodyMesh { kept, new_index, faces, v_template })
     }
 }
 
@@ -142,37 +128,22 @@ impl Rig {
     fn read(path: &Path, mesh: &ObjMesh) -> Result<Self> {
         let bad = |m: String| ModelError::invalid(path, m);
         let bytes = std::fs::read(path).map_err(|e| ModelError::io(path, e))?;
-        let bones: BTreeMap<String, BoneJson> =
-            serde_json::from_slice(&bytes).map_err(|e| bad(e.to_string()))?;
+        let bones: BTreeMap<String, BoneJson> = serde_json::from_slice(&bytes).map_err(|e| bad(e.to_string()))?;
         let names: Vec<String> = bones.keys().cloned().collect();
-        let index: HashMap<&str, usize> = names
-            .iter()
-            .enumerate()
-            .map(|(k, n)| (n.as_str(), k))
-            .collect();
+        let index: HashMap<&str, usize> = names.iter().enumerate().map(|(k, n)| (n.as_str(), k)).collect();
         let cubes = cube_vertices(mesh);
         let mut parents = Vec::with_capacity(names.len());
         let mut heads = Vec::with_capacity(names.len());
         for (name, bone) in &bones {
             let parent = match bone.parent.as_str() {
                 "" => None,
-                p => Some(
-                    *index
-                        .get(p)
-                        .ok_or_else(|| bad(format!("bone '{name}' has unknown parent '{p}'")))?,
-                ),
+                p => Some(*index.get(p).ok_or_else(|| bad(format!("bone '{name}' has unknown parent '{p}'")))?),
             };
             parents.push(parent);
-            heads.push(
-                place(&bone.head, mesh, &cubes).map_err(|m| bad(format!("bone '{name}': {m}")))?,
-            );
+            heads.push(place(&bone.head, mesh, &cubes).map_err(|m| bad(format!("bone '{name}': {m}")))?);
         }
         let joint_of = map_to_smplx(&names, &parents).map_err(bad)?;
-        Ok(Rig {
-            names,
-            heads,
-            joint_of,
-        })
+        Ok(Rig { names, heads, joint_of })
     }
 
     /// Each SMPL-X joint at the mean head of its `At` bones (see `KEY_BONES`).
@@ -189,41 +160,25 @@ impl Rig {
 }
 
 fn cube_vertices(mesh: &ObjMesh) -> HashMap<&str, Vec<u32>> {
-    mesh.groups
-        .iter()
-        .map(String::as_str)
-        .zip(mesh.vertices_by_group())
-        .collect()
+    mesh.groups.iter().map(String::as_str).zip(mesh.vertices_by_group()).collect()
 }
 
-fn place(
-    rule: &Placement,
-    mesh: &ObjMesh,
-    cubes: &HashMap<&str, Vec<u32>>,
-) -> std::result::Result<DVec3, String> {
+fn place(rule: &Placement, mesh: &ObjMesh, cubes: &HashMap<&str, Vec<u32>>) -> std::result::Result<DVec3, String> {
     match rule {
         Placement::Vertex { vertex_index } => mean_position(mesh, [*vertex_index]),
         Placement::Mean { vertex_indices } => mean_position(mesh, vertex_indices.iter().copied()),
         Placement::Cube { cube_name } => {
-            let cube = cubes
-                .get(cube_name.as_str())
-                .ok_or_else(|| format!("no group '{cube_name}' in {MESH_FILE}"))?;
+            let cube = cubes.get(cube_name.as_str()).ok_or_else(|| format!("no group '{cube_name}' in {MESH_FILE}"))?;
             mean_position(mesh, cube.iter().map(|&i| i as usize))
         }
     }
 }
 
-fn mean_position(
-    mesh: &ObjMesh,
-    ids: impl IntoIterator<Item = usize>,
-) -> std::result::Result<DVec3, String> {
+fn mean_position(mesh: &ObjMesh, ids: impl IntoIterator<Item = usize>) -> std::result::Result<DVec3, String> {
     let (mut sum, mut n) = (DVec3::ZERO, 0);
     for i in ids {
         if i >= mesh.num_vertices() {
-            return Err(format!(
-                "vertex {i} is past the {} vertices of {MESH_FILE}",
-                mesh.num_vertices()
-            ));
+            return Err(format!("vertex {i} is past the {} vertices of {MESH_FILE}", mesh.num_vertices()));
         }
         sum += vertex_metres(mesh, i);
         n += 1;
@@ -302,44 +257,24 @@ fn smplx_index(joint: &str, side: Option<&str>) -> Option<usize> {
 }
 
 /// SMPL-X joint of every bone: its own if it is a key bone, else its nearest key ancestor's.
-fn map_to_smplx(
-    names: &[String],
-    parents: &[Option<usize>],
-) -> std::result::Result<Vec<usize>, String> {
-    let joint_of = (0..names.len())
-        .map(|k| nearest_key_joint(k, names, parents))
-        .collect::<std::result::Result<Vec<_>, _>>()?;
+fn map_to_smplx(names: &[String], parents: &[Option<usize>]) -> std::result::Result<Vec<usize>, String> {
+    let joint_of =
+        (0..names.len()).map(|k| nearest_key_joint(k, names, parents)).collect::<std::result::Result<Vec<_>, _>>()?;
     let mut located = [false; NUM_JOINTS];
-    names
-        .iter()
-        .filter_map(|n| key_bone(n))
-        .filter(|k| k.2 == At)
-        .for_each(|k| located[k.0] = true);
+    names.iter().filter_map(|n| key_bone(n)).filter(|k| k.2 == At).for_each(|k| located[k.0] = true);
     if let Some(j) = located.iter().position(|&l| !l) {
-        return Err(format!(
-            "no bone gives the location of SMPL-X joint '{}'",
-            SMPLX_JOINT_NAMES[j]
-        ));
+        return Err(format!("no bone gives the location of SMPL-X joint '{}'", SMPLX_JOINT_NAMES[j]));
     }
     Ok(joint_of)
 }
 
-fn nearest_key_joint(
-    bone: usize,
-    names: &[String],
-    parents: &[Option<usize>],
-) -> std::result::Result<usize, String> {
+fn nearest_key_joint(bone: usize, names: &[String], parents: &[Option<usize>]) -> std::result::Result<usize, String> {
     let mut b = bone;
     for _ in 0..=names.len() {
         if let Some((j, _, _)) = key_bone(&names[b]) {
             return Ok(j);
         }
-        b = parents[b].ok_or_else(|| {
-            format!(
-                "bone '{}' has no ancestor that maps to an SMPL-X joint",
-                names[bone]
-            )
-        })?;
+        b = parents[b].ok_or_else(|| format!("bone '{}' has no ancestor that maps to an SMPL-X joint", names[bone]))?;
     }
     Err(format!("bone '{}' is in a parent cycle", names[bone]))
 }
@@ -354,27 +289,17 @@ struct WeightsJson {
 
 /// Dense V×55 rows (kept vertices): each bone's weights summed into its SMPL-X joint, not yet
 /// normalised.
-fn joint_weight_rows(
-    path: &Path,
-    rig: &Rig,
-    body: &BodyMesh,
-    num_original: usize,
-) -> Result<Vec<f64>> {
+fn joint_weight_rows(path: &Path, rig: &Rig, body: &BodyMesh, num_original: usize) -> Result<Vec<f64>> {
     let bad = |m: String| ModelError::invalid(path, m);
     let bytes = std::fs::read(path).map_err(|e| ModelError::io(path, e))?;
     let file: WeightsJson = serde_json::from_slice(&bytes).map_err(|e| bad(e.to_string()))?;
     let mut rows = vec![0f64; body.kept.len() * NUM_JOINTS];
     for (bone, pairs) in &file.weights {
-        let k = rig
-            .names
-            .binary_search(bone)
-            .map_err(|_| bad(format!("weights for unknown bone '{bone}'")))?;
+        let k = rig.names.binary_search(bone).map_err(|_| bad(format!("weights for unknown bone '{bone}'")))?;
         let j = rig.joint_of[k];
         for &(vi, w) in pairs {
             if vi >= num_original || !w.is_finite() || w < 0.0 {
-                return Err(bad(format!(
-                    "bone '{bone}': bad entry [{vi}, {w}] ({num_original} vertices)"
-                )));
+                return Err(bad(format!("bone '{bone}': bad entry [{vi}, {w}] ({num_original} vertices)")));
             }
             match body.new_index[vi] {
                 DROPPED => {}
@@ -388,18 +313,15 @@ fn joint_weight_rows(
 /// A vertex no bone weights would not move at all: give it the weights of the nearest weighted
 /// vertex, which is what a painter would do. Returns how many vertices were filled.
 fn fill_unweighted(rows: &mut [f64], verts: &[f32]) -> usize {
-    let sums: Vec<f64> = rows
-        .chunks_exact(NUM_JOINTS)
-        .map(|r| r.iter().sum())
-        .collect();
+    let sums: Vec<f64> = rows.chunks_exact(NUM_JOINTS).map(|r| r.iter().sum()).collect();
     let weighted: Vec<usize> = (0..sums.len()).filter(|&v| sums[v] > 0.0).collect();
     let mut filled = 0;
     for v in (0..sums.len()).filter(|&v| sums[v] <= 0.0) {
         let p = point(verts, v);
-        let Some(&near) = weighted.iter().min_by(|&&a, &&b| {
-            p.distance_squared(point(verts, a))
-                .total_cmp(&p.distance_squared(point(verts, b)))
-        }) else {
+        let Some(&near) = weighted
+            .iter()
+            .min_by(|&&a, &&b| p.distance_squared(point(verts, a)).total_cmp(&p.distance_squared(point(verts, b))))
+        else {
             break;
         };
         rows.copy_within(near * NUM_JOINTS..(near + 1) * NUM_JOINTS, v * NUM_JOINTS);
@@ -413,8 +335,7 @@ fn normalised_weights(rows: &[f64]) -> SparseWeights {
         .chunks_exact(NUM_JOINTS)
         .flat_map(|r| {
             let s: f64 = r.iter().sum();
-            r.iter()
-                .map(move |&w| if s > 0.0 { (w / s) as f32 } else { 0.0 })
+            r.iter().map(move |&w| if s > 0.0 { (w / s) as f32 } else { 0.0 })
         })
         .collect();
     SparseWeights::from_dense(&dense, rows.len() / NUM_JOINTS, NUM_JOINTS)
@@ -436,46 +357,29 @@ fn joint_regressor(verts: &[f32], joints: &[DVec3], path: &Path) -> Result<Spars
         let ids = octant_neighbours(verts, joint);
         let row = affine_weights(verts, &ids, joint)
             .or_else(|| affine_weights(verts, &nearest(verts, joint, FALLBACK_NEAREST), joint))
-            .ok_or_else(|| {
-                ModelError::invalid(
-                    path,
-                    format!("no vertices around joint '{}'", SMPLX_JOINT_NAMES[j]),
-                )
-            })?;
+            .ok_or_else(|| ModelError::invalid(path, format!("no vertices around joint '{}'", SMPLX_JOINT_NAMES[j])))?;
         Ok(row)
     });
-    Ok(SparseRegressor {
-        rows: rows.collect::<Result<_>>()?,
-    })
+    Ok(SparseRegressor { rows: rows.collect::<Result<_>>()? })
 }
 
 fn point(verts: &[f32], v: usize) -> DVec3 {
-    DVec3::new(
-        verts[3 * v] as f64,
-        verts[3 * v + 1] as f64,
-        verts[3 * v + 2] as f64,
-    )
+    DVec3::new(verts[3 * v] as f64, verts[3 * v + 1] as f64, verts[3 * v + 2] as f64)
 }
 
 fn octant_neighbours(verts: &[f32], joint: DVec3) -> Vec<u32> {
     let mut best = [[(f64::INFINITY, u32::MAX); PER_OCTANT]; 8];
     for v in 0..verts.len() / 3 {
         let d = point(verts, v) - joint;
-        let slots = &mut best
-            [(d.x >= 0.0) as usize | ((d.y >= 0.0) as usize) << 1 | ((d.z >= 0.0) as usize) << 2];
+        let slots = &mut best[(d.x >= 0.0) as usize | ((d.y >= 0.0) as usize) << 1 | ((d.z >= 0.0) as usize) << 2];
         insert_sorted(slots, (d.length_squared(), v as u32));
     }
-    best.iter()
-        .flatten()
-        .filter(|s| s.1 != u32::MAX)
-        .map(|s| s.1)
-        .collect()
+    best.iter().flatten().filter(|s| s.1 != u32::MAX).map(|s| s.1).collect()
 }
 
 fn nearest(verts: &[f32], joint: DVec3, k: usize) -> Vec<u32> {
-    let mut by_distance: Vec<(f64, u32)> = (0..verts.len() / 3)
-        .map(|v| (point(verts, v).distance_squared(joint), v as u32))
-        .collect();
+    let mut by_distance: Vec<(f64, u32)> =
+        (0..verts.len() / 3).map(|v| (point(verts, v).distance_squared(joint), v as u32)).collect();
     let k = k.min(by_distance.len());
     if k > 0 {
         by_distance.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
@@ -486,10 +390,7 @@ fn nearest(verts: &[f32], joint: DVec3, k: usize) -> Vec<u32> {
 /// Keep the smallest entries of `slots` (ascending) after offering `item`.
 fn insert_sorted(slots: &mut [(f64, u32)], item: (f64, u32)) {
     if item.0 < slots[slots.len() - 1].0 {
-        let at = slots
-            .iter()
-            .position(|s| item.0 < s.0)
-            .unwrap_or(slots.len() - 1);
+        let at = slots.iter().position(|s| item.0 < s.0).unwrap_or(slots.len() - 1);
         slots[at..].rotate_right(1);
         slots[at] = item;
     }
@@ -512,12 +413,7 @@ fn affine_weights(verts: &[f32], ids: &[u32], target: DVec3) -> Option<Vec<(u32,
         return None;
     }
     let g = m.inverse() * (target - centroid);
-    Some(
-        ids.iter()
-            .zip(&pts)
-            .map(|(&v, &p)| (v, (1.0 / n + (p - centroid).dot(g)) as f32))
-            .collect(),
-    )
+    Some(ids.iter().zip(&pts).map(|(&v, &p)| (v, (1.0 / n + (p - centroid).dot(g)) as f32)).collect())
 }
 
 #[cfg(test)]
@@ -538,9 +434,7 @@ mod tests {
     }
     fn rest_joints() -> Vec<DVec3> {
         let j = model().j_regressor.apply(&model().v_template);
-        j.chunks_exact(3)
-            .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-            .collect()
+        j.chunks_exact(3).map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect()
     }
     struct Parts {
         mesh: ObjMesh,
@@ -561,23 +455,11 @@ mod tests {
         // The `body` group: 13378 quads over 13380 vertices (the file has 19158 vertices, 18486 faces).
         assert_eq!((m.num_vertices(), m.faces.len()), (13380, 2 * 13378));
         let mut used = vec![false; m.num_vertices()];
-        m.faces
-            .iter()
-            .flatten()
-            .for_each(|&v| used[v as usize] = true);
-        assert!(
-            used.iter().all(|&u| u),
-            "every kept vertex is used by a face"
-        );
-        assert!(m
-            .faces
-            .iter()
-            .all(|f| f[0] != f[1] && f[1] != f[2] && f[0] != f[2]));
+        m.faces.iter().flatten().for_each(|&v| used[v as usize] = true);
+        assert!(used.iter().all(|&u| u), "every kept vertex is used by a face");
+        assert!(m.faces.iter().all(|f| f[0] != f[1] && f[1] != f[2] && f[0] != f[2]));
         assert!(m.v_template.iter().all(|x| x.is_finite()));
-        assert_eq!(
-            (m.num_betas, m.num_expression, m.num_pose_correctives()),
-            (crate::open_shape::names().len(), 0, 0)
-        );
+        assert_eq!((m.num_betas, m.num_expression, m.num_pose_correctives()), (crate::open_shape::names().len(), 0, 0));
         assert!(m.hand_left.is_none() && m.hand_right.is_none());
     }
 
@@ -585,11 +467,7 @@ mod tests {
     fn faces_wind_outwards() {
         let m = model();
         let p = |v: u32| point(&m.v_template, v as usize);
-        let volume: f64 = m
-            .faces
-            .iter()
-            .map(|f| p(f[0]).dot(p(f[1]).cross(p(f[2]))) / 6.0)
-            .sum();
+        let volume: f64 = m.faces.iter().map(|f| p(f[0]).dot(p(f[1]).cross(p(f[2]))) / 6.0).sum();
         assert!((0.04..0.08).contains(&volume), "signed volume {volume} m³");
     }
 
@@ -619,18 +497,10 @@ mod tests {
         for left in p.rig.names.iter().filter(|n| n.ends_with(".L")) {
             let (l, r) = (head(left), head(&left.replace(".L", ".R")));
             if (l - r).length() < 1e-9 {
-                assert!(
-                    l.x.abs() < 1e-3,
-                    "{left} shares a head with its twin off the midline"
-                );
+                assert!(l.x.abs() < 1e-3, "{left} shares a head with its twin off the midline");
                 midline += 1;
             } else {
-                assert!(
-                    l.x > 0.0 && r.x < 0.0,
-                    "{left}: x = {}, its .R twin x = {}",
-                    l.x,
-                    r.x
-                );
+                assert!(l.x > 0.0 && r.x < 0.0, "{left}: x = {}, its .R twin x = {}", l.x, r.x);
                 lateral += 1;
             }
         }
@@ -644,14 +514,8 @@ mod tests {
                 "{name} mirrors {right}"
             );
         }
-        assert!(
-            j[joint("left_foot")].z > j[joint("left_ankle")].z + 0.08,
-            "toes point to +Z"
-        );
-        assert!(
-            j[joint("left_eye_smplhf")].z > j[joint("head")].z + 0.08,
-            "eyes look to +Z"
-        );
+        assert!(j[joint("left_foot")].z > j[joint("left_ankle")].z + 0.08, "toes point to +Z");
+        assert!(j[joint("left_eye_smplhf")].z > j[joint("head")].z + 0.08, "eyes look to +Z");
     }
 
     #[test]
@@ -671,28 +535,17 @@ mod tests {
         for s in ["left", "right"] {
             let jn = |n: &str| j[joint(&format!("{s}_{n}"))];
             assert!(
-                jn("hip").y < y("pelvis")
-                    && jn("knee").y < jn("hip").y - 0.3
-                    && jn("ankle").y < jn("knee").y - 0.3
+                jn("hip").y < y("pelvis") && jn("knee").y < jn("hip").y - 0.3 && jn("ankle").y < jn("knee").y - 0.3
             );
             assert!(jn("foot").y < jn("ankle").y);
             let out = |n: &str| jn(n).x.abs();
+            assert!(out("collar") < out("shoulder") && out("shoulder") < out("elbow") && out("elbow") < out("wrist"));
             assert!(
-                out("collar") < out("shoulder")
-                    && out("shoulder") < out("elbow")
-                    && out("elbow") < out("wrist")
-            );
-            assert!(
-                out("wrist") < out("middle1")
-                    && out("middle1") < out("middle2")
-                    && out("middle2") < out("middle3")
+                out("wrist") < out("middle1") && out("middle1") < out("middle2") && out("middle2") < out("middle3")
             );
             let thigh = (jn("hip") - jn("knee")).length();
             let shank = (jn("knee") - jn("ankle")).length();
-            assert!(
-                (1.0..1.25).contains(&(thigh / shank)),
-                "thigh {thigh} / shank {shank}"
-            );
+            assert!((1.0..1.25).contains(&(thigh / shank)), "thigh {thigh} / shank {shank}");
         }
         assert!(y("jaw") < y("left_eye_smplhf") && y("neck") < y("jaw"));
     }
@@ -700,9 +553,7 @@ mod tests {
     #[test]
     fn generic_bones_join_their_nearest_key_ancestor() {
         let p = parts();
-        let of = |bone: &str| {
-            SMPLX_JOINT_NAMES[p.rig.joint_of[p.rig.names.binary_search(&bone.to_string()).unwrap()]]
-        };
+        let of = |bone: &str| SMPLX_JOINT_NAMES[p.rig.joint_of[p.rig.names.binary_search(&bone.to_string()).unwrap()]];
         assert_eq!(p.rig.names.len(), 163);
         for (bone, joint) in [
             ("metacarpal1.L", "left_wrist"),
@@ -745,26 +596,10 @@ mod tests {
     #[test]
     fn every_kept_vertex_is_weighted_before_renormalising() {
         let p = parts();
-        let rows = joint_weight_rows(
-            &assets().join(WEIGHTS_FILE),
-            &p.rig,
-            &p.body,
-            p.mesh.num_vertices(),
-        )
-        .unwrap();
-        let sums: Vec<f64> = rows
-            .chunks_exact(NUM_JOINTS)
-            .map(|r| r.iter().sum())
-            .collect();
-        assert!(
-            sums.iter().all(|&s| (s - 1.0).abs() < 1e-4),
-            "the file's weights already sum to 1 on the body"
-        );
-        assert_eq!(
-            fill_unweighted(&mut rows.clone(), &p.body.v_template),
-            0,
-            "no kept vertex lacks weights"
-        );
+        let rows = joint_weight_rows(&assets().join(WEIGHTS_FILE), &p.rig, &p.body, p.mesh.num_vertices()).unwrap();
+        let sums: Vec<f64> = rows.chunks_exact(NUM_JOINTS).map(|r| r.iter().sum()).collect();
+        assert!(sums.iter().all(|&s| (s - 1.0).abs() < 1e-4), "the file's weights already sum to 1 on the body");
+        assert_eq!(fill_unweighted(&mut rows.clone(), &p.body.v_template), 0, "no kept vertex lacks weights");
         let m = model();
         for v in 0..m.num_vertices() {
             let s: f32 = m.weights.of(v).map(|(_, w)| w).sum();
@@ -789,21 +624,13 @@ mod tests {
         let p = parts();
         let expected = p.rig.smplx_joint_positions();
         let got = rest_joints();
-        let worst = expected
-            .iter()
-            .zip(&got)
-            .map(|(e, g)| (*e - *g).length())
-            .fold(0.0, f64::max);
+        let worst = expected.iter().zip(&got).map(|(e, g)| (*e - *g).length()).fold(0.0, f64::max);
         assert!(worst < 1e-6, "worst joint error {worst} m");
         let rows = &model().j_regressor.rows;
         assert!(rows.iter().all(|r| (4..=16).contains(&r.len())));
         for (j, r) in rows.iter().enumerate() {
             let sum: f64 = r.iter().map(|&(_, w)| w as f64).sum();
-            assert!(
-                (sum - 1.0).abs() < 1e-6,
-                "{}: Σw = {sum}",
-                SMPLX_JOINT_NAMES[j]
-            );
+            assert!((sum - 1.0).abs() < 1e-6, "{}: Σw = {sum}", SMPLX_JOINT_NAMES[j]);
         }
     }
 
@@ -814,40 +641,27 @@ mod tests {
         let moved: Vec<f32> = m
             .v_template
             .chunks_exact(3)
-            .flat_map(|p| {
-                (DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) * s + t)
-                    .as_vec3()
-                    .to_array()
-            })
+            .flat_map(|p| (DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) * s + t).as_vec3().to_array())
             .collect();
         let j = m.j_regressor.apply(&moved);
         for (k, rest) in rest_joints().iter().enumerate() {
             let want = *rest * s + t;
             let got = DVec3::new(j[3 * k] as f64, j[3 * k + 1] as f64, j[3 * k + 2] as f64);
-            assert!(
-                (got - want).length() < 1e-5,
-                "{}: {got} vs {want}",
-                SMPLX_JOINT_NAMES[k]
-            );
+            assert!((got - want).length() < 1e-5, "{}: {got} vs {want}", SMPLX_JOINT_NAMES[k]);
         }
     }
 
     #[test]
     fn missing_or_corrupt_assets_are_errors_naming_the_file() {
-        let e = build(Path::new("/nonexistent/body_model"))
-            .unwrap_err()
-            .to_string();
+        let e = build(Path::new("/nonexistent/body_model")).unwrap_err().to_string();
         assert!(e.contains(MESH_FILE), "{e}");
         let dir = std::env::temp_dir().join(format!("hoikit-open-body-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::copy(assets().join(MESH_FILE), dir.join(MESH_FILE)).unwrap();
         let e = build(&dir).unwrap_err().to_string();
         assert!(e.contains(RIG_FILE), "{e}");
-        std::fs::write(
-            dir.join(RIG_FILE),
-            "{\"root\": {\"parent\": \"\", \"head\": {\"strategy\": \"VERTEX\"}}}",
-        )
-        .unwrap();
+        std::fs::write(dir.join(RIG_FILE), "{\"root\": {\"parent\": \"\", \"head\": {\"strategy\": \"VERTEX\"}}}")
+            .unwrap();
         let e = build(&dir).unwrap_err().to_string();
         assert!(e.contains(RIG_FILE) && e.contains("vertex_index"), "{e}");
         std::fs::write(
@@ -856,26 +670,16 @@ mod tests {
         )
         .unwrap();
         let e = build(&dir).unwrap_err().to_string();
-        assert!(
-            e.contains(RIG_FILE) && e.contains("past the 19158 vertices"),
-            "{e}"
-        );
+        assert!(e.contains(RIG_FILE) && e.contains("past the 19158 vertices"), "{e}");
         std::fs::write(
             dir.join(RIG_FILE),
             "{\"root\": {\"parent\": \"\", \"head\": {\"strategy\": \"VERTEX\", \"vertex_index\": 1}}}",
         )
         .unwrap();
         let e = build(&dir).unwrap_err().to_string();
-        assert!(
-            e.contains(RIG_FILE) && e.contains("no bone gives the location"),
-            "{e}"
-        );
+        assert!(e.contains(RIG_FILE) && e.contains("no bone gives the location"), "{e}");
         std::fs::copy(assets().join(RIG_FILE), dir.join(RIG_FILE)).unwrap();
-        std::fs::write(
-            dir.join(WEIGHTS_FILE),
-            "{\"weights\": {\"root\": [[19158, 1.0]]}}",
-        )
-        .unwrap();
+        std::fs::write(dir.join(WEIGHTS_FILE), "{\"weights\": {\"root\": [[19158, 1.0]]}}").unwrap();
         let e = build(&dir).unwrap_err().to_string();
         assert!(e.contains(WEIGHTS_FILE) && e.contains("bad entry"), "{e}");
         std::fs::write(dir.join(WEIGHTS_FILE), "{\"weights\": ").unwrap();

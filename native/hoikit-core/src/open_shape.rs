@@ -68,10 +68,7 @@ impl Skeleton<'_> {
 
     /// The joint, or its left and right twins (a central joint like the pelvis has none).
     fn sides(&self, name: &str, bilateral: bool) -> Vec<usize> {
-        let twins: Vec<usize> = ["left_", "right_"]
-            .iter()
-            .filter_map(|s| self.index(&format!("{s}{name}")))
-            .collect();
+        let twins: Vec<usize> = ["left_", "right_"].iter().filter_map(|s| self.index(&format!("{s}{name}"))).collect();
         if bilateral && !twins.is_empty() {
             twins
         } else {
@@ -81,12 +78,7 @@ impl Skeleton<'_> {
 
     /// Σ of vertex v's weights on the joints flagged in `set`.
     fn weight_in(&self, v: usize, set: &[bool]) -> f64 {
-        self.model
-            .weights
-            .of(v)
-            .filter(|&(j, _)| set[j])
-            .map(|(_, w)| w as f64)
-            .sum()
+        self.model.weights.of(v).filter(|&(j, _)| set[j]).map(|(_, w)| w as f64).sum()
     }
 
     fn vertex(&self, v: usize) -> DVec3 {
@@ -102,16 +94,10 @@ impl Skeleton<'_> {
         } else {
             (self.joints[k] - self.joints[parents[k] as usize]).normalize_or_zero()
         };
-        (0..parents.len())
-            .filter(|&c| parents[c] == k as i32)
-            .max_by(|&a, &b| {
-                let d = |c: usize| {
-                    (self.joints[c] - self.joints[k])
-                        .normalize_or_zero()
-                        .dot(up)
-                };
-                d(a).total_cmp(&d(b))
-            })
+        (0..parents.len()).filter(|&c| parents[c] == k as i32).max_by(|&a, &b| {
+            let d = |c: usize| (self.joints[c] - self.joints[k]).normalize_or_zero().dot(up);
+            d(a).total_cmp(&d(b))
+        })
     }
 
     fn length(&self, a: usize, b: usize, amount: f64, out: &mut [f64]) {
@@ -141,8 +127,7 @@ impl Skeleton<'_> {
 
     fn size(&self, at: usize, amount: f64, out: &mut [f64]) {
         for v in 0..self.model.num_vertices() {
-            let d = (self.vertex(v) - self.joints[at])
-                * (amount * self.weight_in(v, &self.subtree[at]));
+            let d = (self.vertex(v) - self.joints[at]) * (amount * self.weight_in(v, &self.subtree[at]));
             (0..3).for_each(|c| out[3 * v + c] += d[c]);
         }
     }
@@ -151,11 +136,9 @@ impl Skeleton<'_> {
         let axes: Vec<(DVec3, DVec3, bool)> = (0..self.joints.len())
             .map(|k| match self.main_child(k) {
                 Some(c) => (self.joints[k], self.joints[c], true),
-                None if self.model.parents[k] >= 0 => (
-                    self.joints[self.model.parents[k] as usize],
-                    self.joints[k],
-                    false,
-                ),
+                None if self.model.parents[k] >= 0 => {
+                    (self.joints[self.model.parents[k] as usize], self.joints[k], false)
+                }
                 None => (self.joints[k], self.joints[k] + DVec3::Y, false),
             })
             .collect();
@@ -195,20 +178,10 @@ pub fn directions(model: &BodyModel) -> (Vec<f32>, usize) {
         j >= 0
     };
     // subtree[a][k]: joint k is a or below it
-    let subtree = (0..nj)
-        .map(|a| (0..nj).map(|k| below(k, a)).collect())
-        .collect();
-    let sk = Skeleton {
-        model,
-        joints,
-        subtree,
-    };
+    let subtree = (0..nj).map(|a| (0..nj).map(|k| below(k, a)).collect()).collect();
+    let sk = Skeleton { model, joints, subtree };
     let v3 = model.v_template.len();
-    let floor = model
-        .v_template
-        .chunks_exact(3)
-        .map(|p| p[1] as f64)
-        .fold(f64::INFINITY, f64::min);
+    let floor = model.v_template.chunks_exact(3).map(|p| p[1] as f64).fold(f64::INFINITY, f64::min);
     let mut out = Vec::with_capacity(DIRECTIONS.len() * v3);
     for (_, amount, dir) in DIRECTIONS {
         let mut d = vec![0f64; v3];
@@ -221,19 +194,13 @@ pub fn directions(model: &BodyModel) -> (Vec<f32>, usize) {
                 }
             }
             Dir::Length { a, b, bilateral } => {
-                for (ia, ib) in sk
-                    .sides(a, *bilateral)
-                    .into_iter()
-                    .cycle()
-                    .zip(sk.sides(b, *bilateral))
-                {
+                for (ia, ib) in sk.sides(a, *bilateral).into_iter().cycle().zip(sk.sides(b, *bilateral)) {
                     sk.length(ia, ib, *amount, &mut d);
                 }
             }
-            Dir::Size { at, bilateral } => sk
-                .sides(at, *bilateral)
-                .into_iter()
-                .for_each(|j| sk.size(j, *amount, &mut d)),
+            Dir::Size { at, bilateral } => {
+                sk.sides(at, *bilateral).into_iter().for_each(|j| sk.size(j, *amount, &mut d))
+            }
             Dir::Girth => sk.girth(*amount, &mut d),
         }
         out.extend(d.iter().map(|&x| x as f32));
@@ -247,8 +214,7 @@ mod tests {
     use std::path::PathBuf;
 
     fn open() -> BodyModel {
-        let dir =
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../python/hoikit/data/body_model");
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../python/hoikit/data/body_model");
         crate::open_body::build(&dir).unwrap()
     }
 
@@ -276,31 +242,15 @@ mod tests {
         // scale: every distance grows 4 %, the feet stay on the floor
         let s = joints(&m, &beta("scale", 1.0));
         assert!((bone(&s, "pelvis", "head") / bone(&j0, "pelvis", "head") - 1.04).abs() < 1e-4);
-        assert!(
-            (m.height(&beta("scale", 1.0)).unwrap() / m.height(&[]).unwrap() - 1.04).abs() < 1e-4
-        );
+        assert!((m.height(&beta("scale", 1.0)).unwrap() / m.height(&[]).unwrap() - 1.04).abs() < 1e-4);
         // a thigh unit lengthens both thighs by 6 %, leaves the shanks and arms alone
         let t = joints(&m, &beta("thigh_length", 1.0));
         for side in ["left", "right"] {
-            let (hip, knee, ankle) = (
-                format!("{side}_hip"),
-                format!("{side}_knee"),
-                format!("{side}_ankle"),
-            );
-            assert!(
-                (bone(&t, &hip, &knee) / bone(&j0, &hip, &knee) - 1.06).abs() < 0.01,
-                "{side} thigh"
-            );
-            assert!(
-                (bone(&t, &knee, &ankle) / bone(&j0, &knee, &ankle) - 1.0).abs() < 0.01,
-                "{side} shank"
-            );
+            let (hip, knee, ankle) = (format!("{side}_hip"), format!("{side}_knee"), format!("{side}_ankle"));
+            assert!((bone(&t, &hip, &knee) / bone(&j0, &hip, &knee) - 1.06).abs() < 0.01, "{side} thigh");
+            assert!((bone(&t, &knee, &ankle) / bone(&j0, &knee, &ankle) - 1.0).abs() < 0.01, "{side} shank");
         }
-        assert!(
-            (bone(&t, "left_shoulder", "left_wrist") - bone(&j0, "left_shoulder", "left_wrist"))
-                .abs()
-                < 1e-4
-        );
+        assert!((bone(&t, "left_shoulder", "left_wrist") - bone(&j0, "left_shoulder", "left_wrist")).abs() < 1e-4);
         // torso length raises the shoulders, not the hips
         let tl = joints(&m, &beta("torso_length", 1.0));
         assert!(tl[at("left_shoulder")].y - j0[at("left_shoulder")].y > 0.005);
@@ -309,10 +259,7 @@ mod tests {
         let hw = joints(&m, &beta("hip_width", 1.0));
         assert!(hw[at("left_hip")].x - j0[at("left_hip")].x > 0.005);
         assert!(
-            (hw[at("left_hip")].x - j0[at("left_hip")].x + hw[at("right_hip")].x
-                - j0[at("right_hip")].x)
-                .abs()
-                < 1e-3
+            (hw[at("left_hip")].x - j0[at("left_hip")].x + hw[at("right_hip")].x - j0[at("right_hip")].x).abs() < 1e-3
         );
     }
 
@@ -323,10 +270,7 @@ mod tests {
         let v0 = m.shaped_vertices(&[], &[]).unwrap();
         let v1 = m.shaped_vertices(&beta("thigh_length", 2.0), &[]).unwrap();
         let edge = |v: &[f32], a: u32, b: u32| {
-            (0..3)
-                .map(|c| (v[3 * a as usize + c] - v[3 * b as usize + c]).powi(2))
-                .sum::<f32>()
-                .sqrt()
+            (0..3).map(|c| (v[3 * a as usize + c] - v[3 * b as usize + c]).powi(2)).sum::<f32>().sqrt()
         };
         let worst = m
             .faces
@@ -341,11 +285,7 @@ mod tests {
                 .iter()
                 .map(|f| {
                     let p = f.map(|i| {
-                        DVec3::new(
-                            v[3 * i as usize] as f64,
-                            v[3 * i as usize + 1] as f64,
-                            v[3 * i as usize + 2] as f64,
-                        )
+                        DVec3::new(v[3 * i as usize] as f64, v[3 * i as usize + 1] as f64, v[3 * i as usize + 2] as f64)
                     });
                     p[0].dot(p[1].cross(p[2])) / 6.0
                 })

@@ -93,22 +93,14 @@ pub enum ArrayData {
 impl Value {
     /// The entry `key` of a dict with string keys.
     pub fn get(&self, key: &str) -> Option<&Value> {
-        let Value::Dict(items) = self else {
-            return None;
-        };
-        items
-            .iter()
-            .find(|(k, _)| matches!(k, Value::Str(s) if s == key))
-            .map(|(_, v)| v)
+        let Value::Dict(items) = self else { return None };
+        items.iter().find(|(k, _)| matches!(k, Value::Str(s) if s == key)).map(|(_, v)| v)
     }
 
     /// numpy's `.item()` of a one-element object array (how `np.savez` wraps a dict); otherwise self.
     pub fn item(&self) -> &Value {
         match self {
-            Value::Array(NdArray {
-                data: ArrayData::Object(v),
-                ..
-            }) if v.len() == 1 => v[0].item(),
+            Value::Array(NdArray { data: ArrayData::Object(v), .. }) if v.len() == 1 => v[0].item(),
             other => other,
         }
     }
@@ -116,22 +108,15 @@ impl Value {
     /// [`Value::item`] by value, so a large dict is not copied.
     pub fn into_item(self) -> Value {
         match self {
-            Value::Array(NdArray {
-                data: ArrayData::Object(mut v),
-                ..
-            }) if v.len() == 1 => v.swap_remove(0).into_item(),
+            Value::Array(NdArray { data: ArrayData::Object(mut v), .. }) if v.len() == 1 => v.swap_remove(0).into_item(),
             other => other,
         }
     }
 
     /// Removes and returns the entry `key` of a dict with string keys.
     pub fn take(&mut self, key: &str) -> Option<Value> {
-        let Value::Dict(items) = self else {
-            return None;
-        };
-        let i = items
-            .iter()
-            .position(|(k, _)| matches!(k, Value::Str(s) if s == key))?;
+        let Value::Dict(items) = self else { return None };
+        let i = items.iter().position(|(k, _)| matches!(k, Value::Str(s) if s == key))?;
         Some(items.remove(i).1)
     }
 
@@ -139,10 +124,7 @@ impl Value {
         match self.item() {
             Value::Str(s) => Some(s),
             Value::Bytes(b) => std::str::from_utf8(b).ok(),
-            Value::Array(NdArray {
-                data: ArrayData::Str(s),
-                ..
-            }) if s.len() == 1 => Some(&s[0]),
+            Value::Array(NdArray { data: ArrayData::Str(s), .. }) if s.len() == 1 => Some(&s[0]),
             _ => None,
         }
     }
@@ -215,9 +197,7 @@ impl NdArray {
     pub fn to_f32(&self) -> Option<Vec<f32>> {
         match &self.data {
             ArrayData::F32(v) => Some(v.clone()),
-            _ => self
-                .to_f64()
-                .map(|v| v.into_iter().map(|x| x as f32).collect()),
+            _ => self.to_f64().map(|v| v.into_iter().map(|x| x as f32).collect()),
         }
     }
 
@@ -227,11 +207,7 @@ impl NdArray {
             ArrayData::I32(v) => Some(v),
             ArrayData::Bool(v) => Some(v.iter().map(|&b| i32::from(b)).collect()),
             ArrayData::I64(v) => v.iter().map(|&x| i32::try_from(x).ok()).collect(),
-            _ => self
-                .to_f64()?
-                .into_iter()
-                .map(|x| (x.fract() == 0.0 && x.abs() <= i32::MAX as f64).then_some(x as i32))
-                .collect(),
+            _ => self.to_f64()?.into_iter().map(|x| (x.fract() == 0.0 && x.abs() <= i32::MAX as f64).then_some(x as i32)).collect(),
         }
     }
 }
@@ -262,9 +238,7 @@ impl Dtype {
     fn parse(s: &str) -> std::result::Result<Dtype, String> {
         let (big_endian, rest) = match s.as_bytes().first() {
             Some(b'>') => (true, &s[1..]),
-            Some(b'<' | b'|' | b'=') => {
-                (cfg!(target_endian = "big") && s.starts_with('='), &s[1..])
-            }
+            Some(b'<' | b'|' | b'=') => (cfg!(target_endian = "big") && s.starts_with('='), &s[1..]),
             _ => (false, s),
         };
         let bad = || format!("unsupported numpy dtype '{s}'");
@@ -281,41 +255,25 @@ impl Dtype {
             ('O', 4 | 8) => (Kind::Object, n),
             _ => return Err(bad()),
         };
-        Ok(Dtype {
-            kind,
-            size,
-            big_endian,
-        })
+        Ok(Dtype { kind, size, big_endian })
     }
 }
 
 /// Checks that `bytes` is exactly what `dtype` needs for `shape`.
 fn check_size(dtype: Dtype, shape: &[usize], bytes: usize) -> std::result::Result<(), String> {
-    let count = shape
-        .iter()
-        .try_fold(1usize, |a, &d| a.checked_mul(d))
-        .ok_or("array shape overflows")?;
+    let count = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).ok_or("array shape overflows")?;
     if dtype.kind == Kind::Object {
         return Err("object array without its element list".into());
     }
-    let need = count
-        .checked_mul(dtype.size)
-        .ok_or("array shape overflows")?;
+    let need = count.checked_mul(dtype.size).ok_or("array shape overflows")?;
     if bytes != need {
-        return Err(format!(
-            "array data has {bytes} bytes, shape {shape:?} needs {need}"
-        ));
+        return Err(format!("array data has {bytes} bytes, shape {shape:?} needs {need}"));
     }
     Ok(())
 }
 
 /// Decodes `raw` (numpy memory layout, Fortran order when `fortran`) into a C-order array.
-fn decode_array(
-    dtype: Dtype,
-    shape: Vec<usize>,
-    raw: &[u8],
-    fortran: bool,
-) -> std::result::Result<NdArray, String> {
+fn decode_array(dtype: Dtype, shape: Vec<usize>, raw: &[u8], fortran: bool) -> std::result::Result<NdArray, String> {
     check_size(dtype, &shape, raw.len())?;
     let el = |c: &[u8]| -> [u8; 8] {
         let mut b = [0u8; 8];
@@ -328,47 +286,18 @@ fn decode_array(
     let chunks = raw.chunks_exact(dtype.size.max(1));
     let data = match (dtype.kind, dtype.size) {
         (Kind::Bool, _) => ArrayData::Bool(raw.iter().map(|&b| b != 0).collect()),
-        (Kind::Float, 4) => ArrayData::F32(
-            chunks
-                .map(|c| f32::from_le_bytes(el(c)[..4].try_into().unwrap_or_default()))
-                .collect(),
-        ),
+        (Kind::Float, 4) => ArrayData::F32(chunks.map(|c| f32::from_le_bytes(el(c)[..4].try_into().unwrap_or_default())).collect()),
         (Kind::Float, _) => ArrayData::F64(chunks.map(|c| f64::from_le_bytes(el(c))).collect()),
         (Kind::Int, 8) => ArrayData::I64(chunks.map(|c| i64::from_le_bytes(el(c))).collect()),
-        (Kind::Int, n) => ArrayData::I32(
-            chunks
-                .map(|c| sign_extend(i64::from_le_bytes(el(c)), n) as i32)
-                .collect(),
-        ),
-        (Kind::Uint, 8) => ArrayData::I64(
-            chunks
-                .map(|c| i64::try_from(u64::from_le_bytes(el(c))))
-                .collect::<std::result::Result<_, _>>()
-                .map_err(|_| "uint64 value too large")?,
-        ),
-        (Kind::Uint, 4) => {
-            ArrayData::I64(chunks.map(|c| u64::from_le_bytes(el(c)) as i64).collect())
-        }
-        (Kind::Uint, _) => {
-            ArrayData::I32(chunks.map(|c| u64::from_le_bytes(el(c)) as i32).collect())
-        }
-        (Kind::Unicode, _) => ArrayData::Str(
-            chunks
-                .map(|c| ucs4(c, dtype.big_endian))
-                .collect::<std::result::Result<_, _>>()?,
-        ),
-        (Kind::Bytes, _) => ArrayData::Str(
-            chunks
-                .map(|c| String::from_utf8_lossy(trim_nul(c)).into_owned())
-                .collect(),
-        ),
+        (Kind::Int, n) => ArrayData::I32(chunks.map(|c| sign_extend(i64::from_le_bytes(el(c)), n) as i32).collect()),
+        (Kind::Uint, 8) => ArrayData::I64(chunks.map(|c| i64::try_from(u64::from_le_bytes(el(c)))).collect::<std::result::Result<_, _>>().map_err(|_| "uint64 value too large")?),
+        (Kind::Uint, 4) => ArrayData::I64(chunks.map(|c| u64::from_le_bytes(el(c)) as i64).collect()),
+        (Kind::Uint, _) => ArrayData::I32(chunks.map(|c| u64::from_le_bytes(el(c)) as i32).collect()),
+        (Kind::Unicode, _) => ArrayData::Str(chunks.map(|c| ucs4(c, dtype.big_endian)).collect::<std::result::Result<_, _>>()?),
+        (Kind::Bytes, _) => ArrayData::Str(chunks.map(|c| String::from_utf8_lossy(trim_nul(c)).into_owned()).collect()),
         (Kind::Object, _) => unreachable!("handled above"),
     };
-    let data = if fortran && shape.len() > 1 {
-        fortran_to_c(data, &shape)
-    } else {
-        data
-    };
+    let data = if fortran && shape.len() > 1 { fortran_to_c(data, &shape) } else { data };
     Ok(NdArray { shape, data })
 }
 
@@ -384,16 +313,10 @@ fn trim_nul(c: &[u8]) -> &[u8] {
 fn ucs4(c: &[u8], big_endian: bool) -> std::result::Result<String, String> {
     let code = |w: &[u8]| {
         let b = [w[0], w[1], w[2], w[3]];
-        if big_endian {
-            u32::from_be_bytes(b)
-        } else {
-            u32::from_le_bytes(b)
-        }
+        if big_endian { u32::from_be_bytes(b) } else { u32::from_le_bytes(b) }
     };
     let chars = c.chunks_exact(4).map(code).take_while(|&u| u != 0);
-    chars
-        .map(|u| char::from_u32(u).ok_or_else(|| format!("invalid unicode code point {u:#x}")))
-        .collect()
+    chars.map(|u| char::from_u32(u).ok_or_else(|| format!("invalid unicode code point {u:#x}"))).collect()
 }
 
 fn fortran_to_c(data: ArrayData, shape: &[usize]) -> ArrayData {
@@ -479,16 +402,8 @@ impl std::fmt::Display for StateClass {
 }
 
 const ALLOWED_GLOBALS: &[(&str, &str, Callable)] = &[
-    (
-        "numpy.core.multiarray",
-        "_reconstruct",
-        Callable::Reconstruct,
-    ),
-    (
-        "numpy._core.multiarray",
-        "_reconstruct",
-        Callable::Reconstruct,
-    ),
+    ("numpy.core.multiarray", "_reconstruct", Callable::Reconstruct),
+    ("numpy._core.multiarray", "_reconstruct", Callable::Reconstruct),
     ("numpy.core.multiarray", "scalar", Callable::Scalar),
     ("numpy._core.multiarray", "scalar", Callable::Scalar),
     ("numpy.core.numeric", "_frombuffer", Callable::FromBuffer),
@@ -506,71 +421,23 @@ const ALLOWED_GLOBALS: &[(&str, &str, Callable)] = &[
     ("copy_reg", "_reconstructor", Callable::Reconstructor),
     ("copyreg", "_reconstructor", Callable::Reconstructor),
     ("chumpy.ch", "Ch", Callable::Class(StateClass::ChumpyCh)),
-    (
-        "chumpy.reordering",
-        "Select",
-        Callable::Class(StateClass::ChumpySelect),
-    ),
-    (
-        "scipy.sparse.csc",
-        "csc_matrix",
-        Callable::Class(StateClass::Csc),
-    ),
-    (
-        "scipy.sparse._csc",
-        "csc_matrix",
-        Callable::Class(StateClass::Csc),
-    ),
-    (
-        "scipy.sparse.csr",
-        "csr_matrix",
-        Callable::Class(StateClass::Csr),
-    ),
-    (
-        "scipy.sparse._csr",
-        "csr_matrix",
-        Callable::Class(StateClass::Csr),
-    ),
-    (
-        "torch._utils",
-        "_rebuild_tensor_v2",
-        Callable::RebuildTensor,
-    ),
-    (
-        "torch._utils",
-        "_rebuild_parameter",
-        Callable::RebuildParameter,
-    ),
-    (
-        "torch",
-        "DoubleStorage",
-        Callable::Storage(StorageDtype::F64),
-    ),
-    (
-        "torch",
-        "FloatStorage",
-        Callable::Storage(StorageDtype::F32),
-    ),
+    ("chumpy.reordering", "Select", Callable::Class(StateClass::ChumpySelect)),
+    ("scipy.sparse.csc", "csc_matrix", Callable::Class(StateClass::Csc)),
+    ("scipy.sparse._csc", "csc_matrix", Callable::Class(StateClass::Csc)),
+    ("scipy.sparse.csr", "csr_matrix", Callable::Class(StateClass::Csr)),
+    ("scipy.sparse._csr", "csr_matrix", Callable::Class(StateClass::Csr)),
+    ("torch._utils", "_rebuild_tensor_v2", Callable::RebuildTensor),
+    ("torch._utils", "_rebuild_parameter", Callable::RebuildParameter),
+    ("torch", "DoubleStorage", Callable::Storage(StorageDtype::F64)),
+    ("torch", "FloatStorage", Callable::Storage(StorageDtype::F32)),
     ("torch", "HalfStorage", Callable::Storage(StorageDtype::F16)),
-    (
-        "torch",
-        "BFloat16Storage",
-        Callable::Storage(StorageDtype::BF16),
-    ),
+    ("torch", "BFloat16Storage", Callable::Storage(StorageDtype::BF16)),
     ("torch", "LongStorage", Callable::Storage(StorageDtype::I64)),
     ("torch", "IntStorage", Callable::Storage(StorageDtype::I32)),
-    (
-        "torch",
-        "ShortStorage",
-        Callable::Storage(StorageDtype::I16),
-    ),
+    ("torch", "ShortStorage", Callable::Storage(StorageDtype::I16)),
     ("torch", "CharStorage", Callable::Storage(StorageDtype::I8)),
     ("torch", "ByteStorage", Callable::Storage(StorageDtype::U8)),
-    (
-        "torch",
-        "BoolStorage",
-        Callable::Storage(StorageDtype::Bool),
-    ),
+    ("torch", "BoolStorage", Callable::Storage(StorageDtype::Bool)),
 ];
 
 type Id = usize;
@@ -587,12 +454,7 @@ struct RawArray<'a> {
 impl<'a> RawArray<'a> {
     fn new(dtype: Dtype, shape: Vec<usize>, raw: Cow<'a, [u8]>, fortran: bool) -> VmResult<Self> {
         check_size(dtype, &shape, raw.len())?;
-        Ok(RawArray {
-            dtype,
-            shape,
-            raw,
-            fortran,
-        })
+        Ok(RawArray { dtype, shape, raw, fortran })
     }
     fn decode(&self) -> VmResult<NdArray> {
         decode_array(self.dtype, self.shape.clone(), &self.raw, self.fortran)
@@ -614,21 +476,11 @@ enum Obj<'a> {
     /// `_reconstruct(ndarray, ...)` before BUILD gives it its state.
     EmptyArray,
     Array(RawArray<'a>),
-    ObjectArray {
-        shape: Vec<usize>,
-        items: Vec<Id>,
-    },
+    ObjectArray { shape: Vec<usize>, items: Vec<Id> },
     /// An instance of an allow-listed state class; `state` is set by BUILD.
-    Instance {
-        class: StateClass,
-        state: Option<Id>,
-    },
+    Instance { class: StateClass, state: Option<Id> },
     /// A persistent id of a torch file: a storage (data elsewhere in the file).
-    Storage {
-        key: String,
-        dtype: StorageDtype,
-        len: usize,
-    },
+    Storage { key: String, dtype: StorageDtype, len: usize },
     Tensor(TensorRef),
 }
 
@@ -663,32 +515,16 @@ pub fn load_torch(input: &[u8]) -> std::result::Result<(Value, usize), String> {
 }
 
 fn run(input: &[u8], torch: bool) -> std::result::Result<(Value, usize), String> {
-    let mut vm = Vm {
-        input,
-        pos: 0,
-        torch,
-        arena: Vec::new(),
-        stack: Vec::new(),
-        marks: Vec::new(),
-        memo: HashMap::new(),
-    };
-    let root = vm
-        .run()
-        .map_err(|e| format!("pickle, byte {}: {e}", vm.pos))?;
+    let mut vm = Vm { input, pos: 0, torch, arena: Vec::new(), stack: Vec::new(), marks: Vec::new(), memo: HashMap::new() };
+    let root = vm.run().map_err(|e| format!("pickle, byte {}: {e}", vm.pos))?;
     let mut budget = 4 * input.len() + 1024;
-    let v = vm
-        .value(root, 0, &mut budget)
-        .map_err(|e| format!("pickle: {e}"))?;
+    let v = vm.value(root, 0, &mut budget).map_err(|e| format!("pickle: {e}"))?;
     Ok((v, vm.pos))
 }
 
 impl<'a> Vm<'a> {
     fn take(&mut self, n: usize) -> VmResult<&'a [u8]> {
-        let end = self
-            .pos
-            .checked_add(n)
-            .filter(|&e| e <= self.input.len())
-            .ok_or("truncated pickle")?;
+        let end = self.pos.checked_add(n).filter(|&e| e <= self.input.len()).ok_or("truncated pickle")?;
         let s = &self.input[self.pos..end];
         self.pos = end;
         Ok(s)
@@ -697,9 +533,7 @@ impl<'a> Vm<'a> {
         Ok(self.take(1)?[0])
     }
     fn fixed<const N: usize>(&mut self) -> VmResult<[u8; N]> {
-        self.take(N)?
-            .try_into()
-            .map_err(|_| "truncated pickle".to_string())
+        self.take(N)?.try_into().map_err(|_| "truncated pickle".to_string())
     }
     fn len32(&mut self) -> VmResult<usize> {
         Ok(u32::from_le_bytes(self.fixed()?) as usize)
@@ -709,11 +543,7 @@ impl<'a> Vm<'a> {
     }
     fn line(&mut self) -> VmResult<&'a str> {
         let rest = &self.input[self.pos..];
-        let nl = rest
-            .iter()
-            .take(512)
-            .position(|&b| b == b'\n')
-            .ok_or("unterminated text argument")?;
+        let nl = rest.iter().take(512).position(|&b| b == b'\n').ok_or("unterminated text argument")?;
         let s = std::str::from_utf8(&rest[..nl]).map_err(|_| "text argument is not UTF-8")?;
         self.pos += nl + 1;
         Ok(s)
@@ -739,10 +569,7 @@ impl<'a> Vm<'a> {
         self.stack.pop().ok_or_else(|| "stack underflow".into())
     }
     fn top(&self) -> VmResult<Id> {
-        self.stack
-            .last()
-            .copied()
-            .ok_or_else(|| "stack underflow".into())
+        self.stack.last().copied().ok_or_else(|| "stack underflow".into())
     }
     fn pop_mark(&mut self) -> VmResult<Vec<Id>> {
         let m = self.marks.pop().ok_or("no MARK on the stack")?;
@@ -754,10 +581,7 @@ impl<'a> Vm<'a> {
         Ok(())
     }
     fn memo_get(&mut self, key: u32) -> VmResult<()> {
-        let id = *self
-            .memo
-            .get(&key)
-            .ok_or_else(|| format!("memo entry {key} was never stored"))?;
+        let id = *self.memo.get(&key).ok_or_else(|| format!("memo entry {key} was never stored"))?;
         self.stack.push(id);
         Ok(())
     }
@@ -833,8 +657,7 @@ impl<'a> Vm<'a> {
                 self.latin1(n)?
             }
             b'T' => {
-                let n = usize::try_from(i32::from_le_bytes(self.fixed()?))
-                    .map_err(|_| "negative string length")?;
+                let n = usize::try_from(i32::from_le_bytes(self.fixed()?)).map_err(|_| "negative string length")?;
                 self.latin1(n)?
             }
             b')' => Obj::Tuple(vec![]),
@@ -872,11 +695,7 @@ impl<'a> Vm<'a> {
             }
             b't' | b'l' => {
                 let items = self.pop_mark()?;
-                self.push(if op == b't' {
-                    Obj::Tuple(items)
-                } else {
-                    Obj::List(items)
-                })?
+                self.push(if op == b't' { Obj::Tuple(items) } else { Obj::List(items) })?
             }
             0x85..=0x87 => {
                 let items = self.pop_n(usize::from(op - 0x84))?;
@@ -963,11 +782,7 @@ impl<'a> Vm<'a> {
         if n > 8 {
             return Err(format!("integer of {n} bytes is too large"));
         }
-        let mut a = if b.last().is_some_and(|&x| x & 0x80 != 0) {
-            [0xffu8; 8]
-        } else {
-            [0u8; 8]
-        };
+        let mut a = if b.last().is_some_and(|&x| x & 0x80 != 0) { [0xffu8; 8] } else { [0u8; 8] };
         a[..n].copy_from_slice(b);
         Ok(Obj::Int(i64::from_le_bytes(a)))
     }
@@ -1018,41 +833,22 @@ impl<'a> Vm<'a> {
             Obj::Int(_) => vec![id],
             _ => return Err("array shape is not a tuple".into()),
         };
-        dims.iter()
-            .map(|&d| {
-                self.int(d)
-                    .and_then(|x| usize::try_from(x).ok())
-                    .ok_or_else(|| "bad array dimension".to_string())
-            })
-            .collect()
+        dims.iter().map(|&d| self.int(d).and_then(|x| usize::try_from(x).ok()).ok_or_else(|| "bad array dimension".to_string())).collect()
     }
 
     /// Raw array bytes: `bytes`, or a Python 2 latin-1 `str`.
     fn raw(&self, id: Id) -> VmResult<Cow<'a, [u8]>> {
         match &self.arena[id] {
             Obj::Bytes(b) => Ok(b.clone()),
-            Obj::Str(s) => s
-                .chars()
-                .map(|c| {
-                    u8::try_from(u32::from(c))
-                        .map_err(|_| "array data string is not latin-1".to_string())
-                })
-                .collect::<VmResult<Vec<u8>>>()
-                .map(Cow::Owned),
+            Obj::Str(s) => s.chars().map(|c| u8::try_from(u32::from(c)).map_err(|_| "array data string is not latin-1".to_string())).collect::<VmResult<Vec<u8>>>().map(Cow::Owned),
             _ => Err("array data is not bytes".into()),
         }
     }
 
     fn call(&mut self, f: Id, args: Id) -> VmResult<Obj<'a>> {
-        let Obj::Global(callable) = self.arena[f] else {
-            return Err("call of something that is not an allowed global".into());
-        };
+        let Obj::Global(callable) = self.arena[f] else { return Err("call of something that is not an allowed global".into()) };
         let a = self.tuple(args, &format!("{callable:?}"))?.to_vec();
-        let arg = |i: usize| {
-            a.get(i)
-                .copied()
-                .ok_or_else(|| format!("{callable:?}: missing argument {i}"))
-        };
+        let arg = |i: usize| a.get(i).copied().ok_or_else(|| format!("{callable:?}: missing argument {i}"));
         match callable {
             Callable::Reconstruct => match self.arena[arg(0)?] {
                 Obj::Global(Callable::NdArrayType) => Ok(Obj::EmptyArray),
@@ -1066,9 +862,7 @@ impl<'a> Vm<'a> {
             Callable::FromBuffer => self.frombuffer_call(arg(0)?, arg(1)?, arg(2)?, arg(3)?),
             Callable::OrderedDict => self.ordered_dict(a.first().copied()),
             Callable::CodecsEncode => match (&self.arena[arg(0)?], &self.arena[arg(1)?]) {
-                (Obj::Str(_), Obj::Str(enc)) if enc == "latin1" || enc == "latin-1" => {
-                    Ok(Obj::Bytes(self.raw(arg(0)?)?))
-                }
+                (Obj::Str(_), Obj::Str(enc)) if enc == "latin1" || enc == "latin-1" => Ok(Obj::Bytes(self.raw(arg(0)?)?)),
                 _ => Err("_codecs.encode is only read for latin-1 strings".into()),
             },
             Callable::BytesType => match a.first() {
@@ -1102,68 +896,34 @@ impl<'a> Vm<'a> {
         if !matches!(field(0), Some(Obj::Str(s)) if s == "storage") {
             return Err("a persistent id that is not a torch storage".into());
         }
-        let Some(&Obj::Global(Callable::Storage(dtype))) = field(1) else {
-            return Err("a storage of an unknown type".into());
-        };
+        let Some(&Obj::Global(Callable::Storage(dtype))) = field(1) else { return Err("a storage of an unknown type".into()) };
         let key = match field(2) {
             Some(Obj::Str(k)) => k.clone(),
             Some(Obj::Int(k)) => k.to_string(),
             _ => return Err("a storage whose key is not a string".into()),
         };
-        let len = t
-            .get(4)
-            .and_then(|&x| self.int(x))
-            .and_then(|x| usize::try_from(x).ok())
-            .ok_or("a storage without a size")?;
-        if t.get(5)
-            .is_some_and(|&x| !matches!(self.arena[x], Obj::None))
-        {
-            return Err(format!(
-                "storage {key} is a view into another storage (not supported)"
-            ));
+        let len = t.get(4).and_then(|&x| self.int(x)).and_then(|x| usize::try_from(x).ok()).ok_or("a storage without a size")?;
+        if t.get(5).is_some_and(|&x| !matches!(self.arena[x], Obj::None)) {
+            return Err(format!("storage {key} is a view into another storage (not supported)"));
         }
         Ok(Obj::Storage { key, dtype, len })
     }
 
     fn rebuild_tensor(&self, a: &[Id]) -> VmResult<Obj<'a>> {
-        let (Some(&s), Some(&off), Some(&size), Some(&stride)) =
-            (a.first(), a.get(1), a.get(2), a.get(3))
-        else {
+        let (Some(&s), Some(&off), Some(&size), Some(&stride)) = (a.first(), a.get(1), a.get(2), a.get(3)) else {
             return Err("_rebuild_tensor_v2 needs storage, offset, size and stride".into());
         };
-        let Obj::Storage { key, dtype, len } = &self.arena[s] else {
-            return Err("_rebuild_tensor_v2 of something that is not a storage".into());
-        };
-        let offset = self
-            .int(off)
-            .and_then(|x| usize::try_from(x).ok())
-            .ok_or("tensor offset is not a count")?;
+        let Obj::Storage { key, dtype, len } = &self.arena[s] else { return Err("_rebuild_tensor_v2 of something that is not a storage".into()) };
+        let offset = self.int(off).and_then(|x| usize::try_from(x).ok()).ok_or("tensor offset is not a count")?;
         let (shape, stride) = (self.shape(size)?, self.shape(stride)?);
         if shape.len() != stride.len() {
-            return Err(format!(
-                "tensor of storage {key}: size {shape:?} and stride {stride:?} differ in length"
-            ));
+            return Err(format!("tensor of storage {key}: size {shape:?} and stride {stride:?} differ in length"));
         }
-        let last = shape.iter().zip(&stride).try_fold(offset, |m, (&n, &st)| {
-            if n == 0 {
-                Some(m)
-            } else {
-                m.checked_add((n - 1).checked_mul(st)?)
-            }
-        });
+        let last = shape.iter().zip(&stride).try_fold(offset, |m, (&n, &st)| if n == 0 { Some(m) } else { m.checked_add((n - 1).checked_mul(st)?) });
         if shape.iter().all(|&n| n > 0) && last.is_none_or(|l| l >= *len) {
-            return Err(format!(
-                "tensor of storage {key} reaches beyond its {len} elements"
-            ));
+            return Err(format!("tensor of storage {key} reaches beyond its {len} elements"));
         }
-        Ok(Obj::Tensor(TensorRef {
-            storage: key.clone(),
-            dtype: *dtype,
-            storage_len: *len,
-            offset,
-            shape,
-            stride,
-        }))
+        Ok(Obj::Tensor(TensorRef { storage: key.clone(), dtype: *dtype, storage_len: *len, offset, shape, stride }))
     }
 
     fn dtype(&self, id: Id) -> VmResult<Dtype> {
@@ -1190,21 +950,12 @@ impl<'a> Vm<'a> {
     /// Protocol 5: `_frombuffer(buffer, dtype, shape, order)`.
     fn frombuffer_call(&self, buf: Id, dtype: Id, shape: Id, order: Id) -> VmResult<Obj<'a>> {
         let fortran = matches!(&self.arena[order], Obj::Str(s) if s == "F");
-        Ok(Obj::Array(RawArray::new(
-            self.dtype(dtype)?,
-            self.shape(shape)?,
-            self.raw(buf)?,
-            fortran,
-        )?))
+        Ok(Obj::Array(RawArray::new(self.dtype(dtype)?, self.shape(shape)?, self.raw(buf)?, fortran)?))
     }
 
     fn ordered_dict(&self, items: Option<Id>) -> VmResult<Obj<'a>> {
-        let Some(items) = items else {
-            return Ok(Obj::Dict(vec![]));
-        };
-        let (Obj::List(pairs) | Obj::Tuple(pairs)) = &self.arena[items] else {
-            return Err("OrderedDict of a non-list".into());
-        };
+        let Some(items) = items else { return Ok(Obj::Dict(vec![])) };
+        let (Obj::List(pairs) | Obj::Tuple(pairs)) = &self.arena[items] else { return Err("OrderedDict of a non-list".into()) };
         let pair = |&p: &Id| match &self.arena[p] {
             Obj::Tuple(kv) if kv.len() == 2 => Ok((kv[0], kv[1])),
             _ => Err("OrderedDict item is not a pair".to_string()),
@@ -1218,10 +969,7 @@ impl<'a> Vm<'a> {
             Obj::EmptyArray => self.array_state(state)?,
             // an OrderedDict's attributes (a torch state dict's `_metadata`) are not data
             Obj::Dict(_) if matches!(self.arena[state], Obj::None | Obj::Dict(_)) => return Ok(()),
-            Obj::Instance { class, .. } => Obj::Instance {
-                class: *class,
-                state: Some(state),
-            },
+            Obj::Instance { class, .. } => Obj::Instance { class: *class, state: Some(state) },
             _ => return Err("BUILD on an object that takes no state".into()),
         };
         self.arena[target] = built;
@@ -1251,30 +999,14 @@ impl<'a> Vm<'a> {
         let (shape, dtype) = (self.shape(t[0])?, self.dtype(t[1])?);
         let fortran = self.int(t[2]).ok_or("array order flag is not a bool")? != 0;
         if dtype.kind != Kind::Object {
-            return Ok(Obj::Array(RawArray::new(
-                dtype,
-                shape,
-                self.raw(t[3])?,
-                fortran,
-            )?));
+            return Ok(Obj::Array(RawArray::new(dtype, shape, self.raw(t[3])?, fortran)?));
         }
-        let Obj::List(items) = &self.arena[t[3]] else {
-            return Err("object array data is not a list".into());
-        };
-        let count = shape
-            .iter()
-            .try_fold(1usize, |a, &d| a.checked_mul(d))
-            .ok_or("array shape overflows")?;
+        let Obj::List(items) = &self.arena[t[3]] else { return Err("object array data is not a list".into()) };
+        let count = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).ok_or("array shape overflows")?;
         if items.len() != count {
-            return Err(format!(
-                "object array of shape {shape:?} holds {} items",
-                items.len()
-            ));
+            return Err(format!("object array of shape {shape:?} holds {} items", items.len()));
         }
-        Ok(Obj::ObjectArray {
-            shape,
-            items: items.clone(),
-        })
+        Ok(Obj::ObjectArray { shape, items: items.clone() })
     }
 
     /// Arena object → owned value; `budget` bounds the copies that shared references cause.
@@ -1288,14 +1020,8 @@ impl<'a> Vm<'a> {
             Obj::Array(a) => a.raw.len(),
             _ => 1,
         };
-        *budget = budget
-            .checked_sub(cost.max(1))
-            .ok_or("shared references expand beyond the input size")?;
-        let many = |ids: &[Id], budget: &mut usize| {
-            ids.iter()
-                .map(|&i| self.value(i, depth + 1, budget))
-                .collect::<VmResult<Vec<_>>>()
-        };
+        *budget = budget.checked_sub(cost.max(1)).ok_or("shared references expand beyond the input size")?;
+        let many = |ids: &[Id], budget: &mut usize| ids.iter().map(|&i| self.value(i, depth + 1, budget)).collect::<VmResult<Vec<_>>>();
         Ok(match &self.arena[id] {
             Obj::None => Value::None,
             Obj::Bool(b) => Value::Bool(*b),
@@ -1308,30 +1034,17 @@ impl<'a> Vm<'a> {
             Obj::Dict(d) => {
                 let mut out = Vec::with_capacity(d.len());
                 for &(k, v) in d {
-                    out.push((
-                        self.value(k, depth + 1, budget)?,
-                        self.value(v, depth + 1, budget)?,
-                    ));
+                    out.push((self.value(k, depth + 1, budget)?, self.value(v, depth + 1, budget)?));
                 }
                 Value::Dict(out)
             }
             Obj::Array(a) => Value::Array(a.decode()?),
-            Obj::ObjectArray { shape, items } => Value::Array(NdArray {
-                shape: shape.clone(),
-                data: ArrayData::Object(many(items, budget)?),
-            }),
-            Obj::Global(g) => {
-                return Err(format!(
-                    "the pickle returns the global {g:?} itself, not data"
-                ))
-            }
+            Obj::ObjectArray { shape, items } => Value::Array(NdArray { shape: shape.clone(), data: ArrayData::Object(many(items, budget)?) }),
+            Obj::Global(g) => return Err(format!("the pickle returns the global {g:?} itself, not data")),
             Obj::Dtype(_) => return Err("a bare numpy dtype is not data".into()),
-            Obj::EmptyArray => {
-                return Err("an array was never given its data (BUILD missing)".into())
-            }
+            Obj::EmptyArray => return Err("an array was never given its data (BUILD missing)".into()),
             Obj::Instance { class, state } => {
-                let state =
-                    state.ok_or_else(|| format!("a {class} object was never given its state"))?;
+                let state = state.ok_or_else(|| format!("a {class} object was never given its state"))?;
                 Value::Array(self.instance(*class, state, depth, budget)?)
             }
             Obj::Tensor(t) => Value::Tensor(t.clone()),
@@ -1340,17 +1053,9 @@ impl<'a> Vm<'a> {
     }
 
     /// The array a chumpy object or scipy sparse matrix holds.
-    fn instance(
-        &self,
-        class: StateClass,
-        state: Id,
-        depth: usize,
-        budget: &mut usize,
-    ) -> VmResult<NdArray> {
+    fn instance(&self, class: StateClass, state: Id, depth: usize, budget: &mut usize) -> VmResult<NdArray> {
         let field = |key: &str, budget: &mut usize| -> VmResult<Value> {
-            let Obj::Dict(items) = &self.arena[state] else {
-                return Err(format!("{class} state is not a dict"));
-            };
+            let Obj::Dict(items) = &self.arena[state] else { return Err(format!("{class} state is not a dict")) };
             let (_, v) = items
                 .iter()
                 .find(|(k, _)| matches!(&self.arena[*k], Obj::Str(s) if s == key))
@@ -1360,60 +1065,31 @@ impl<'a> Vm<'a> {
         let numbers = |v: Value, what: &str| -> VmResult<Vec<f64>> {
             let n = match &v {
                 Value::Array(a) => a.to_f64(),
-                Value::Tuple(items) | Value::List(items) => {
-                    items.iter().map(Value::as_f64).collect()
-                }
+                Value::Tuple(items) | Value::List(items) => items.iter().map(Value::as_f64).collect(),
                 other => other.as_f64().map(|x| vec![x]),
             };
             n.ok_or_else(|| format!("{class} '{what}' is not numeric"))
         };
         let ints = |v: Value, what: &str| -> VmResult<Vec<usize>> {
-            numbers(v, what)?
-                .into_iter()
-                .map(|x| {
-                    if x >= 0.0 && x.fract() == 0.0 {
-                        Ok(x as usize)
-                    } else {
-                        Err(format!("{class} '{what}' holds {x}"))
-                    }
-                })
-                .collect()
+            numbers(v, what)?.into_iter().map(|x| if x >= 0.0 && x.fract() == 0.0 { Ok(x as usize) } else { Err(format!("{class} '{what}' holds {x}")) }).collect()
         };
         match class {
             StateClass::ChumpyCh => match field("x", budget)? {
                 Value::Array(a) => Ok(a),
-                other => Ok(NdArray {
-                    shape: vec![],
-                    data: ArrayData::F64(vec![other
-                        .as_f64()
-                        .ok_or("chumpy 'x' is not numeric")?]),
-                }),
+                other => Ok(NdArray { shape: vec![], data: ArrayData::F64(vec![other.as_f64().ok_or("chumpy 'x' is not numeric")?]) }),
             },
             StateClass::ChumpySelect => {
                 let a = numbers(field("a", budget)?, "a")?;
                 let idxs = ints(field("idxs", budget)?, "idxs")?;
                 let shape = ints(field("preferred_shape", budget)?, "preferred_shape")?;
-                if shape.iter().product::<usize>() != idxs.len()
-                    || idxs.iter().any(|&i| i >= a.len())
-                {
-                    return Err(format!(
-                        "chumpy Select of {} indices into {} values as shape {shape:?}",
-                        idxs.len(),
-                        a.len()
-                    ));
+                if shape.iter().product::<usize>() != idxs.len() || idxs.iter().any(|&i| i >= a.len()) {
+                    return Err(format!("chumpy Select of {} indices into {} values as shape {shape:?}", idxs.len(), a.len()));
                 }
-                Ok(NdArray {
-                    shape,
-                    data: ArrayData::F64(idxs.iter().map(|&i| a[i]).collect()),
-                })
+                Ok(NdArray { shape, data: ArrayData::F64(idxs.iter().map(|&i| a[i]).collect()) })
             }
             StateClass::Csc | StateClass::Csr => {
                 let shape = ints(field("_shape", budget)?, "_shape")?;
-                let (data, indices, indptr) = (
-                    numbers(field("data", budget)?, "data")?,
-                    ints(field("indices", budget)?, "indices")?,
-                    ints(field("indptr", budget)?, "indptr")?,
-                );
+                let (data, indices, indptr) = (numbers(field("data", budget)?, "data")?, ints(field("indices", budget)?, "indices")?, ints(field("indptr", budget)?, "indptr")?);
                 sparse_to_dense(class == StateClass::Csc, &shape, &data, &indices, &indptr)
             }
         }
@@ -1421,46 +1097,22 @@ impl<'a> Vm<'a> {
 }
 
 /// A scipy CSC (by columns) or CSR (by rows) matrix as a dense C-order array.
-fn sparse_to_dense(
-    by_columns: bool,
-    shape: &[usize],
-    data: &[f64],
-    indices: &[usize],
-    indptr: &[usize],
-) -> VmResult<NdArray> {
-    let [rows, cols] = shape else {
-        return Err(format!("sparse matrix of shape {shape:?}"));
-    };
-    let (outer, inner) = if by_columns {
-        (*cols, *rows)
-    } else {
-        (*rows, *cols)
-    };
-    let n = rows
-        .checked_mul(*cols)
-        .filter(|&n| n <= 1 << 28)
-        .ok_or("sparse matrix too large to make dense")?;
-    let ok = indptr.len() == outer + 1
-        && indptr.windows(2).all(|w| w[0] <= w[1])
-        && indptr[outer] <= data.len().min(indices.len());
+fn sparse_to_dense(by_columns: bool, shape: &[usize], data: &[f64], indices: &[usize], indptr: &[usize]) -> VmResult<NdArray> {
+    let [rows, cols] = shape else { return Err(format!("sparse matrix of shape {shape:?}")) };
+    let (outer, inner) = if by_columns { (*cols, *rows) } else { (*rows, *cols) };
+    let n = rows.checked_mul(*cols).filter(|&n| n <= 1 << 28).ok_or("sparse matrix too large to make dense")?;
+    let ok = indptr.len() == outer + 1 && indptr.windows(2).all(|w| w[0] <= w[1]) && indptr[outer] <= data.len().min(indices.len());
     if !ok || indices.iter().any(|&i| i >= inner) {
         return Err("sparse matrix with inconsistent indices".into());
     }
     let mut dense = vec![0.0; n];
     for o in 0..outer {
         for k in indptr[o]..indptr[o + 1] {
-            let (r, c) = if by_columns {
-                (indices[k], o)
-            } else {
-                (o, indices[k])
-            };
+            let (r, c) = if by_columns { (indices[k], o) } else { (o, indices[k]) };
             dense[r * cols + c] += data[k];
         }
     }
-    Ok(NdArray {
-        shape: vec![*rows, *cols],
-        data: ArrayData::F64(dense),
-    })
+    Ok(NdArray { shape: vec![*rows, *cols], data: ArrayData::F64(dense) })
 }
 
 fn resolve(module: &str, name: &str) -> VmResult<Callable> {
@@ -1475,29 +1127,16 @@ fn resolve(module: &str, name: &str) -> VmResult<Callable> {
 
 /// Reads one `.npy` member: plain arrays directly, object arrays through the pickle VM.
 pub fn read_npy<R: Read>(npy: NpyFile<R>) -> std::result::Result<Value, String> {
-    let shape = npy
-        .shape()
-        .iter()
-        .map(|&d| usize::try_from(d).map_err(|_| "array too large".to_string()))
-        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let shape = npy.shape().iter().map(|&d| usize::try_from(d).map_err(|_| "array too large".to_string())).collect::<std::result::Result<Vec<_>, _>>()?;
     let fortran = npy.order() == Order::Fortran;
-    let DType::Plain(t) = npy.dtype() else {
-        return Err("structured arrays are not supported".into());
-    };
+    let DType::Plain(t) = npy.dtype() else { return Err("structured arrays are not supported".into()) };
     let pickled = t.uses_pickled_array();
     let mut raw = Vec::new();
-    npy.into_inner()
-        .read_to_end(&mut raw)
-        .map_err(|e| format!("cannot read the data: {e}"))?;
+    npy.into_inner().read_to_end(&mut raw).map_err(|e| format!("cannot read the data: {e}"))?;
     if pickled {
         return load(&raw);
     }
-    Ok(Value::Array(decode_array(
-        Dtype::parse(&t.to_string())?,
-        shape,
-        &raw,
-        fortran,
-    )?))
+    Ok(Value::Array(decode_array(Dtype::parse(&t.to_string())?, shape, &raw, fortran)?))
 }
 
 /// An `.npz` archive whose members are read as [`Value`]s; errors name the file and the key.
@@ -1512,13 +1151,8 @@ impl NpzValues {
         if meta.len() == 0 {
             return Err(ModelError::invalid(path, "the file is empty"));
         }
-        let zip = NpzArchive::open(path).map_err(|e| {
-            ModelError::invalid(path, format!("not a valid .npz (zip) archive: {e}"))
-        })?;
-        Ok(NpzValues {
-            path: path.to_path_buf(),
-            zip,
-        })
+        let zip = NpzArchive::open(path).map_err(|e| ModelError::invalid(path, format!("not a valid .npz (zip) archive: {e}")))?;
+        Ok(NpzValues { path: path.to_path_buf(), zip })
     }
 
     pub fn path(&self) -> &Path {
@@ -1532,15 +1166,12 @@ impl NpzValues {
     pub fn get(&mut self, key: &str) -> Result<Option<Value>> {
         let path = self.path.clone();
         let err = |e: String| ModelError::invalid(&path, format!("key '{key}': {e}"));
-        let Some(npy) = self.zip.by_name(key).map_err(|e| err(e.to_string()))? else {
-            return Ok(None);
-        };
+        let Some(npy) = self.zip.by_name(key).map_err(|e| err(e.to_string()))? else { return Ok(None) };
         read_npy(npy).map(Some).map_err(err)
     }
 
     pub fn require(&mut self, key: &str) -> Result<Value> {
-        self.get(key)?
-            .ok_or_else(|| ModelError::invalid(&self.path, format!("missing key '{key}'")))
+        self.get(key)?.ok_or_else(|| ModelError::invalid(&self.path, format!("missing key '{key}'")))
     }
 }
 
@@ -1551,70 +1182,44 @@ mod tests {
     /// `torch.save({"a": t.T-view of a 3×2 storage, "n": int64 scalar})`'s data.pkl, as
     /// tests/torch_format.py writes it (an OrderedDict with `_metadata`, BINPERSID storages).
     const TORCH_PKL: &[u8] = &[
-        0x80, 0x02, 0x63, 0x63, 0x6f, 0x6c, 0x6c, 0x65, 0x63, 0x74, 0x69, 0x6f, 0x6e, 0x73, 0x0a,
-        0x4f, 0x72, 0x64, 0x65, 0x72, 0x65, 0x64, 0x44, 0x69, 0x63, 0x74, 0x0a, 0x71, 0x00, 0x29,
-        0x52, 0x71, 0x01, 0x28, 0x58, 0x01, 0x00, 0x00, 0x00, 0x61, 0x71, 0x02, 0x63, 0x74, 0x6f,
-        0x72, 0x63, 0x68, 0x2e, 0x5f, 0x75, 0x74, 0x69, 0x6c, 0x73, 0x0a, 0x5f, 0x72, 0x65, 0x62,
-        0x75, 0x69, 0x6c, 0x64, 0x5f, 0x74, 0x65, 0x6e, 0x73, 0x6f, 0x72, 0x5f, 0x76, 0x32, 0x0a,
-        0x71, 0x03, 0x28, 0x28, 0x58, 0x07, 0x00, 0x00, 0x00, 0x73, 0x74, 0x6f, 0x72, 0x61, 0x67,
-        0x65, 0x71, 0x04, 0x63, 0x74, 0x6f, 0x72, 0x63, 0x68, 0x0a, 0x46, 0x6c, 0x6f, 0x61, 0x74,
-        0x53, 0x74, 0x6f, 0x72, 0x61, 0x67, 0x65, 0x0a, 0x71, 0x05, 0x58, 0x01, 0x00, 0x00, 0x00,
-        0x30, 0x71, 0x06, 0x58, 0x03, 0x00, 0x00, 0x00, 0x63, 0x70, 0x75, 0x71, 0x07, 0x4b, 0x06,
-        0x74, 0x71, 0x08, 0x51, 0x4b, 0x00, 0x4b, 0x02, 0x4b, 0x03, 0x86, 0x71, 0x09, 0x4b, 0x01,
-        0x4b, 0x02, 0x86, 0x71, 0x0a, 0x89, 0x68, 0x00, 0x29, 0x52, 0x71, 0x0b, 0x74, 0x71, 0x0c,
-        0x52, 0x71, 0x0d, 0x58, 0x01, 0x00, 0x00, 0x00, 0x6e, 0x71, 0x0e, 0x68, 0x03, 0x28, 0x28,
-        0x68, 0x04, 0x63, 0x74, 0x6f, 0x72, 0x63, 0x68, 0x0a, 0x4c, 0x6f, 0x6e, 0x67, 0x53, 0x74,
-        0x6f, 0x72, 0x61, 0x67, 0x65, 0x0a, 0x71, 0x0f, 0x58, 0x01, 0x00, 0x00, 0x00, 0x31, 0x71,
-        0x10, 0x68, 0x07, 0x4b, 0x01, 0x74, 0x71, 0x11, 0x51, 0x4b, 0x00, 0x29, 0x29, 0x89, 0x68,
-        0x00, 0x29, 0x52, 0x71, 0x12, 0x74, 0x71, 0x13, 0x52, 0x71, 0x14, 0x75, 0x7d, 0x71, 0x15,
-        0x58, 0x09, 0x00, 0x00, 0x00, 0x5f, 0x6d, 0x65, 0x74, 0x61, 0x64, 0x61, 0x74, 0x61, 0x71,
-        0x16, 0x68, 0x00, 0x29, 0x52, 0x71, 0x17, 0x58, 0x00, 0x00, 0x00, 0x00, 0x71, 0x18, 0x7d,
-        0x71, 0x19, 0x58, 0x07, 0x00, 0x00, 0x00, 0x76, 0x65, 0x72, 0x73, 0x69, 0x6f, 0x6e, 0x71,
-        0x1a, 0x4b, 0x01, 0x73, 0x73, 0x73, 0x62, 0x2e,
+        0x80, 0x02, 0x63, 0x63, 0x6f, 0x6c, 0x6c, 0x65, 0x63, 0x74, 0x69, 0x6f, 0x6e, 0x73, 0x0a, 0x4f, 0x72, 0x64, 0x65, 0x72,
+        0x65, 0x64, 0x44, 0x69, 0x63, 0x74, 0x0a, 0x71, 0x00, 0x29, 0x52, 0x71, 0x01, 0x28, 0x58, 0x01, 0x00, 0x00, 0x00, 0x61,
+        0x71, 0x02, 0x63, 0x74, 0x6f, 0x72, 0x63, 0x68, 0x2e, 0x5f, 0x75, 0x74, 0x69, 0x6c, 0x73, 0x0a, 0x5f, 0x72, 0x65, 0x62,
+        0x75, 0x69, 0x6c, 0x64, 0x5f, 0x74, 0x65, 0x6e, 0x73, 0x6f, 0x72, 0x5f, 0x76, 0x32, 0x0a, 0x71, 0x03, 0x28, 0x28, 0x58,
+        0x07, 0x00, 0x00, 0x00, 0x73, 0x74, 0x6f, 0x72, 0x61, 0x67, 0x65, 0x71, 0x04, 0x63, 0x74, 0x6f, 0x72, 0x63, 0x68, 0x0a,
+        0x46, 0x6c, 0x6f, 0x61, 0x74, 0x53, 0x74, 0x6f, 0x72, 0x61, 0x67, 0x65, 0x0a, 0x71, 0x05, 0x58, 0x01, 0x00, 0x00, 0x00,
+        0x30, 0x71, 0x06, 0x58, 0x03, 0x00, 0x00, 0x00, 0x63, 0x70, 0x75, 0x71, 0x07, 0x4b, 0x06, 0x74, 0x71, 0x08, 0x51, 0x4b,
+        0x00, 0x4b, 0x02, 0x4b, 0x03, 0x86, 0x71, 0x09, 0x4b, 0x01, 0x4b, 0x02, 0x86, 0x71, 0x0a, 0x89, 0x68, 0x00, 0x29, 0x52,
+        0x71, 0x0b, 0x74, 0x71, 0x0c, 0x52, 0x71, 0x0d, 0x58, 0x01, 0x00, 0x00, 0x00, 0x6e, 0x71, 0x0e, 0x68, 0x03, 0x28, 0x28,
+        0x68, 0x04, 0x63, 0x74, 0x6f, 0x72, 0x63, 0x68, 0x0a, 0x4c, 0x6f, 0x6e, 0x67, 0x53, 0x74, 0x6f, 0x72, 0x61, 0x67, 0x65,
+        0x0a, 0x71, 0x0f, 0x58, 0x01, 0x00, 0x00, 0x00, 0x31, 0x71, 0x10, 0x68, 0x07, 0x4b, 0x01, 0x74, 0x71, 0x11, 0x51, 0x4b,
+        0x00, 0x29, 0x29, 0x89, 0x68, 0x00, 0x29, 0x52, 0x71, 0x12, 0x74, 0x71, 0x13, 0x52, 0x71, 0x14, 0x75, 0x7d, 0x71, 0x15,
+        0x58, 0x09, 0x00, 0x00, 0x00, 0x5f, 0x6d, 0x65, 0x74, 0x61, 0x64, 0x61, 0x74, 0x61, 0x71, 0x16, 0x68, 0x00, 0x29, 0x52,
+        0x71, 0x17, 0x58, 0x00, 0x00, 0x00, 0x00, 0x71, 0x18, 0x7d, 0x71, 0x19, 0x58, 0x07, 0x00, 0x00, 0x00, 0x76, 0x65, 0x72,
+        0x73, 0x69, 0x6f, 0x6e, 0x71, 0x1a, 0x4b, 0x01, 0x73, 0x73, 0x73, 0x62, 0x2e,
     ];
 
     #[test]
     fn torch_state_dicts_give_tensor_references() {
         let (v, used) = load_torch(TORCH_PKL).unwrap();
         assert_eq!(used, TORCH_PKL.len());
-        let Some(Value::Tensor(a)) = v.get("a") else {
-            panic!("{v:?}")
-        };
-        assert_eq!(
-            (a.storage.as_str(), a.dtype, a.storage_len, a.offset),
-            ("0", StorageDtype::F32, 6, 0)
-        );
-        assert_eq!(
-            (a.shape.clone(), a.stride.clone()),
-            (vec![2, 3], vec![1, 2])
-        );
-        let Some(Value::Tensor(n)) = v.get("n") else {
-            panic!("{v:?}")
-        };
-        assert_eq!(
-            (n.dtype, n.storage_len, n.shape.len()),
-            (StorageDtype::I64, 1, 0)
-        );
+        let Some(Value::Tensor(a)) = v.get("a") else { panic!("{v:?}") };
+        assert_eq!((a.storage.as_str(), a.dtype, a.storage_len, a.offset), ("0", StorageDtype::F32, 6, 0));
+        assert_eq!((a.shape.clone(), a.stride.clone()), (vec![2, 3], vec![1, 2]));
+        let Some(Value::Tensor(n)) = v.get("n") else { panic!("{v:?}") };
+        assert_eq!((n.dtype, n.storage_len, n.shape.len()), (StorageDtype::I64, 1, 0));
         // outside a torch checkpoint a persistent id is not data
         assert!(load(TORCH_PKL).unwrap_err().contains("0x51"));
         // a tensor that reaches beyond its storage is refused (storage "0" said to hold 5 elements)
         let mut short = TORCH_PKL.to_vec();
-        let at = short
-            .windows(4)
-            .position(|w| w == [b'q', 0x07, b'K', 6])
-            .unwrap();
+        let at = short.windows(4).position(|w| w == [b'q', 0x07, b'K', 6]).unwrap();
         short[at + 3] = 5;
-        assert!(load_torch(&short)
-            .unwrap_err()
-            .contains("beyond its 5 elements"));
+        assert!(load_torch(&short).unwrap_err().contains("beyond its 5 elements"));
     }
 
     fn hex(s: &str) -> Vec<u8> {
         let s: String = s.split_whitespace().collect();
-        (0..s.len())
-            .step_by(2)
-            .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
-            .collect()
+        (0..s.len()).step_by(2).map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap()).collect()
     }
 
     /// The pickle of `np.save(np.array({"params": {"transl": np.arange(6, dtype=np.float32)
@@ -1625,28 +1230,16 @@ mod tests {
         for v in [0f32, 1.0, 2.0, 3.0, 4.0, 5.0] {
             p.extend(v.to_le_bytes());
         }
-        p.extend(
-            b"q\x1atq\x1bbsX\x05\x00\x00\x00vtempq\x1cX\x0b\x00\x00\x00tools/x.plyq\x1duatq\x1eb.",
-        );
+        p.extend(b"q\x1atq\x1bbsX\x05\x00\x00\x00vtempq\x1cX\x0b\x00\x00\x00tools/x.plyq\x1duatq\x1eb.");
         p
     }
 
     #[test]
     fn reads_a_numpy_object_array_holding_a_dict() {
         let v = load(&grab_like()).unwrap();
-        let transl = v
-            .item()
-            .get("params")
-            .unwrap()
-            .get("transl")
-            .unwrap()
-            .as_array()
-            .unwrap();
+        let transl = v.item().get("params").unwrap().get("transl").unwrap().as_array().unwrap();
         assert_eq!(transl.shape, vec![2, 3]);
-        assert_eq!(
-            transl.data,
-            ArrayData::F32(vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
-        );
+        assert_eq!(transl.data, ArrayData::F32(vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0]));
         assert_eq!(v.item().get("vtemp").unwrap().as_str(), Some("tools/x.ply"));
     }
 
@@ -1660,10 +1253,7 @@ mod tests {
         }
         p.extend(b"\x94\x8c\x05numpy\x94\x8c\x05dtype\x94\x93\x94\x8c\x02f8\x94\x89\x88\x87\x94R\x94(K\x03\x8c\x01<\x94NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00t\x94bK\x03\x85\x94\x8c\x01C\x94t\x94R\x94.");
         let v = load(&p).unwrap();
-        assert_eq!(
-            v.as_array().unwrap().data,
-            ArrayData::F64(vec![0.0, 1.0, 2.0])
-        );
+        assert_eq!(v.as_array().unwrap().data, ArrayData::F64(vec![0.0, 1.0, 2.0]));
         // pickle.dumps(np.float64(120.0), protocol=2) style: scalar(dtype, bytes) via _codecs.
         let mut s = b"\x80\x02cnumpy.core.multiarray\nscalar\nq\x00cnumpy\ndtype\nq\x01X\x02\x00\x00\x00f8q\x02\x89\x88\x87q\x03Rq\x04(K\x03X\x01\x00\x00\x00<q\x05NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tq\x06bc_codecs\nencode\nq\x07X".to_vec();
         let latin: String = 120f64.to_le_bytes().iter().map(|&b| b as char).collect();
@@ -1687,14 +1277,11 @@ mod tests {
             a.extend(b"\x89U\x08\x00\x00\x00\x01\x00\x00\x01\x00tb");
             a
         };
-        let mut p =
-            b"\x80\x02cnumpy.core.multiarray\n_reconstruct\nq\x00cnumpy\nndarray\nq\x01(".to_vec();
+        let mut p = b"\x80\x02cnumpy.core.multiarray\n_reconstruct\nq\x00cnumpy\nndarray\nq\x01(".to_vec();
         p.extend(arr(true));
         p.extend(arr(false));
         p.extend(b"l.");
-        let Value::List(items) = load(&p).unwrap() else {
-            panic!()
-        };
+        let Value::List(items) = load(&p).unwrap() else { panic!() };
         for it in items {
             assert_eq!(it.as_array().unwrap().data, ArrayData::I32(vec![1, 256]));
         }
@@ -1702,17 +1289,10 @@ mod tests {
 
     #[test]
     fn fortran_order_and_dtypes() {
-        let raw: Vec<u8> = [1i16, 2, 3, 4, 5, 6]
-            .iter()
-            .flat_map(|x| x.to_le_bytes())
-            .collect();
+        let raw: Vec<u8> = [1i16, 2, 3, 4, 5, 6].iter().flat_map(|x| x.to_le_bytes()).collect();
         let a = decode_array(Dtype::parse("<i2").unwrap(), vec![2, 3], &raw, true).unwrap();
         assert_eq!(a.data, ArrayData::I32(vec![1, 3, 5, 2, 4, 6]));
-        let u: Vec<u8> = "male"
-            .chars()
-            .flat_map(|c| (c as u32).to_le_bytes())
-            .chain([0u8; 8])
-            .collect();
+        let u: Vec<u8> = "male".chars().flat_map(|c| (c as u32).to_le_bytes()).chain([0u8; 8]).collect();
         let s = decode_array(Dtype::parse("<U6").unwrap(), vec![], &u, false).unwrap();
         assert_eq!(s.data, ArrayData::Str(vec!["male".into()]));
         assert!(decode_array(Dtype::parse("<f8").unwrap(), vec![2], &[0u8; 15], false).is_err());
@@ -1722,24 +1302,13 @@ mod tests {
     #[test]
     fn sparse_matrices_become_dense_by_columns_and_by_rows() {
         // [[1 0 2], [0 3 0]]
-        let csc =
-            sparse_to_dense(true, &[2, 3], &[1.0, 3.0, 2.0], &[0, 1, 0], &[0, 1, 2, 3]).unwrap();
-        let csr =
-            sparse_to_dense(false, &[2, 3], &[1.0, 2.0, 3.0], &[0, 2, 1], &[0, 2, 3]).unwrap();
-        let want = NdArray {
-            shape: vec![2, 3],
-            data: ArrayData::F64(vec![1.0, 0.0, 2.0, 0.0, 3.0, 0.0]),
-        };
+        let csc = sparse_to_dense(true, &[2, 3], &[1.0, 3.0, 2.0], &[0, 1, 0], &[0, 1, 2, 3]).unwrap();
+        let csr = sparse_to_dense(false, &[2, 3], &[1.0, 2.0, 3.0], &[0, 2, 1], &[0, 2, 3]).unwrap();
+        let want = NdArray { shape: vec![2, 3], data: ArrayData::F64(vec![1.0, 0.0, 2.0, 0.0, 3.0, 0.0]) };
         assert_eq!(csc, want);
         assert_eq!(csr, want);
-        assert!(
-            sparse_to_dense(true, &[2, 3], &[1.0], &[5], &[0, 1, 1, 1]).is_err(),
-            "row index out of range"
-        );
-        assert!(
-            sparse_to_dense(false, &[2, 3], &[1.0], &[0], &[0, 2, 1]).is_err(),
-            "indptr past the data"
-        );
+        assert!(sparse_to_dense(true, &[2, 3], &[1.0], &[5], &[0, 1, 1, 1]).is_err(), "row index out of range");
+        assert!(sparse_to_dense(false, &[2, 3], &[1.0], &[0], &[0, 2, 1]).is_err(), "indptr past the data");
     }
 
     #[test]
@@ -1754,9 +1323,7 @@ mod tests {
     #[test]
     fn cycles_and_shared_blowup_are_bounded() {
         // l = []; l.append(l)
-        assert!(load(b"\x80\x02]q\x00h\x00a.")
-            .unwrap_err()
-            .contains("deeper"));
+        assert!(load(b"\x80\x02]q\x00h\x00a.").unwrap_err().contains("deeper"));
         // x = [[], []] doubled 40 times through the memo.
         let mut p = b"\x80\x02]q\x00".to_vec();
         for i in 0..40u8 {

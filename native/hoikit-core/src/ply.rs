@@ -13,7 +13,7 @@ enum Format {
 
 struct Property {
     name: String,
-    ty: usize, // scalar byte size
+    ty: usize,                // scalar byte size
     float: bool,
     list_count: Option<usize>, // byte size of the list count, for list properties
 }
@@ -63,11 +63,7 @@ fn read(path: &Path, faces: bool) -> Result<Mesh> {
     }
     .map_err(bad)?;
     let v = mesh.vertices.len() / 3;
-    if let Some(f) = mesh
-        .faces
-        .iter()
-        .find(|f| f.iter().any(|&i| i as usize >= v))
-    {
+    if let Some(f) = mesh.faces.iter().find(|f| f.iter().any(|&i| i as usize >= v)) {
         return Err(bad(format!("face {f:?} indexes past the {v} vertices")));
     }
     Ok(mesh)
@@ -75,12 +71,7 @@ fn read(path: &Path, faces: bool) -> Result<Mesh> {
 
 fn parse_header(bytes: &[u8]) -> std::result::Result<(Format, Vec<Element>, usize), String> {
     let end = find(bytes, b"end_header").ok_or("not a PLY file (no end_header)")?;
-    let nl = bytes[end..]
-        .iter()
-        .position(|&b| b == b'\n')
-        .ok_or("truncated header")?
-        + end
-        + 1;
+    let nl = bytes[end..].iter().position(|&b| b == b'\n').ok_or("truncated header")? + end + 1;
     let text = std::str::from_utf8(&bytes[..end]).map_err(|_| "header is not text")?;
     let mut lines = text.lines().map(str::trim);
     if lines.next() != Some("ply") {
@@ -100,31 +91,19 @@ fn parse_header(bytes: &[u8]) -> std::result::Result<(Format, Vec<Element>, usiz
             }
             ["element", name, count] => elements.push(Element {
                 name: name.to_string(),
-                count: count
-                    .parse()
-                    .map_err(|_| format!("bad element count '{count}'"))?,
+                count: count.parse().map_err(|_| format!("bad element count '{count}'"))?,
                 props: vec![],
             }),
             ["property", "list", cnt, ty, name] => {
                 let e = elements.last_mut().ok_or("property before element")?;
                 let (c, _) = scalar(cnt).ok_or(format!("unknown type '{cnt}'"))?;
                 let (s, f) = scalar(ty).ok_or(format!("unknown type '{ty}'"))?;
-                e.props.push(Property {
-                    name: name.to_string(),
-                    ty: s,
-                    float: f,
-                    list_count: Some(c),
-                });
+                e.props.push(Property { name: name.to_string(), ty: s, float: f, list_count: Some(c) });
             }
             ["property", ty, name] => {
                 let e = elements.last_mut().ok_or("property before element")?;
                 let (s, f) = scalar(ty).ok_or(format!("unknown type '{ty}'"))?;
-                e.props.push(Property {
-                    name: name.to_string(),
-                    ty: s,
-                    float: f,
-                    list_count: None,
-                });
+                e.props.push(Property { name: name.to_string(), ty: s, float: f, list_count: None });
             }
             _ => {}
         }
@@ -141,24 +120,14 @@ fn find(h: &[u8], n: &[u8]) -> Option<usize> {
 }
 
 fn xyz_columns(e: &Element) -> std::result::Result<[usize; 3], String> {
-    let col = |n: &str| {
-        e.props
-            .iter()
-            .position(|p| p.name == n && p.list_count.is_none())
-            .ok_or(format!("vertex has no '{n}' property"))
-    };
+    let col = |n: &str| e.props.iter().position(|p| p.name == n && p.list_count.is_none()).ok_or(format!("vertex has no '{n}' property"));
     Ok([col("x")?, col("y")?, col("z")?])
 }
 
 /// The face element's list of corner indices (`vertex_indices` or `vertex_index`).
 fn corner_column(e: &Element) -> std::result::Result<usize, String> {
-    let is_corners = |p: &Property| {
-        p.list_count.is_some() && (p.name == "vertex_indices" || p.name == "vertex_index")
-    };
-    e.props
-        .iter()
-        .position(is_corners)
-        .ok_or("face element has no vertex_indices list".into())
+    let is_corners = |p: &Property| p.list_count.is_some() && (p.name == "vertex_indices" || p.name == "vertex_index");
+    e.props.iter().position(is_corners).ok_or("face element has no vertex_indices list".into())
 }
 
 /// What to keep of an element: vertex coordinates, face corners, or nothing.
@@ -183,9 +152,7 @@ fn read_ascii(body: &[u8], elements: &[Element], faces: bool) -> std::result::Re
     for e in elements {
         let want = wanted(e, faces)?;
         for i in 0..e.count {
-            let line = lines
-                .next()
-                .ok_or(format!("truncated: {i} of {} {} rows", e.count, e.name))?;
+            let line = lines.next().ok_or(format!("truncated: {i} of {} {} rows", e.count, e.name))?;
             match want {
                 Wanted::Xyz(cols) => {
                     let vals: Vec<&str> = line.split_whitespace().collect();
@@ -215,18 +182,10 @@ fn read_ascii(body: &[u8], elements: &[Element], faces: bool) -> std::result::Re
     Ok(mesh)
 }
 
-fn read_binary(
-    body: &[u8],
-    elements: &[Element],
-    le: bool,
-    faces: bool,
-) -> std::result::Result<Mesh, String> {
+fn read_binary(body: &[u8], elements: &[Element], le: bool, faces: bool) -> std::result::Result<Mesh, String> {
     let mut pos = 0usize;
     let take = |pos: &mut usize, n: usize| -> std::result::Result<&[u8], String> {
-        let s = pos
-            .checked_add(n)
-            .and_then(|end| body.get(*pos..end))
-            .ok_or("truncated binary body")?;
+        let s = pos.checked_add(n).and_then(|end| body.get(*pos..end)).ok_or("truncated binary body")?;
         *pos += n;
         Ok(s)
     };
@@ -295,38 +254,23 @@ mod tests {
     #[test]
     fn ascii_and_binary_agree() {
         let header = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n";
-        let a = write(
-            "a.ply",
-            format!("{header}1 2 3\n4 5 6.5\n3 0 1 1\n").as_bytes(),
-        );
-        assert_eq!(
-            read_vertices(&a).unwrap(),
-            vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.5]
-        );
+        let a = write("a.ply", format!("{header}1 2 3\n4 5 6.5\n3 0 1 1\n").as_bytes());
+        assert_eq!(read_vertices(&a).unwrap(), vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.5]);
         let mut b = header.replace("ascii", "binary_little_endian").into_bytes();
         for v in [1f32, 2.0, 3.0, 4.0, 5.0, 6.5] {
             b.extend_from_slice(&v.to_le_bytes());
         }
         let bp = write("b.ply", &b);
-        assert_eq!(
-            read_vertices(&bp).unwrap(),
-            vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.5]
-        );
+        assert_eq!(read_vertices(&bp).unwrap(), vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.5]);
         let t = write("t.ply", &b[..b.len() - 3]);
-        assert!(read_vertices(&t)
-            .unwrap_err()
-            .to_string()
-            .contains("truncated"));
+        assert!(read_vertices(&t).unwrap_err().to_string().contains("truncated"));
         assert!(read_vertices(&write("n.ply", b"hello")).is_err());
     }
 
     #[test]
     fn meshes_keep_faces_and_split_quads() {
         let header = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nelement face 2\nproperty list uchar int vertex_indices\nend_header\n";
-        let a = write(
-            "q.ply",
-            format!("{header}0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n3 0 2 3\n").as_bytes(),
-        );
+        let a = write("q.ply", format!("{header}0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n3 0 2 3\n").as_bytes());
         let m = read_mesh(&a).unwrap();
         assert_eq!(m.vertices.len(), 12);
         assert_eq!(m.faces, vec![[0, 1, 2], [0, 2, 3], [0, 2, 3]]);

@@ -14,11 +14,7 @@ pub struct HandOptions {
 
 impl Default for HandOptions {
     fn default() -> Self {
-        HandOptions {
-            use_pca: true,
-            num_pca_comps: 6,
-            flat_hand_mean: false,
-        }
+        HandOptions { use_pca: true, num_pca_comps: 6, flat_hand_mean: false }
     }
 }
 
@@ -34,62 +30,25 @@ pub struct SmplxParts<'a> {
 }
 
 /// Returns N × 55 × 3 axis-angle values.
-pub fn smplx_full_pose(
-    model: &BodyModel,
-    n: usize,
-    p: &SmplxParts,
-    opts: HandOptions,
-) -> Result<Vec<f32>> {
+pub fn smplx_full_pose(model: &BodyModel, n: usize, p: &SmplxParts, opts: HandOptions) -> Result<Vec<f32>> {
     if model.kind != ModelKind::SmplX && model.num_joints() != 55 {
-        return Err(ModelError::invalid(
-            model.name(),
-            "SMPL-X pose parts given for a model without the 55 SMPL-X joints",
-        ));
+        return Err(ModelError::invalid(model.name(), "SMPL-X pose parts given for a model without the 55 SMPL-X joints"));
     }
-    let hands = [
-        ("left_hand_pose", p.left_hand_pose, &model.hand_left),
-        ("right_hand_pose", p.right_hand_pose, &model.hand_right),
-    ];
-    let body = [
-        ("global_orient", p.global_orient, 3),
-        ("body_pose", p.body_pose, 63),
-        ("jaw_pose", p.jaw_pose, 3),
-        ("leye_pose", p.leye_pose, 3),
-        ("reye_pose", p.reye_pose, 3),
-    ];
+    let hands = [("left_hand_pose", p.left_hand_pose, &model.hand_left), ("right_hand_pose", p.right_hand_pose, &model.hand_right)];
+    let body = [("global_orient", p.global_orient, 3), ("body_pose", p.body_pose, 63), ("jaw_pose", p.jaw_pose, 3), ("leye_pose", p.leye_pose, 3), ("reye_pose", p.reye_pose, 3)];
     assemble(model, n, &body, &hands, opts, 165)
 }
 
 /// MANO: returns N × 16 × 3. `num_pca_comps == 45` turns PCA off, as the MANO layer does.
-pub fn mano_full_pose(
-    model: &BodyModel,
-    n: usize,
-    global: Coeffs,
-    hand: Coeffs,
-    mut opts: HandOptions,
-) -> Result<Vec<f32>> {
+pub fn mano_full_pose(model: &BodyModel, n: usize, global: Coeffs, hand: Coeffs, mut opts: HandOptions) -> Result<Vec<f32>> {
     if model.kind != ModelKind::Mano {
-        return Err(ModelError::invalid(
-            model.name(),
-            "MANO pose given for a model that is not MANO",
-        ));
+        return Err(ModelError::invalid(model.name(), "MANO pose given for a model that is not MANO"));
     }
     if opts.num_pca_comps == 45 {
         opts.use_pca = false;
     }
-    let pca = if model.hand_right.is_some() {
-        &model.hand_right
-    } else {
-        &model.hand_left
-    };
-    assemble(
-        model,
-        n,
-        &[("global_orient", global, 3)],
-        &[("hand_pose", hand, pca)],
-        opts,
-        48,
-    )
+    let pca = if model.hand_right.is_some() { &model.hand_right } else { &model.hand_left };
+    assemble(model, n, &[("global_orient", global, 3)], &[("hand_pose", hand, pca)], opts, 48)
 }
 
 fn assemble(
@@ -109,11 +68,7 @@ fn assemble(
         col += w;
     }
     for &(name, c, pca) in hands {
-        let pca = pca.as_ref().ok_or_else(|| {
-            bad(format!(
-                "{name}: the model has no hand PCA data (hands_components/hands_mean)"
-            ))
-        })?;
+        let pca = pca.as_ref().ok_or_else(|| bad(format!("{name}: the model has no hand PCA data (hands_components/hands_mean)")))?;
         let k = if opts.use_pca { opts.num_pca_comps } else { 45 };
         if opts.use_pca && !(1..=45).contains(&k) {
             return Err(bad(format!("num_pca_comps must be 1..45, got {k}")));
@@ -135,9 +90,7 @@ fn check_width(name: &str, c: Coeffs, w: usize, n: usize) -> std::result::Result
         Coeffs::PerFrame { data, width } => (width, data.len() / width.max(1)),
     };
     if len != w || (matches!(c, Coeffs::PerFrame { .. }) && per != n) {
-        return Err(format!(
-            "{name} must have {w} values per frame for {n} frames"
-        ));
+        return Err(format!("{name} must have {w} values per frame for {n} frames"));
     }
     Ok(())
 }

@@ -27,9 +27,7 @@ pub fn frame_count(n: usize, src: f64, dst: f64) -> Result<usize, String> {
 
 fn check_rates(src: f64, dst: f64) -> Result<(), String> {
     if !(src.is_finite() && src > 0.0 && dst.is_finite() && dst > 0.0) {
-        return Err(format!(
-            "frame rates must be positive and finite, got {src} Hz → {dst} Hz"
-        ));
+        return Err(format!("frame rates must be positive and finite, got {src} Hz → {dst} Hz"));
     }
     Ok(())
 }
@@ -42,11 +40,7 @@ fn samples(n: usize, src: f64, dst: f64) -> Result<Vec<Sample>, String> {
             let s = (k as f64 * src / dst).clamp(0.0, last);
             let i0 = s.floor() as usize;
             let i1 = (i0 + 1).min(n - 1);
-            Sample {
-                i0,
-                i1,
-                w: if i1 == i0 { 0.0 } else { s - i0 as f64 },
-            }
+            Sample { i0, i1, w: if i1 == i0 { 0.0 } else { s - i0 as f64 } }
         })
         .collect())
 }
@@ -54,31 +48,19 @@ fn samples(n: usize, src: f64, dst: f64) -> Result<Vec<Sample>, String> {
 /// `values` holds `n` frames of `width` numbers each; `what` names them in messages.
 fn frames_of(values: &[f32], width: usize, what: &str) -> Result<usize, String> {
     if width == 0 || !values.len().is_multiple_of(width) {
-        return Err(format!(
-            "{what}: {} values do not make whole frames of {width}",
-            values.len()
-        ));
+        return Err(format!("{what}: {} values do not make whole frames of {width}", values.len()));
     }
     Ok(values.len() / width)
 }
 
 /// Linear interpolation of `n × width` values (translations, any per-frame numbers).
-pub fn resample_linear(
-    values: &[f32],
-    width: usize,
-    src: f64,
-    dst: f64,
-) -> Result<Vec<f32>, String> {
+pub fn resample_linear(values: &[f32], width: usize, src: f64, dst: f64) -> Result<Vec<f32>, String> {
     let n = frames_of(values, width, "values")?;
     let frame = |i: usize| &values[i * width..(i + 1) * width];
     let mut out = Vec::new();
     for s in samples(n, src, dst)? {
         let (a, b) = (frame(s.i0), frame(s.i1));
-        out.extend(
-            a.iter()
-                .zip(b)
-                .map(|(&x, &y)| (f64::from(x) + s.w * (f64::from(y) - f64::from(x))) as f32),
-        );
+        out.extend(a.iter().zip(b).map(|(&x, &y)| (f64::from(x) + s.w * (f64::from(y) - f64::from(x))) as f32));
     }
     Ok(out)
 }
@@ -133,10 +115,7 @@ pub fn resample_aa(poses: &[f32], joints: usize, src: f64, dst: f64) -> Result<V
                 out.extend(aa(s.i0, j));
                 continue;
             }
-            let (a, b) = (
-                unit(&aa_to_quat(aa(s.i0, j))),
-                unit(&aa_to_quat(aa(s.i1, j))),
-            );
+            let (a, b) = (unit(&aa_to_quat(aa(s.i0, j))), unit(&aa_to_quat(aa(s.i1, j))));
             out.extend(quat_to_aa(slerp(a, b, s.w).map(|x| x as f32)));
         }
     }
@@ -172,17 +151,12 @@ mod tests {
     fn constant_velocity_rotation_is_reproduced() {
         // Rotation about a fixed axis at 2 rad/s sampled at 50 Hz for 1 s.
         let axis = [0.6f32, 0.0, 0.8];
-        let aa: Vec<f32> = (0..51)
-            .flat_map(|f| axis.map(|a| a * 2.0 * f as f32 / 50.0))
-            .collect();
+        let aa: Vec<f32> = (0..51).flat_map(|f| axis.map(|a| a * 2.0 * f as f32 / 50.0)).collect();
         let out = resample_aa(&aa, 1, 50.0, 30.0).unwrap();
         assert_eq!(out.len(), 31 * 3);
         for (k, r) in out.chunks_exact(3).enumerate() {
             let want = axis.map(|a| a * 2.0 * k as f32 / 30.0);
-            assert!(
-                r.iter().zip(want).all(|(x, y)| (x - y).abs() < 1e-6),
-                "{k}: {r:?} vs {want:?}"
-            );
+            assert!(r.iter().zip(want).all(|(x, y)| (x - y).abs() < 1e-6), "{k}: {r:?} vs {want:?}");
         }
     }
 

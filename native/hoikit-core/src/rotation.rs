@@ -10,11 +10,7 @@ pub const IDENTITY: Mat3 = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
 /// norm, which keeps the zero rotation finite), k = r/θ, R = I + sinθ K + (1 − cosθ) K².
 pub fn aa_to_mat(r: [f32; 3]) -> Mat3 {
     let r = r.map(f64::from);
-    let theta = r
-        .iter()
-        .map(|x| (x + 1e-8) * (x + 1e-8))
-        .sum::<f64>()
-        .sqrt();
+    let theta = r.iter().map(|x| (x + 1e-8) * (x + 1e-8)).sum::<f64>().sqrt();
     let k = r.map(|x| x / theta);
     let (s, c) = theta.sin_cos();
     let kk = [[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]];
@@ -39,11 +35,7 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 
 /// Gram–Schmidt on two 3-vectors → an orthonormal frame (b1, b2, b3).
@@ -93,8 +85,7 @@ pub fn mat_to_rot6d_col(m: &Mat3) -> [f32; 6] {
 /// every angle).
 pub fn mat_to_quat(m: &Mat3) -> [f32; 4] {
     let m = m.map(f64::from);
-    let (m00, m01, m02, m10, m11, m12, m20, m21, m22) =
-        (m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8]);
+    let (m00, m01, m02, m10, m11, m12, m20, m21, m22) = (m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8]);
     let tr = m00 + m11 + m22;
     let q = if tr > 0.0 {
         let s = (tr + 1.0).sqrt() * 2.0;
@@ -115,23 +106,12 @@ pub fn mat_to_quat(m: &Mat3) -> [f32; 4] {
 }
 
 pub fn quat_to_mat(q: [f32; 4]) -> Mat3 {
-    let n = q
-        .iter()
-        .map(|&x| (x as f64).powi(2))
-        .sum::<f64>()
-        .sqrt()
-        .max(1e-12);
+    let n = q.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt().max(1e-12);
     let [w, x, y, z] = q.map(|v| v as f64 / n);
     [
-        1.0 - 2.0 * (y * y + z * z),
-        2.0 * (x * y - w * z),
-        2.0 * (x * z + w * y),
-        2.0 * (x * y + w * z),
-        1.0 - 2.0 * (x * x + z * z),
-        2.0 * (y * z - w * x),
-        2.0 * (x * z - w * y),
-        2.0 * (y * z + w * x),
-        1.0 - 2.0 * (x * x + y * y),
+        1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y),
     ]
     .map(|v| v as f32)
 }
@@ -139,19 +119,11 @@ pub fn quat_to_mat(q: [f32; 4]) -> Mat3 {
 /// Quaternion → axis-angle with angle in [0, π].
 pub fn quat_to_aa(q: [f32; 4]) -> [f32; 3] {
     let [w, x, y, z] = q.map(f64::from);
-    let (w, x, y, z) = if w < 0.0 {
-        (-w, -x, -y, -z)
-    } else {
-        (w, x, y, z)
-    };
+    let (w, x, y, z) = if w < 0.0 { (-w, -x, -y, -z) } else { (w, x, y, z) };
     let s = (x * x + y * y + z * z).sqrt();
     let angle = 2.0 * s.atan2(w);
     // angle/s → 2/w as s → 0 (first-order expansion), avoiding 0/0.
-    let f = if s > 1e-12 {
-        angle / s
-    } else {
-        2.0 / w.max(1e-12)
-    };
+    let f = if s > 1e-12 { angle / s } else { 2.0 / w.max(1e-12) };
     [x * f, y * f, z * f].map(|v| v as f32)
 }
 
@@ -160,11 +132,7 @@ pub fn aa_to_quat(r: [f32; 3]) -> [f32; 4] {
     let r = r.map(f64::from);
     let theta = dot(r, r).sqrt();
     let half = 0.5 * theta;
-    let f = if theta > 1e-12 {
-        half.sin() / theta
-    } else {
-        0.5
-    };
+    let f = if theta > 1e-12 { half.sin() / theta } else { 0.5 };
     [half.cos(), r[0] * f, r[1] * f, r[2] * f].map(|v| v as f32)
 }
 
@@ -202,11 +170,7 @@ mod tests {
     #[test]
     fn rodrigues_of_quarter_turn_about_z() {
         let m = aa_to_mat([0.0, 0.0, std::f32::consts::FRAC_PI_2]);
-        assert!(close(
-            &m,
-            &[0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0],
-            1e-6
-        ));
+        assert!(close(&m, &[0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0], 1e-6));
     }
 
     #[test]
@@ -217,12 +181,7 @@ mod tests {
 
     #[test]
     fn conversions_round_trip() {
-        for aa in [
-            [0.3f32, -1.2, 0.7],
-            [3.1, 0.01, -0.02],
-            [1e-5, 2e-5, 0.0],
-            [0.0, -2.9, 0.4],
-        ] {
+        for aa in [[0.3f32, -1.2, 0.7], [3.1, 0.01, -0.02], [1e-5, 2e-5, 0.0], [0.0, -2.9, 0.4]] {
             let m = aa_to_mat(aa);
             assert!(close(&mat_to_aa(&m), &aa, 2e-5), "{aa:?}");
             assert!(close(&quat_to_mat(aa_to_quat(aa)), &m, 1e-6));
@@ -235,10 +194,7 @@ mod tests {
     fn six_d_conventions_differ_on_the_same_numbers() {
         let d = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
         // Row: rows (1,0,0),(0,0,1)... ; column: columns (1,0,0),(0,0,0)->... they are not equal.
-        assert_ne!(
-            rot6d_row_to_mat([1.0, 0.2, 0.0, 0.0, 1.0, 0.3]),
-            rot6d_col_to_mat([1.0, 0.2, 0.0, 0.0, 1.0, 0.3])
-        );
+        assert_ne!(rot6d_row_to_mat([1.0, 0.2, 0.0, 0.0, 1.0, 0.3]), rot6d_col_to_mat([1.0, 0.2, 0.0, 0.0, 1.0, 0.3]));
         assert!(close(&rot6d_row_to_mat(d), &IDENTITY, 1e-7));
     }
 }

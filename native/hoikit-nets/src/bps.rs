@@ -15,15 +15,9 @@ impl LegacyRng {
         let mut mt = [0u32; 624];
         mt[0] = seed;
         for i in 1..624 {
-            mt[i] = 1_812_433_253u32
-                .wrapping_mul(mt[i - 1] ^ (mt[i - 1] >> 30))
-                .wrapping_add(i as u32);
+            mt[i] = 1_812_433_253u32.wrapping_mul(mt[i - 1] ^ (mt[i - 1] >> 30)).wrapping_add(i as u32);
         }
-        LegacyRng {
-            mt,
-            index: 624,
-            gauss: None,
-        }
+        LegacyRng { mt, index: 624, gauss: None }
     }
 
     fn twist(&mut self) {
@@ -90,11 +84,7 @@ impl LegacyRng {
             mask |= mask >> s;
         }
         loop {
-            let v = if max <= u64::from(u32::MAX) {
-                u64::from(self.next_u32()) & mask
-            } else {
-                self.next_u64() & mask
-            };
+            let v = if max <= u64::from(u32::MAX) { u64::from(self.next_u32()) & mask } else { self.next_u64() & mask };
             if v <= max {
                 return v;
             }
@@ -114,10 +104,7 @@ impl LegacyRng {
 
 /// `n` points uniform in a ball of `radius` (bps `generate_random_basis`), float32 as stored.
 pub fn sphere(n: usize, radius: f64, seed: u32) -> Vec<[f32; 3]> {
-    sphere_f64(n, radius, seed)
-        .into_iter()
-        .map(|p| p.map(|x| x as f32))
-        .collect()
+    sphere_f64(n, radius, seed).into_iter().map(|p| p.map(|x| x as f32)).collect()
 }
 
 /// `n` points of a half ball: `2n` ball points sorted along `axis` (0, 1, 2), the lower half
@@ -134,9 +121,7 @@ pub fn hemisphere(n: usize, radius: f64, axis: usize, negative: bool, seed: u32)
 /// All normal draws (n × 3, row-major) come before the uniform radii.
 fn sphere_f64(n: usize, radius: f64, seed: u32) -> Vec<[f64; 3]> {
     let mut rng = LegacyRng::new(seed);
-    let dirs: Vec<[f64; 3]> = (0..n)
-        .map(|_| [rng.gauss(), rng.gauss(), rng.gauss()])
-        .collect();
+    let dirs: Vec<[f64; 3]> = (0..n).map(|_| [rng.gauss(), rng.gauss(), rng.gauss()]).collect();
     // numpy's operations in numpy's order (x / ‖x‖, then radius · unit · r^(1/3)), so that the
     // float32 values come out bit for bit
     dirs.iter()
@@ -166,22 +151,12 @@ mod tests {
     #[test]
     fn bases_match_the_printed_test_vectors() {
         // official-models.md §5.2 (float64 before the cast)
-        let close = |p: [f32; 3], q: [f64; 3]| {
-            p.iter()
-                .zip(q)
-                .all(|(&a, b)| (f64::from(a) - b).abs() < 1e-7)
-        };
+        let close = |p: [f32; 3], q: [f64; 3]| p.iter().zip(q).all(|(&a, b)| (f64::from(a) - b).abs() < 1e-7);
         let obj = sphere(1024, 0.15, 13);
-        assert!(
-            close(obj[0], [-0.06837413, 0.0723453, -0.00427133])
-                && close(obj[1], [0.04002497, 0.11915933, 0.04715853])
-        );
+        assert!(close(obj[0], [-0.06837413, 0.0723453, -0.00427133]) && close(obj[1], [0.04002497, 0.11915933, 0.04715853]));
         let sum: f64 = obj.iter().flatten().map(|&x| f64::from(x)).sum();
         assert!((sum - 1.024200017).abs() < 1e-6, "{sum}");
         let rh = hemisphere(1024, 0.2, 1, true, 13);
-        assert!(
-            close(rh[0], [0.0115316, -0.19397129, 0.02079309])
-                && close(rh[1], [0.03758469, -0.19395452, 0.00132642])
-        );
+        assert!(close(rh[0], [0.0115316, -0.19397129, 0.02079309]) && close(rh[1], [0.03758469, -0.19395452, 0.00132642]));
     }
 }

@@ -50,9 +50,7 @@ fn tree(points: &[f32]) -> ImmutableKdTree<f32, 3> {
 
 /// Each query point's distance to the nearest of the tree's points.
 fn nearest(tree: &ImmutableKdTree<f32, 3>, queries: impl Iterator<Item = [f32; 3]>) -> Vec<f32> {
-    queries
-        .map(|q| tree.nearest_one::<SquaredEuclidean>(&q).distance.sqrt())
-        .collect()
+    queries.map(|q| tree.nearest_one::<SquaredEuclidean>(&q).distance.sqrt()).collect()
 }
 
 fn points3(flat: &[f32]) -> impl Iterator<Item = [f32; 3]> + '_ {
@@ -67,12 +65,7 @@ struct HandSensors {
 
 /// Per frame, the distance of each of `verts`' points (t × n × 3) to that frame's object points
 /// (t × p × 3), and of the `basis` carried by (rotation, origin) when given.
-fn sensors(
-    frames: usize,
-    obj_points: &[f32],
-    verts: &[f32],
-    ambient: Option<(&[f32], &[f32], &[f32])>,
-) -> HandSensors {
+fn sensors(frames: usize, obj_points: &[f32], verts: &[f32], ambient: Option<(&[f32], &[f32], &[f32])>) -> HandSensors {
     let points = obj_points.len() / (3 * frames.max(1));
     let hand = verts.len() / (3 * frames.max(1));
     let per_frame: Vec<(Vec<f32>, Vec<f32>)> = (0..frames)
@@ -80,16 +73,10 @@ fn sensors(
         .map(|f| {
             let object = tree(&obj_points[3 * points * f..3 * points * (f + 1)]);
             let proximity = nearest(&object, points3(&verts[3 * hand * f..3 * hand * (f + 1)]));
-            let Some((rot, origin, basis)) = ambient else {
-                return (proximity, Vec::new());
-            };
+            let Some((rot, origin, basis)) = ambient else { return (proximity, Vec::new()) };
             let (r, o) = (&rot[9 * f..9 * f + 9], &origin[3 * f..3 * f + 3]);
             // the basis is carried by the wrist's rotation, centred on the middle finger's base
-            let placed = points3(basis).map(|b| {
-                std::array::from_fn(|i| {
-                    r[3 * i] * b[0] + r[3 * i + 1] * b[1] + r[3 * i + 2] * b[2] + o[i]
-                })
-            });
+            let placed = points3(basis).map(|b| std::array::from_fn(|i| r[3 * i] * b[0] + r[3 * i + 1] * b[1] + r[3 * i + 2] * b[2] + o[i]));
             (proximity, nearest(&object, placed))
         })
         .collect();
@@ -103,11 +90,7 @@ fn rates(d: &[Vec<f32>], fps: f32) -> Vec<Vec<f32>> {
     let t = d.len();
     (0..t)
         .map(|f| {
-            let (a, b) = if f == 0 {
-                (0, 1.min(t - 1))
-            } else {
-                (f - 1, f)
-            };
+            let (a, b) = if f == 0 { (0, 1.min(t - 1)) } else { (f - 1, f) };
             d[b].iter().zip(&d[a]).map(|(x, y)| (x - y) * fps).collect()
         })
         .collect()
@@ -127,24 +110,11 @@ fn rot6d_rows(rotmats: &[f32], f: usize, joints: std::ops::Range<usize>, out: &m
 /// (t, 4830): per frame t, CNet's input for the window t−1 … t+10 (clamped to the sequence).
 pub fn cnet_inputs(s: &CnetSequence) -> Vec<f32> {
     let t = s.frames;
-    let rh = sensors(
-        t,
-        s.obj_points,
-        s.rh_verts,
-        Some((s.rh_wrist_rot, s.rh_middle1, s.basis_rh)),
-    );
-    let lh = sensors(
-        t,
-        s.obj_points,
-        s.lh_verts,
-        Some((s.lh_wrist_rot, s.lh_middle1, s.basis_lh)),
-    );
+    let rh = sensors(t, s.obj_points, s.rh_verts, Some((s.rh_wrist_rot, s.rh_middle1, s.basis_rh)));
+    let lh = sensors(t, s.obj_points, s.lh_verts, Some((s.lh_wrist_rot, s.lh_middle1, s.basis_lh)));
     // per frame: mean distance and mean distance rate over the hand's vertices
     let summary = |h: &HandSensors| -> (Vec<f32>, Vec<f32>) {
-        (
-            h.proximity.iter().map(|p| mean(p)).collect(),
-            rates(&h.proximity, s.fps).iter().map(|r| mean(r)).collect(),
-        )
+        (h.proximity.iter().map(|p| mean(p)).collect(), rates(&h.proximity, s.fps).iter().map(|r| mean(r)).collect())
     };
     let ((rd, rv), (ld, lv)) = (summary(&rh), summary(&lh));
     let clamp = |i: usize| i.min(t - 1);
@@ -175,14 +145,7 @@ pub fn cnet_inputs(s: &CnetSequence) -> Vec<f32> {
 
 /// (n, 1890): per row, all joints but the root as row 6D, the betas, and the proximity of each
 /// of the 778 hand vertices per hand (right, then left) to the row's object points.
-pub fn rnet_inputs(
-    rows: usize,
-    fullpose_rotmats: &[f32],
-    betas: &[f32],
-    rh_verts: &[f32],
-    lh_verts: &[f32],
-    obj_points: &[f32],
-) -> Vec<f32> {
+pub fn rnet_inputs(rows: usize, fullpose_rotmats: &[f32], betas: &[f32], rh_verts: &[f32], lh_verts: &[f32], obj_points: &[f32]) -> Vec<f32> {
     let points = obj_points.len() / (3 * rows.max(1));
     let hand = rh_verts.len() / (3 * rows.max(1));
     let per_row: Vec<Vec<f32>> = (0..rows)
@@ -235,11 +198,7 @@ pub struct AnetSequence<'a> {
 
 /// Row-major 3×3 `a · bᵀ`.
 fn mul_transposed(a: &[f32], b: &[f32]) -> [f32; 9] {
-    std::array::from_fn(|i| {
-        (0..3)
-            .map(|k| a[3 * (i / 3) + k] * b[3 * (i % 3) + k])
-            .sum()
-    })
+    std::array::from_fn(|i| (0..3).map(|k| a[3 * (i / 3) + k] * b[3 * (i % 3) + k]).sum())
 }
 
 fn cosine(a: [f32; 3], b: [f32; 3]) -> f32 {
@@ -258,19 +217,14 @@ pub fn anet_inputs(s: &AnetSequence) -> Vec<f32> {
     let (rp, lp) = (again(s.rh_p, s.rh_h, &rh), again(s.lh_p, s.lh_h, &lh));
     let (rv, lv) = (rates(&rh, s.fps), rates(&lh, s.fps));
     let hand = s.rh_h.len() / (3 * t.max(1));
-    let vertex = |v: &[f32], f: usize, k: usize| -> [f32; 3] {
-        std::array::from_fn(|i| v[3 * (hand * f + k) + i])
-    };
+    let vertex = |v: &[f32], f: usize, k: usize| -> [f32; 3] { std::array::from_fn(|i| v[3 * (hand * f + k) + i]) };
     let mut out = Vec::with_capacity(t * ANET_WIDTH);
     for f in 0..t {
         let w = |i: usize| (f + i).saturating_sub(1).min(t - 1);
         rot6d_rows(s.current_rotmats, w(1), ARM_JOINTS, &mut out);
         for i in ANET_NOISY {
             for j in ARM_JOINTS {
-                let m = mul_transposed(
-                    &s.noisy_rotmats[9 * (JOINTS * w(i) + j)..][..9],
-                    &s.current_rotmats[9 * (JOINTS * w(1) + j)..][..9],
-                );
+                let m = mul_transposed(&s.noisy_rotmats[9 * (JOINTS * w(i) + j)..][..9], &s.current_rotmats[9 * (JOINTS * w(1) + j)..][..9]);
                 out.extend_from_slice(&m[..6]);
             }
         }
@@ -289,19 +243,12 @@ pub fn anet_inputs(s: &AnetSequence) -> Vec<f32> {
         }
         for (p, h) in [(s.rh_p, s.rh_h), (s.lh_p, s.lh_h)] {
             out.extend((0..hand).map(|k| {
-                let (now, ahead, before) =
-                    (vertex(h, w(1), k), vertex(p, w(2), k), vertex(h, w(0), k));
-                cosine(
-                    std::array::from_fn(|i| ahead[i] - now[i]),
-                    std::array::from_fn(|i| now[i] - before[i]),
-                )
+                let (now, ahead, before) = (vertex(h, w(1), k), vertex(p, w(2), k), vertex(h, w(0), k));
+                cosine(std::array::from_fn(|i| ahead[i] - now[i]), std::array::from_fn(|i| now[i] - before[i]))
             }));
         }
         for i in 1..=ANET_FRAMES {
-            out.extend((0..3).map(|c| {
-                (s.obj_transl[3 * w(i) + c] - s.obj_transl[3 * w(i - 1) + c])
-                    / OBJECT_VELOCITY_DIVISOR
-            }));
+            out.extend((0..3).map(|c| (s.obj_transl[3 * w(i) + c] - s.obj_transl[3 * w(i - 1) + c]) / OBJECT_VELOCITY_DIVISOR));
         }
     }
     out
@@ -317,11 +264,7 @@ pub fn anet_apply(frames: usize, current_rotmats: &[f32], pose_rows: &[f32]) -> 
             let d: [f32; 6] = row[6 * k..6 * k + 6].try_into().unwrap();
             let delta = hoikit_core::rotation::rot6d_row_to_mat(d); // row-major
             let cur = &current_rotmats[9 * (JOINTS * f + j)..][..9];
-            out.extend((0..9).map(|i| {
-                (0..3)
-                    .map(|m| delta[3 * (i / 3) + m] * cur[3 * m + i % 3])
-                    .sum::<f32>()
-            }));
+            out.extend((0..9).map(|i| (0..3).map(|m| delta[3 * (i / 3) + m] * cur[3 * m + i % 3]).sum::<f32>()));
         }
     }
     out
@@ -350,21 +293,14 @@ impl PointIndex {
 
     /// Each query point's distance to the nearest indexed point.
     pub fn distances(&self, queries: &[f32]) -> Vec<f32> {
-        queries
-            .par_chunks(3 * 256)
-            .flat_map_iter(|c| nearest(&self.tree, points3(c)))
-            .collect()
+        queries.par_chunks(3 * 256).flat_map_iter(|c| nearest(&self.tree, points3(c))).collect()
     }
 
     /// Each query point's nearest indexed point (its index among the points given).
     pub fn nearest_ids(&self, queries: &[f32]) -> Vec<u32> {
-        queries
-            .par_chunks(3 * 256)
-            .flat_map_iter(|c| {
-                points3(c)
-                    .map(|q| self.tree.nearest_one::<SquaredEuclidean>(&q).item as u32)
-                    .collect::<Vec<_>>()
-            })
-            .collect()
+        let ids = |c: &[f32]| -> Vec<u32> {
+            points3(c).map(|q| self.tree.nearest_one::<SquaredEuclidean>(&q).item as u32).collect()
+        };
+        queries.par_chunks(3 * 256).flat_map_iter(ids).collect()
     }
 }

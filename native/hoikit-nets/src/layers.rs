@@ -115,24 +115,12 @@ pub struct Layers {
 }
 
 impl Layers {
-    pub fn load(
-        ck: &Checkpoint,
-        table: &[(&str, Layer)],
-        network: &str,
-        ignored: &[&str],
-        device: &Device,
-    ) -> Result<Layers, CheckpointError> {
+    pub fn load(ck: &Checkpoint, table: &[(&str, Layer)], network: &str, ignored: &[&str], device: &Device) -> Result<Layers, CheckpointError> {
         ck.check(&spec(table), network, ignored)?;
-        let fail = |e: candle_core::Error| CheckpointError {
-            path: ck.path.clone(),
-            message: format!("cannot build {network}: {e}"),
-        };
+        let fail = |e: candle_core::Error| CheckpointError { path: ck.path.clone(), message: format!("cannot build {network}: {e}") };
         let mut built = HashMap::new();
         for &(name, layer) in table {
-            built.insert(
-                name.to_string(),
-                build(ck, name, layer, device).map_err(fail)?,
-            );
+            built.insert(name.to_string(), build(ck, name, layer, device).map_err(fail)?);
         }
         Ok(Layers { built })
     }
@@ -174,11 +162,7 @@ fn build(ck: &Checkpoint, name: &str, layer: Layer, device: &Device) -> R<Built>
             bn1: batch_norm(ck, &format!("{name}.bn1"), RES_HIDDEN, device)?,
             fc2: linear(ck, &format!("{name}.fc2"), RES_HIDDEN, fout, device)?,
             bn2: batch_norm(ck, &format!("{name}.bn2"), fout, device)?,
-            fc3: if fin != fout {
-                Some(linear(ck, &format!("{name}.fc3"), fin, fout, device)?)
-            } else {
-                None
-            },
+            fc3: if fin != fout { Some(linear(ck, &format!("{name}.fc3"), fin, fout, device)?) } else { None },
         }),
     })
 }
@@ -186,31 +170,16 @@ fn build(ck: &Checkpoint, name: &str, layer: Layer, device: &Device) -> R<Built>
 fn linear(ck: &Checkpoint, name: &str, fin: usize, fout: usize, device: &Device) -> R<Linear> {
     let w = Tensor::from_vec(values(ck, &format!("{name}.weight")), (fout, fin), device)?;
     let b = Tensor::from_vec(values(ck, &format!("{name}.bias")), fout, device)?;
-    Ok(Linear {
-        wt: w.t()?.contiguous()?,
-        b,
-    })
+    Ok(Linear { wt: w.t()?.contiguous()?, b })
 }
 
 fn batch_norm(ck: &Checkpoint, name: &str, n: usize, device: &Device) -> R<BatchNorm> {
     let get = |p: &str| values(ck, &format!("{name}.{p}"));
-    let (w, b, mean, var) = (
-        get("weight"),
-        get("bias"),
-        get("running_mean"),
-        get("running_var"),
-    );
+    let (w, b, mean, var) = (get("weight"), get("bias"), get("running_mean"), get("running_var"));
     // in f64, as PyTorch's eval formula (x − mean)/sqrt(var + eps)·w + b, then folded
-    let scale: Vec<f32> = (0..n)
-        .map(|i| (f64::from(w[i]) / (f64::from(var[i]) + BN_EPS).sqrt()) as f32)
-        .collect();
-    let shift: Vec<f32> = (0..n)
-        .map(|i| (f64::from(b[i]) - f64::from(mean[i]) * f64::from(scale[i])) as f32)
-        .collect();
-    Ok(BatchNorm {
-        scale: Tensor::from_vec(scale, n, device)?,
-        shift: Tensor::from_vec(shift, n, device)?,
-    })
+    let scale: Vec<f32> = (0..n).map(|i| (f64::from(w[i]) / (f64::from(var[i]) + BN_EPS).sqrt()) as f32).collect();
+    let shift: Vec<f32> = (0..n).map(|i| (f64::from(b[i]) - f64::from(mean[i]) * f64::from(scale[i])) as f32).collect();
+    Ok(BatchNorm { scale: Tensor::from_vec(scale, n, device)?, shift: Tensor::from_vec(shift, n, device)? })
 }
 
 /// `x` (rows × width, C order) as a tensor on `device`.

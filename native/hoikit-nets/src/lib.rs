@@ -5,8 +5,8 @@
 pub mod bps;
 pub mod checkpoint;
 pub mod features;
-pub mod layers;
 pub mod net;
+pub mod layers;
 
 pub use candle_core::Device;
 pub use checkpoint::{Checkpoint, CheckpointError};

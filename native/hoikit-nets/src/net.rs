@@ -18,15 +18,7 @@ pub enum Kind {
     Mnet,
 }
 
-pub const KINDS: [Kind; 7] = [
-    Kind::Cnet,
-    Kind::Rnet,
-    Kind::Anet,
-    Kind::CoarseNet,
-    Kind::RefineNet,
-    Kind::Gnet,
-    Kind::Mnet,
-];
+pub const KINDS: [Kind; 7] = [Kind::Cnet, Kind::Rnet, Kind::Anet, Kind::CoarseNet, Kind::RefineNet, Kind::Gnet, Kind::Mnet];
 
 /// GrabNet's hand pose: 16 joints (global orientation, then 15 finger joints) in column 6D.
 const GRABNET_POSE: usize = 96;
@@ -166,11 +158,7 @@ impl Kind {
     /// Keys a checkpoint may carry besides the network's: RefineNet's trainer saved its MANO
     /// layer along (official-models.md §2.2).
     fn ignored(self) -> &'static [&'static str] {
-        if self == Kind::RefineNet {
-            &["rhm_train."]
-        } else {
-            &[]
-        }
+        if self == Kind::RefineNet { &["rhm_train."] } else { &[] }
     }
     /// The method the network runs and the widths of its inputs.
     pub fn method(self) -> (&'static str, &'static [usize]) {
@@ -213,27 +201,13 @@ pub type Output = (&'static str, Vec<usize>, Vec<f32>);
 impl Net {
     /// Fails with the keys that do not match, and which GRIP network the file holds if it is another.
     pub fn load(kind: Kind, ck: &Checkpoint, device: &Device) -> Result<Net, CheckpointError> {
-        let layers = Layers::load(ck, kind.table(), kind.title(), kind.ignored(), device).map_err(
-            |mut e| {
-                if let Some(other) = KINDS
-                    .into_iter()
-                    .find(|k| ck.check(&k.spec(), k.title(), k.ignored()).is_ok())
-                {
-                    e.message = format!(
-                        "it holds a {} (load it as {}), not a {}",
-                        other.title(),
-                        other.name(),
-                        kind.title()
-                    );
-                }
-                e
-            },
-        )?;
-        Ok(Net {
-            kind,
-            layers,
-            device: device.clone(),
-        })
+        let layers = Layers::load(ck, kind.table(), kind.title(), kind.ignored(), device).map_err(|mut e| {
+            if let Some(other) = KINDS.into_iter().find(|k| ck.check(&k.spec(), k.title(), k.ignored()).is_ok()) {
+                e.message = format!("it holds a {} (load it as {}), not a {}", other.title(), other.name(), kind.title());
+            }
+            e
+        })?;
+        Ok(Net { kind, layers, device: device.clone() })
     }
 
     /// The official outputs of this network.
@@ -248,25 +222,12 @@ impl Net {
     }
 
     /// The network's method (`Kind::method`) on `inputs` (rows of each input's width, C order).
-    pub fn call(
-        &self,
-        inputs: &[&[f32]],
-        only: Option<&[String]>,
-    ) -> candle_core::Result<Vec<Output>> {
+    pub fn call(&self, inputs: &[&[f32]], only: Option<&[String]>) -> candle_core::Result<Vec<Output>> {
         let l = &self.layers;
         let widths = self.kind.method().1;
-        let t: Vec<Tensor> = inputs
-            .iter()
-            .zip(widths)
-            .map(|(x, &w)| input(x, w, &self.device))
-            .collect::<candle_core::Result<_>>()?;
-        let named = |heads: &[(&'static str, &str)],
-                     h: &Tensor|
-         -> candle_core::Result<Vec<(&'static str, Tensor)>> {
-            heads
-                .iter()
-                .map(|&(name, layer)| Ok((name, l.linear(layer).forward(h)?)))
-                .collect()
+        let t: Vec<Tensor> = inputs.iter().zip(widths).map(|(x, &w)| input(x, w, &self.device)).collect::<candle_core::Result<_>>()?;
+        let named = |heads: &[(&'static str, &str)], h: &Tensor| -> candle_core::Result<Vec<(&'static str, Tensor)>> {
+            heads.iter().map(|&(name, layer)| Ok((name, l.linear(layer).forward(h)?))).collect()
         };
         let out = match self.kind {
             Kind::Cnet | Kind::Rnet | Kind::Anet => return self.forward(inputs[0], only),
@@ -277,56 +238,30 @@ impl Net {
                 named(&[("pose_6d", "dec_pose"), ("trans", "dec_trans")], &h)?
             }
             Kind::RefineNet => {
-                let pose = input(
-                    &refine_pose(inputs[2], inputs[1]),
-                    GRABNET_POSE,
-                    &self.device,
-                )?;
+                let pose = input(&refine_pose(inputs[2], inputs[1]), GRABNET_POSE, &self.device)?;
                 let x0 = Tensor::cat(&[&l.bn("bn1").forward(&t[0])?, &pose, &t[3]], 1)?;
                 let h = l.res("rb1").forward(&x0)?;
                 let h = l.res("rb2").forward(&Tensor::cat(&[&h, &x0], 1)?)?; // hidden first, then the input
                 let h = l.res("rb3").forward(&Tensor::cat(&[&h, &x0], 1)?)?;
-                vec![
-                    ("pose_6d", (pose + l.linear("out_p").forward(&h)?)?),
-                    ("trans", (&t[3] + l.linear("out_t").forward(&h)?)?),
-                ]
+                vec![("pose_6d", (pose + l.linear("out_p").forward(&h)?)?), ("trans", (&t[3] + l.linear("out_t").forward(&h)?)?)]
             }
             Kind::Gnet => {
                 let x0 = l.bn("dec_bn1").forward(&t[0])?;
                 let h = l.res("dec_rb1").forward(&x0)?;
                 let h = l.res("dec_rb2").forward(&Tensor::cat(&[&x0, &h], 1)?)?;
                 let h = l.res("dec_rb3").forward(&h)?;
-                named(
-                    &[
-                        ("pose", "dec_pose"),
-                        ("trans", "dec_trans"),
-                        ("dist", "dec_dist"),
-                        ("gaze", "dec_gaze"),
-                    ],
-                    &h,
-                )?
+                named(&[("pose", "dec_pose"), ("trans", "dec_trans"), ("dist", "dec_dist"), ("gaze", "dec_gaze")], &h)?
             }
             Kind::Mnet => {
                 let x0 = l.bn("dec_bn1").forward(&t[0])?;
                 let h = l.res("dec_rb1").forward(&x0)?;
                 let h = l.res("dec_rb2").forward(&Tensor::cat(&[&x0, &h], 1)?)?;
                 let h = l.res("dec_rb4").forward(&l.res("dec_rb3").forward(&h)?)?;
-                named(
-                    &[
-                        ("pose", "dec_pose"),
-                        ("trans", "dec_trans"),
-                        ("xyz", "dec_xyz"),
-                        ("rh2last", "dec_dist"),
-                    ],
-                    &h,
-                )?
+                named(&[("pose", "dec_pose"), ("trans", "dec_trans"), ("xyz", "dec_xyz"), ("rh2last", "dec_dist")], &h)?
             }
         };
         let wanted = |name: &str| only.is_none_or(|o| o.iter().any(|x| x == name));
-        out.into_iter()
-            .filter(|(n, _)| wanted(n))
-            .map(|(n, t)| Ok((n, t.dims().to_vec(), t.flatten_all()?.to_vec1::<f32>()?)))
-            .collect()
+        out.into_iter().filter(|(n, _)| wanted(n)).map(|(n, t)| Ok((n, t.dims().to_vec(), t.flatten_all()?.to_vec1::<f32>()?))).collect()
     }
 
     /// `x`: rows of `input_size` values. Returns the outputs named in `only` (all when None):
@@ -391,12 +326,7 @@ fn refine_pose(global_orient: &[f32], fingers: &[f32]) -> Vec<f32> {
     global_orient
         .chunks_exact(9)
         .zip(fingers.chunks_exact(15 * 9))
-        .flat_map(|(g, f)| {
-            std::iter::once(g)
-                .chain(f.chunks_exact(9))
-                .flat_map(columns)
-                .collect::<Vec<f32>>()
-        })
+        .flat_map(|(g, f)| std::iter::once(g).chain(f.chunks_exact(9)).flat_map(columns).collect::<Vec<f32>>())
         .collect()
 }
 
@@ -406,15 +336,8 @@ mod tests {
 
     fn count(kind: Kind) -> (usize, usize) {
         let s = kind.spec();
-        let params = s.iter().filter(|(k, _)| {
-            !k.ends_with("running_mean")
-                && !k.ends_with("running_var")
-                && !k.ends_with("num_batches_tracked")
-        });
-        (
-            s.len(),
-            params.map(|(_, sh)| sh.iter().product::<usize>()).sum(),
-        )
+        let params = s.iter().filter(|(k, _)| !k.ends_with("running_mean") && !k.ends_with("running_var") && !k.ends_with("num_batches_tracked"));
+        (s.len(), params.map(|(_, sh)| sh.iter().product::<usize>()).sum())
     }
 
     #[test]
@@ -423,14 +346,7 @@ mod tests {
         assert_eq!(count(Kind::Cnet), (85, 25_728_310));
         assert_eq!(count(Kind::Rnet), (71, 6_636_094));
         assert_eq!(count(Kind::Anet), (87, 13_144_260));
-        assert_eq!(
-            (
-                Kind::Cnet.input_size(),
-                Kind::Rnet.input_size(),
-                Kind::Anet.input_size()
-            ),
-            (4830, 1890, 1162)
-        );
+        assert_eq!((Kind::Cnet.input_size(), Kind::Rnet.input_size(), Kind::Anet.input_size()), (4830, 1890, 1162));
         assert_eq!(count(Kind::CoarseNet), (87, 14_039_707));
         assert_eq!(count(Kind::RefineNet), (57, 3_261_047));
         assert_eq!(count(Kind::Gnet), (114, 5_915_975));

@@ -6,11 +6,7 @@ use pyo3::prelude::*;
 use std::path::Path;
 use std::sync::Arc;
 
-fn array_f64<'py>(
-    py: Python<'py>,
-    data: Vec<f64>,
-    shape: Vec<usize>,
-) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+fn array_f64<'py>(py: Python<'py>, data: Vec<f64>, shape: Vec<usize>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     PyArray1::from_vec(py, data).reshape(shape)
 }
 
@@ -19,9 +15,7 @@ fn position_mode(name: &str) -> PyResult<Option<PositionMode>> {
         "auto" => Ok(None),
         "replace" => Ok(Some(PositionMode::Replace)),
         "add" => Ok(Some(PositionMode::Add)),
-        m => Err(value_err(format!(
-            "unknown positions mode '{m}' (auto, replace, add)"
-        ))),
+        m => Err(value_err(format!("unknown positions mode '{m}' (auto, replace, add)"))),
     }
 }
 
@@ -55,37 +49,20 @@ impl PyBvh {
     }
     #[getter]
     fn parents<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<i32>>> {
-        let p: Vec<i32> = self
-            .inner
-            .parents
-            .iter()
-            .map(|p| p.map_or(-1, |p| p as i32))
-            .collect();
+        let p: Vec<i32> = self.inner.parents.iter().map(|p| p.map_or(-1, |p| p as i32)).collect();
         array_i32(py, p, vec![self.inner.num_joints()])
     }
     #[getter]
     fn offsets<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        array_f64(
-            py,
-            self.inner.offsets.concat(),
-            vec![self.inner.num_joints(), 3],
-        )
+        array_f64(py, self.inner.offsets.concat(), vec![self.inner.num_joints(), 3])
     }
     #[getter]
     fn channels(&self) -> Vec<Vec<&'static str>> {
-        self.inner
-            .channels
-            .iter()
-            .map(|c| c.iter().map(|ch| ch.name()).collect())
-            .collect()
+        self.inner.channels.iter().map(|c| c.iter().map(|ch| ch.name()).collect()).collect()
     }
     #[getter]
     fn end_sites(&self) -> Vec<(usize, [f64; 3])> {
-        self.inner
-            .end_sites
-            .iter()
-            .map(|e| (e.parent, e.offset))
-            .collect()
+        self.inner.end_sites.iter().map(|e| (e.parent, e.offset)).collect()
     }
     #[getter]
     fn frame_time(&self) -> f64 {
@@ -108,20 +85,11 @@ impl PyBvh {
     }
     #[getter]
     fn motion<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        array_f64(
-            py,
-            self.inner.motion.clone(),
-            vec![self.inner.num_frames, self.inner.num_channels()],
-        )
+        array_f64(py, self.inner.motion.clone(), vec![self.inner.num_frames, self.inner.num_channels()])
     }
 
     /// (n, J, 3, 3) float32 for frames start..stop.
-    fn local_rotations<'py>(
-        &self,
-        py: Python<'py>,
-        start: usize,
-        stop: usize,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+    fn local_rotations<'py>(&self, py: Python<'py>, start: usize, stop: usize) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
         let (b, frames) = (&self.inner, start..stop);
         let n = frames.len();
         let m = py.detach(|| guarded(&b.source, || b.local_rotations(frames)))?;
@@ -129,12 +97,7 @@ impl PyBvh {
     }
 
     /// (n, J, 3) float64.
-    fn local_translations<'py>(
-        &self,
-        py: Python<'py>,
-        start: usize,
-        stop: usize,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    fn local_translations<'py>(&self, py: Python<'py>, start: usize, stop: usize) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let (b, frames) = (&self.inner, start..stop);
         let n = frames.len();
         let t = py.detach(|| guarded(&b.source, || b.local_translations(frames)))?;
@@ -142,12 +105,7 @@ impl PyBvh {
     }
 
     /// (n, J, 3) float64, file units.
-    fn world_positions<'py>(
-        &self,
-        py: Python<'py>,
-        start: usize,
-        stop: usize,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    fn world_positions<'py>(&self, py: Python<'py>, start: usize, stop: usize) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let (b, frames) = (&self.inner, start..stop);
         let n = frames.len();
         let p = py.detach(|| guarded(&b.source, || b.world_positions(frames)))?;

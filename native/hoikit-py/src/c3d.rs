@@ -5,11 +5,7 @@ use numpy::{Element, PyArray1, PyArrayDyn, PyArrayMethods};
 use pyo3::prelude::*;
 use std::path::Path;
 
-fn nd<'py, T: Element>(
-    py: Python<'py>,
-    data: Vec<T>,
-    shape: Vec<usize>,
-) -> PyResult<Bound<'py, PyArrayDyn<T>>> {
+fn nd<'py, T: Element>(py: Python<'py>, data: Vec<T>, shape: Vec<usize>) -> PyResult<Bound<'py, PyArrayDyn<T>>> {
     PyArray1::from_vec(py, data).reshape(shape)
 }
 
@@ -25,8 +21,7 @@ impl PyC3d {
     #[staticmethod]
     fn open(py: Python<'_>, path: &str) -> PyResult<Self> {
         let p = path.to_string();
-        py.detach(|| guarded(path, move || C3d::open(Path::new(&p))))
-            .map(|inner| PyC3d { inner })
+        py.detach(|| guarded(path, move || C3d::open(Path::new(&p)))).map(|inner| PyC3d { inner })
     }
 
     #[getter]
@@ -104,11 +99,7 @@ impl PyC3d {
     /// (label, context, time in seconds) per event.
     #[getter]
     fn events(&self) -> Vec<(String, String, f64)> {
-        self.inner
-            .events
-            .iter()
-            .map(|e| (e.label.clone(), e.context.clone(), e.time))
-            .collect()
+        self.inner.events.iter().map(|e| (e.label.clone(), e.context.clone(), e.time)).collect()
     }
     #[getter]
     fn warnings(&self) -> Vec<String> {
@@ -116,11 +107,7 @@ impl PyC3d {
     }
     /// (group, name) of every parameter, in file order.
     fn parameter_names(&self) -> Vec<(String, String)> {
-        self.inner
-            .params
-            .iter()
-            .map(|p| (p.group.clone(), p.name.clone()))
-            .collect()
+        self.inner.params.iter().map(|p| (p.group.clone(), p.name.clone())).collect()
     }
 
     /// Frames [start, stop): xyz (F, P, 3), residuals (F, P) float32, cameras (F, P) uint8.
@@ -134,11 +121,7 @@ impl PyC3d {
         let c = &self.inner;
         let p = py.detach(|| guarded(&c.name, || c.read_points(start..stop)))?;
         let (f, n) = (p.frames, p.points);
-        Ok((
-            nd(py, p.xyz, vec![f, n, 3])?,
-            nd(py, p.residuals, vec![f, n])?,
-            nd(py, p.cameras, vec![f, n])?,
-        ))
+        Ok((nd(py, p.xyz, vec![f, n, 3])?, nd(py, p.residuals, vec![f, n])?, nd(py, p.cameras, vec![f, n])?))
     }
 
     /// Frames [start, stop): (F · samples per frame, channels) float32.
@@ -151,20 +134,11 @@ impl PyC3d {
 
     /// Numbers as an array shaped like the C3D dims reversed (numpy C order), chars as a str (up to
     /// one dimension) or a list of str; None when absent.
-    fn parameter<'py>(
-        &self,
-        py: Python<'py>,
-        group: &str,
-        name: &str,
-    ) -> PyResult<Option<Bound<'py, PyAny>>> {
-        let Some(p) = self.inner.params.get(group, name) else {
-            return Ok(None);
-        };
+    fn parameter<'py>(&self, py: Python<'py>, group: &str, name: &str) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let Some(p) = self.inner.params.get(group, name) else { return Ok(None) };
         let shape: Vec<usize> = p.dims.iter().rev().copied().collect();
         let value = match &p.data {
-            ParamData::Char(_) if p.dims.len() <= 1 => {
-                p.strings().concat().into_pyobject(py)?.into_any()
-            }
+            ParamData::Char(_) if p.dims.len() <= 1 => p.strings().concat().into_pyobject(py)?.into_any(),
             ParamData::Char(_) => p.strings().into_pyobject(py)?.into_any(),
             ParamData::Byte(v) => nd(py, v.clone(), shape)?.into_any(),
             ParamData::Int16(v) => nd(py, v.clone(), shape)?.into_any(),

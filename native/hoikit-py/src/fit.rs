@@ -12,12 +12,7 @@ use pyo3::types::PyDict;
 
 use super::{array, array_i32, value_err, PyModel};
 
-pyo3::create_exception!(
-    _native,
-    FitCancelled,
-    PyRuntimeError,
-    "The fit was cancelled; nothing was produced."
-);
+pyo3::create_exception!(_native, FitCancelled, PyRuntimeError, "The fit was cancelled; nothing was produced.");
 
 enum Task {
     Markers(Vec<MarkerSpec>),
@@ -38,22 +33,14 @@ type Outcome = Result<BodyFit, FitError>;
 fn run(input: &Input, progress: &Progress) -> Outcome {
     let obs = Observations::new(&input.data, input.targets)?;
     match &input.task {
-        Task::Markers(specs) => {
-            hoikit_fit::fit_body(&input.model, obs, specs, &input.opts, progress)
-        }
+        Task::Markers(specs) => hoikit_fit::fit_body(&input.model, obs, specs, &input.opts, progress),
         Task::Joints(ids) => hoikit_fit::fit_joints(&input.model, obs, ids, &input.opts, progress),
     }
 }
 
 fn run_guarded(input: &Input, progress: &Progress) -> Outcome {
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(input, progress))).unwrap_or_else(
-        |_| {
-            Err(FitError::Invalid(format!(
-                "{}: internal error while fitting",
-                input.model.name()
-            )))
-        },
-    )
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(input, progress)))
+        .unwrap_or_else(|_| Err(FitError::Invalid(format!("{}: internal error while fitting", input.model.name()))))
 }
 
 /// A fit running on a Rust thread: poll `progress()`, `cancel()`, then `result()`.
@@ -72,11 +59,7 @@ impl PyFitJob {
             .name("hoikit-fit".into())
             .spawn(move || run_guarded(&input, &p))
             .map_err(|e| value_err(format!("could not start the fit thread: {e}")))?;
-        Ok(PyFitJob {
-            progress,
-            thread: Mutex::new(Some(thread)),
-            outcome: Mutex::new(None),
-        })
+        Ok(PyFitJob { progress, thread: Mutex::new(Some(thread)), outcome: Mutex::new(None) })
     }
 
     fn wait(&self, py: Python<'_>) {
@@ -120,58 +103,25 @@ fn to_dict<'py>(py: Python<'py>, fit: &BodyFit) -> PyResult<Bound<'py, PyDict>> 
     let (m, f) = (&fit.motion, fit.motion.frames);
     let (nj, nt) = (m.poses.len() / f.max(1) / 3, m.residuals.len() / f.max(1));
     let d = PyDict::new(py);
-    d.set_item(
-        "betas",
-        array(
-            py,
-            fit.betas.iter().map(|&b| b as f32).collect(),
-            vec![fit.betas.len()],
-        )?,
-    )?;
+    d.set_item("betas", array(py, fit.betas.iter().map(|&b| b as f32).collect(), vec![fit.betas.len()])?)?;
     d.set_item("poses", array(py, m.poses.clone(), vec![f, nj, 3])?)?;
     d.set_item("transl", array(py, m.transl.clone(), vec![f, 3])?)?;
-    d.set_item(
-        "expression",
-        array(py, m.expression.clone(), vec![f, m.num_expression])?,
-    )?;
+    d.set_item("expression", array(py, m.expression.clone(), vec![f, m.num_expression])?)?;
     d.set_item("residuals", array(py, m.residuals.clone(), vec![f, nt])?)?;
     d.set_item("flags", PyArray1::from_vec(py, m.flags.clone()))?;
     let pl = &fit.placements;
     let np = pl.len();
     d.set_item(
         "placement_face",
-        array_i32(
-            py,
-            pl.iter().map(|p| p.face.map_or(-1, |x| x as i32)).collect(),
-            vec![np],
-        )?,
+        array_i32(py, pl.iter().map(|p| p.face.map_or(-1, |x| x as i32)).collect(), vec![np])?,
     )?;
     d.set_item(
         "placement_vertices",
-        array_i32(
-            py,
-            pl.iter()
-                .flat_map(|p| p.vertices.map(|v| v as i32))
-                .collect(),
-            vec![np, 3],
-        )?,
+        array_i32(py, pl.iter().flat_map(|p| p.vertices.map(|v| v as i32)).collect(), vec![np, 3])?,
     )?;
-    d.set_item(
-        "placement_bary",
-        array(
-            py,
-            pl.iter().flat_map(|p| p.bary.map(|b| b as f32)).collect(),
-            vec![np, 3],
-        )?,
-    )?;
-    d.set_item(
-        "placement_vertex",
-        array_i32(py, pl.iter().map(|p| p.vertex() as i32).collect(), vec![np])?,
-    )?;
-    d.set_item(
-        "placement_offset",
-        array(py, pl.iter().map(|p| p.offset_m as f32).collect(), vec![np])?,
-    )?;
+    d.set_item("placement_bary", array(py, pl.iter().flat_map(|p| p.bary.map(|b| b as f32)).collect(), vec![np, 3])?)?;
+    d.set_item("placement_vertex", array_i32(py, pl.iter().map(|p| p.vertex() as i32).collect(), vec![np])?)?;
+    d.set_item("placement_offset", array(py, pl.iter().map(|p| p.offset_m as f32).collect(), vec![np])?)?;
     d.set_item("active_joints", fit.active_joints.clone())?;
     if let Some(r) = &fit.stage1 {
         let s = PyDict::new(py);
@@ -186,15 +136,11 @@ fn to_dict<'py>(py: Python<'py>, fit: &BodyFit) -> PyResult<Bound<'py, PyDict>> 
     Ok(d)
 }
 
-fn get<'py, T: FromPyObjectOwned<'py>>(
-    opts: &Bound<'py, PyDict>,
-    key: &str,
-) -> PyResult<Option<T>> {
+fn get<'py, T: FromPyObjectOwned<'py>>(opts: &Bound<'py, PyDict>, key: &str) -> PyResult<Option<T>> {
     match opts.get_item(key)? {
-        Some(v) if !v.is_none() => v
-            .extract()
-            .map(Some)
-            .map_err(|_| value_err(format!("option '{key}' has the wrong type"))),
+        Some(v) if !v.is_none() => {
+            v.extract().map(Some).map_err(|_| value_err(format!("option '{key}' has the wrong type")))
+        }
         _ => Ok(None),
     }
 }
@@ -236,9 +182,7 @@ fn parse_options(opts: Option<&Bound<'_, PyDict>>) -> PyResult<BodyFitOptions> {
     let mut o = BodyFitOptions::default();
     let Some(d) = opts else { return Ok(o) };
     for k in d.keys() {
-        let k: String = k
-            .extract()
-            .map_err(|_| value_err("option names must be strings"))?;
+        let k: String = k.extract().map_err(|_| value_err("option names must be strings"))?;
         if !OPTION_KEYS.contains(&k.as_str()) {
             return Err(value_err(format!("unknown fit option '{k}'")));
         }
@@ -290,13 +234,9 @@ fn parse_options(opts: Option<&Bound<'_, PyDict>>) -> PyResult<BodyFitOptions> {
 fn frames_of(a: &PyReadonlyArrayDyn<'_, f32>, what: &str) -> PyResult<(Vec<f32>, usize)> {
     let sh = a.shape();
     if sh.len() != 3 || sh[2] != 3 || sh[1] == 0 {
-        return Err(value_err(format!(
-            "{what} must have shape (F, M, 3) with M > 0, got {sh:?}"
-        )));
+        return Err(value_err(format!("{what} must have shape (F, M, 3) with M > 0, got {sh:?}")));
     }
-    let s = a
-        .as_slice()
-        .map_err(|_| value_err(format!("{what} must be a C-contiguous float32 array")))?;
+    let s = a.as_slice().map_err(|_| value_err(format!("{what} must be a C-contiguous float32 array")))?;
     Ok((s.to_vec(), sh[1]))
 }
 
@@ -319,37 +259,24 @@ fn specs(
         && segment.as_ref().is_none_or(|s| s.len() == m)
         && free.as_ref().is_none_or(|s| s.len() == m);
     if !lens_ok {
-        return Err(value_err(format!(
-            "layout arrays must all have {m} entries (one per label)"
-        )));
+        return Err(value_err(format!("layout arrays must all have {m} entries (one per label)")));
     }
     (0..m)
         .map(|i| {
             let v = u32::try_from(vertex[i]).map_err(|_| {
-                value_err(format!(
-                    "marker '{}': vertex {} is not a vertex index",
-                    labels[i], vertex[i]
-                ))
+                value_err(format!("marker '{}': vertex {} is not a vertex index", labels[i], vertex[i]))
             })?;
             let f = face.as_ref().map(|f| f[i]).filter(|&f| f >= 0);
             let face = match f {
                 Some(f) => Some((
-                    u32::try_from(f)
-                        .map_err(|_| value_err(format!("marker '{}': bad face {f}", labels[i])))?,
+                    u32::try_from(f).map_err(|_| value_err(format!("marker '{}': bad face {f}", labels[i])))?,
                     bary.as_ref().map_or([1.0, 0.0, 0.0], |b| b[i]),
                 )),
                 None => None,
             };
             let segment = segment.as_ref().and_then(|s| u16::try_from(s[i]).ok());
             let free = free.as_ref().is_some_and(|f| f[i]);
-            Ok(MarkerSpec {
-                label: labels[i].clone(),
-                vertex: v,
-                offset_m: offset[i],
-                face,
-                segment,
-                free,
-            })
+            Ok(MarkerSpec { label: labels[i].clone(), vertex: v, offset_m: offset[i], face, segment, free })
         })
         .collect()
 }
@@ -372,13 +299,7 @@ fn start_fit_body(
 ) -> PyResult<PyFitJob> {
     let (data, targets) = frames_of(&markers, "markers")?;
     let task = Task::Markers(specs(labels, vertex, offset, face, bary, segment, free)?);
-    PyFitJob::start(Input {
-        model: model.get().inner.clone(),
-        data,
-        targets,
-        task,
-        opts: parse_options(options)?,
-    })
+    PyFitJob::start(Input { model: model.get().inner.clone(), data, targets, task, opts: parse_options(options)? })
 }
 
 /// Starts a fit to joint positions (F, N, 3); target i is model joint `joints[i]`.

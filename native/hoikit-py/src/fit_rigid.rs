@@ -9,20 +9,10 @@ use pyo3::types::PyDict;
 
 type Array<'py, T> = Bound<'py, PyArrayDyn<T>>;
 /// vertex (M,), offset (M,), face or −1 (M,), barycentric (M, 3).
-type SpecArrays<'py> = (
-    Array<'py, i32>,
-    Array<'py, f32>,
-    Array<'py, i32>,
-    Array<'py, f32>,
-    Array<'py, i32>,
-    Array<'py, i32>,
-);
+type SpecArrays<'py> = (Array<'py, i32>, Array<'py, f32>, Array<'py, i32>, Array<'py, f32>, Array<'py, i32>, Array<'py, i32>);
 
 /// Runs `f`, turning a panic (a bug) into a ValueError instead of taking the process down.
-fn no_panic<T>(
-    what: &str,
-    f: impl FnOnce() -> Result<T, String> + std::panic::UnwindSafe,
-) -> PyResult<T> {
+fn no_panic<T>(what: &str, f: impl FnOnce() -> Result<T, String> + std::panic::UnwindSafe) -> PyResult<T> {
     match std::panic::catch_unwind(f) {
         Ok(r) => r.map_err(value_err),
         Err(_) => Err(value_err(format!("{what}: internal error"))),
@@ -32,34 +22,21 @@ fn no_panic<T>(
 fn flat<'a>(a: &'a PyReadonlyArrayDyn<'_, f32>, what: &str, width: usize) -> PyResult<&'a [f32]> {
     let shape = a.shape();
     if shape.last() != Some(&width) {
-        return Err(value_err(format!(
-            "{what} must have shape (..., {width}), got {shape:?}"
-        )));
+        return Err(value_err(format!("{what} must have shape (..., {width}), got {shape:?}")));
     }
-    a.as_slice()
-        .map_err(|_| value_err(format!("{what} must be a C-contiguous float32 array")))
+    a.as_slice().map_err(|_| value_err(format!("{what} must be a C-contiguous float32 array")))
 }
 
 fn points(a: &PyReadonlyArrayDyn<'_, f32>, what: &str) -> PyResult<Vec<[f32; 3]>> {
-    Ok(flat(a, what, 3)?
-        .chunks_exact(3)
-        .map(|c| [c[0], c[1], c[2]])
-        .collect())
+    Ok(flat(a, what, 3)?.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
 
 fn triangles(a: &PyReadonlyArrayDyn<'_, i32>) -> PyResult<Vec<[u32; 3]>> {
-    let s = a
-        .as_slice()
-        .map_err(|_| value_err("faces must be a C-contiguous int32 array"))?;
+    let s = a.as_slice().map_err(|_| value_err("faces must be a C-contiguous int32 array"))?;
     if a.shape().last() != Some(&3) || s.iter().any(|&i| i < 0) {
-        return Err(value_err(format!(
-            "faces must have shape (F, 3) with indices ≥ 0, got {:?}",
-            a.shape()
-        )));
+        return Err(value_err(format!("faces must have shape (F, 3) with indices ≥ 0, got {:?}", a.shape())));
     }
-    Ok(s.chunks_exact(3)
-        .map(|c| [c[0] as u32, c[1] as u32, c[2] as u32])
-        .collect())
+    Ok(s.chunks_exact(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]).collect())
 }
 
 /// markers (F, M, 3) float32 (NaN = missing) → dict of the fit's arrays (see hoikit.rigid).
@@ -75,56 +52,24 @@ fn fit_rigid<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let shape = markers.shape().to_vec();
     if shape.len() != 3 || shape[2] != 3 {
-        return Err(value_err(format!(
-            "markers must have shape (F, M, 3), got {shape:?}"
-        )));
+        return Err(value_err(format!("markers must have shape (F, M, 3), got {shape:?}")));
     }
     let xyz = flat(&markers, "markers", 3)?;
     let options = RigidOptions {
-        weights: weights
-            .as_ref()
-            .map(|w| w.as_slice().map(<[f32]>::to_vec))
-            .transpose()
-            .map_err(|_| value_err("weights must be C-contiguous float32"))?,
-        reference: reference
-            .as_ref()
-            .map(|r| points(r, "reference"))
-            .transpose()?,
+        weights: weights.as_ref().map(|w| w.as_slice().map(<[f32]>::to_vec)).transpose().map_err(|_| value_err("weights must be C-contiguous float32"))?,
+        reference: reference.as_ref().map(|r| points(r, "reference")).transpose()?,
         outlier_distance,
         axes,
     };
     let m = shape[1];
     let fit = py.detach(|| {
-        no_panic("rigid fit", || {
-            rigid::fit(Markers::new(xyz, m).map_err(|e| e.0)?, &options).map_err(|e| e.0)
-        })
+        no_panic("rigid fit", || rigid::fit(Markers::new(xyz, m).map_err(|e| e.0)?, &options).map_err(|e| e.0))
     })?;
     let f = fit.rotations.len();
     let d = PyDict::new(py);
-    d.set_item(
-        "reference",
-        array(
-            py,
-            fit.reference.into_iter().flatten().collect(),
-            vec![m, 3],
-        )?,
-    )?;
-    d.set_item(
-        "rotations",
-        array(
-            py,
-            fit.rotations.into_iter().flatten().collect(),
-            vec![f, 3, 3],
-        )?,
-    )?;
-    d.set_item(
-        "translations",
-        array(
-            py,
-            fit.translations.into_iter().flatten().collect(),
-            vec![f, 3],
-        )?,
-    )?;
+    d.set_item("reference", array(py, fit.reference.into_iter().flatten().collect(), vec![m, 3])?)?;
+    d.set_item("rotations", array(py, fit.rotations.into_iter().flatten().collect(), vec![f, 3, 3])?)?;
+    d.set_item("translations", array(py, fit.translations.into_iter().flatten().collect(), vec![f, 3])?)?;
     d.set_item("rms", array(py, fit.rms, vec![f])?)?;
     d.set_item("residuals", array(py, fit.residuals, vec![f, m])?)?;
     d.set_item("used", PyArray1::from_vec(py, fit.used))?;
@@ -141,17 +86,7 @@ pub(crate) struct PyLayout {
 
 /// One marker for Python: (label, vertex or −1, face or −1, barycentric, offset (default
 /// applied), part or '', aliases, segment or '', free).
-type Entry = (
-    String,
-    i64,
-    i64,
-    [f32; 3],
-    f32,
-    String,
-    Vec<String>,
-    String,
-    bool,
-);
+type Entry = (String, i64, i64, [f32; 3], f32, String, Vec<String>, String, bool);
 
 #[pymethods]
 impl PyLayout {
@@ -159,10 +94,7 @@ impl PyLayout {
     #[staticmethod]
     fn from_json(text: &str, source: &str) -> PyResult<Self> {
         let inner = Layout::from_json(text, source).map_err(|e| value_err(e.to_string()))?;
-        Ok(PyLayout {
-            inner,
-            source: source.to_string(),
-        })
+        Ok(PyLayout { inner, source: source.to_string() })
     }
     fn to_json(&self) -> String {
         self.inner.to_json()
@@ -214,18 +146,12 @@ impl PyLayout {
     /// (layout marker per label or −1, unknown, duplicate, missing) — indices.
     fn match_labels(&self, labels: Vec<String>) -> (Vec<i64>, Vec<usize>, Vec<usize>, Vec<usize>) {
         let m = self.inner.match_labels(&labels);
-        let of = m
-            .marker_of_label
-            .iter()
-            .map(|i| i.map_or(-1, |i| i as i64))
-            .collect();
+        let of = m.marker_of_label.iter().map(|i| i.map_or(-1, |i| i as i64)).collect();
         (of, m.unknown, m.duplicate, m.missing)
     }
 
     fn check_model(&self, vertices: usize, faces: usize) -> PyResult<()> {
-        self.inner
-            .check_model(&self.source, vertices, faces)
-            .map_err(|e| value_err(e.to_string()))
+        self.inner.check_model(&self.source, vertices, faces).map_err(|e| value_err(e.to_string()))
     }
 
     /// Specs of layout markers `which`: (vertex (M,), offset (M,), face or −1 (M,), barycentric
@@ -240,18 +166,9 @@ impl PyLayout {
         let n = specs.len();
         let vertex = specs.iter().map(|s| s.vertex as i32).collect();
         let offset = specs.iter().map(|s| s.offset_m).collect();
-        let face = specs
-            .iter()
-            .map(|s| s.face.map_or(-1, |(f, _)| f as i32))
-            .collect();
-        let bary = specs
-            .iter()
-            .flat_map(|s| s.face.map_or([0.0; 3], |(_, b)| b))
-            .collect();
-        let segment = specs
-            .iter()
-            .map(|s| s.segment.map_or(-1, i32::from))
-            .collect();
+        let face = specs.iter().map(|s| s.face.map_or(-1, |(f, _)| f as i32)).collect();
+        let bary = specs.iter().flat_map(|s| s.face.map_or([0.0; 3], |(_, b)| b)).collect();
+        let segment = specs.iter().map(|s| s.segment.map_or(-1, i32::from)).collect();
         let free = specs.iter().map(|s| i32::from(s.free)).collect();
         Ok((
             array_i32(py, vertex, vec![n])?,
@@ -273,23 +190,13 @@ impl PyLayout {
     ) -> PyResult<Array<'py, f32>> {
         let verts = flat(&vertices, "vertices", 3)?;
         let faces = triangles(&faces)?;
-        self.inner
-            .check_model(&self.source, verts.len() / 3, faces.len())
-            .map_err(|e| value_err(e.to_string()))?;
-        if faces
-            .iter()
-            .flatten()
-            .any(|&i| i as usize >= verts.len() / 3)
-        {
+        self.inner.check_model(&self.source, verts.len() / 3, faces.len()).map_err(|e| value_err(e.to_string()))?;
+        if faces.iter().flatten().any(|&i| i as usize >= verts.len() / 3) {
             return Err(value_err("faces index vertices the mesh does not have"));
         }
         let specs = self.checked_specs(&which, &faces)?;
         let pts = layout::surface_points(verts, &faces, &specs);
-        array(
-            py,
-            pts.into_iter().flatten().collect(),
-            vec![which.len(), 3],
-        )
+        array(py, pts.into_iter().flatten().collect(), vec![which.len(), 3])
     }
 }
 
@@ -297,20 +204,10 @@ impl PyLayout {
     fn checked_specs(&self, which: &[usize], faces: &[[u32; 3]]) -> PyResult<Vec<MarkerSpec>> {
         let n = self.inner.markers.len();
         if let Some(bad) = which.iter().find(|&&i| i >= n) {
-            return Err(value_err(format!(
-                "{}: marker index {bad} out of range ({n} markers)",
-                self.source
-            )));
+            return Err(value_err(format!("{}: marker index {bad} out of range ({n} markers)", self.source)));
         }
-        if let Some(m) = which
-            .iter()
-            .map(|&i| &self.inner.markers[i])
-            .find(|m| m.face.is_some_and(|f| f as usize >= faces.len()))
-        {
-            return Err(value_err(format!(
-                "{}: marker '{}' names a face the model does not have",
-                self.source, m.label
-            )));
+        if let Some(m) = which.iter().map(|&i| &self.inner.markers[i]).find(|m| m.face.is_some_and(|f| f as usize >= faces.len())) {
+            return Err(value_err(format!("{}: marker '{}' names a face the model does not have", self.source, m.label)));
         }
         Ok(self.inner.specs(which, faces))
     }

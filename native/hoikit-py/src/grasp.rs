@@ -29,67 +29,29 @@ fn grasp_auto<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let sh = pose.shape();
     if sh.len() != 2 || sh[1] != 3 {
-        return Err(value_err(format!(
-            "pose must have shape (J, 3), got {sh:?}"
-        )));
+        return Err(value_err(format!("pose must have shape (J, 3), got {sh:?}")));
     }
-    let pose: Vec<[f64; 3]> = pose
-        .as_slice()
-        .map_err(|_| value_err("pose must be C-contiguous"))?
-        .chunks_exact(3)
-        .map(|c| [c[0], c[1], c[2]])
-        .collect();
-    let opts = GraspOptions {
-        side: side.to_string(),
-        rounds,
-        contact_m,
-        wrist_range_rad,
-        squeeze_m,
-        correctives,
-    };
+    let pose: Vec<[f64; 3]> = pose.as_slice().map_err(|_| value_err("pose must be C-contiguous"))?
+        .chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let opts = GraspOptions { side: side.to_string(), rounds, contact_m, wrist_range_rad, squeeze_m, correctives };
     let (m, index) = (model.get().inner.clone(), object.get().inner.clone());
-    let g = py
-        .detach(|| auto_grasp(&m, &pose, &betas, transl, &index, &opts))
-        .map_err(|e| value_err(e.to_string()))?;
+    let g = py.detach(|| auto_grasp(&m, &pose, &betas, transl, &index, &opts)).map_err(|e| value_err(e.to_string()))?;
     let d = PyDict::new(py);
     let j = g.pose.len();
-    d.set_item(
-        "pose",
-        array(
-            py,
-            g.pose.iter().flatten().map(|&x| x as f32).collect(),
-            vec![j, 3],
-        )?,
-    )?;
-    d.set_item(
-        "digit_distance_m",
-        g.digit_signed_m
-            .iter()
-            .map(|x| x.max(0.0))
-            .collect::<Vec<_>>(),
-    )?;
+    d.set_item("pose", array(py, g.pose.iter().flatten().map(|&x| x as f32).collect(), vec![j, 3])?)?;
+    d.set_item("digit_distance_m", g.digit_signed_m.iter().map(|x| x.max(0.0)).collect::<Vec<_>>())?;
     d.set_item("digit_signed_m", g.digit_signed_m.to_vec())?;
     d.set_item("penetration_depth_m", g.penetration_depth_m)?;
     d.set_item("rounds", g.rounds)?;
     Ok(d)
 }
 
-fn rows_of<'a>(
-    a: &'a PyReadonlyArrayDyn<'_, f64>,
-    what: &str,
-    tail: &[usize],
-) -> PyResult<(usize, &'a [f64])> {
+fn rows_of<'a>(a: &'a PyReadonlyArrayDyn<'_, f64>, what: &str, tail: &[usize]) -> PyResult<(usize, &'a [f64])> {
     let sh = a.shape();
     if sh.len() != tail.len() + 1 || &sh[1..] != tail {
-        return Err(value_err(format!(
-            "{what} must have shape (F, {tail:?}), got {sh:?}"
-        )));
+        return Err(value_err(format!("{what} must have shape (F, {tail:?}), got {sh:?}")));
     }
-    Ok((
-        sh[0],
-        a.as_slice()
-            .map_err(|_| value_err(format!("{what} must be C-contiguous")))?,
-    ))
+    Ok((sh[0], a.as_slice().map_err(|_| value_err(format!("{what} must be C-contiguous")))?))
 }
 
 /// Re-solves the hands of F frames onto a replacement (its index in its own frame): poses
@@ -141,53 +103,25 @@ fn grasp_resolve_frames<'py>(
         let mut side_targets = Vec::new();
         for (vs, ps) in per_side {
             if vs.len() != ps.len() {
-                return Err(value_err(format!(
-                    "frame {k}: {} target vertices but {} points",
-                    vs.len(),
-                    ps.len()
-                )));
+                return Err(value_err(format!("frame {k}: {} target vertices but {} points", vs.len(), ps.len())));
             }
             side_targets.push(vs.into_iter().zip(ps).collect());
         }
         let rr = &r[9 * k..9 * k + 9];
         frames.push(SwapFrame {
-            pose: p[3 * j * k..3 * j * (k + 1)]
-                .chunks_exact(3)
-                .map(|c| [c[0], c[1], c[2]])
-                .collect(),
+            pose: p[3 * j * k..3 * j * (k + 1)].chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
             transl: [t[3 * k], t[3 * k + 1], t[3 * k + 2]],
-            rotation: [
-                [rr[0], rr[1], rr[2]],
-                [rr[3], rr[4], rr[5]],
-                [rr[6], rr[7], rr[8]],
-            ],
+            rotation: [[rr[0], rr[1], rr[2]], [rr[3], rr[4], rr[5]], [rr[6], rr[7], rr[8]]],
             translation: [o[3 * k], o[3 * k + 1], o[3 * k + 2]],
             targets: side_targets,
-            init: init.map(|x| {
-                x[3 * j * k..3 * j * (k + 1)]
-                    .chunks_exact(3)
-                    .map(|c| [c[0], c[1], c[2]])
-                    .collect()
-            }),
+            init: init.map(|x| x[3 * j * k..3 * j * (k + 1)].chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()),
         });
     }
-    let grasp = GraspOptions {
-        rounds,
-        contact_m,
-        wrist_range_rad,
-        correctives,
-        ..GraspOptions::default()
-    };
+    let grasp = GraspOptions { rounds, contact_m, wrist_range_rad, correctives, ..GraspOptions::default() };
     let opts = SwapOptions { sides, grasp, stay };
     let (m, index) = (model.get().inner.clone(), object.get().inner.clone());
-    let out = py
-        .detach(|| resolve_frames(&m, &betas, &index, &frames, &opts))
-        .map_err(|e| value_err(e.to_string()))?;
-    array(
-        py,
-        out.iter().flatten().flatten().map(|&x| x as f32).collect(),
-        vec![n, j, 3],
-    )
+    let out = py.detach(|| resolve_frames(&m, &betas, &index, &frames, &opts)).map_err(|e| value_err(e.to_string()))?;
+    array(py, out.iter().flatten().flatten().map(|&x| x as f32).collect(), vec![n, j, 3])
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

@@ -32,38 +32,19 @@ fn subject_dict<'py>(py: Python<'py>, s: Subject, n: usize) -> PyResult<Bound<'p
     let d = PyDict::new(py);
     d.set_item("vtemp", &s.vtemp)?;
     d.set_item("vtemp_path", path_str(&s.vtemp_path))?;
-    d.set_item(
-        "template",
-        vertices(py, s.template, s.vtemp_path.is_some())?,
-    )?;
+    d.set_item("template", vertices(py, s.template, s.vtemp_path.is_some())?)?;
     d.set_item("params", params_dict(py, s.params, n)?)?;
     Ok(d)
 }
 
-fn rigid_dict<'py>(
-    py: Python<'py>,
-    r: Rigid,
-    mesh_key: &str,
-    n: usize,
-) -> PyResult<Bound<'py, PyDict>> {
+fn rigid_dict<'py>(py: Python<'py>, r: Rigid, mesh_key: &str, n: usize) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     let loaded = r.mesh_path.is_some();
     d.set_item(mesh_key, &r.mesh)?;
     d.set_item("mesh_path", path_str(&r.mesh_path))?;
-    let faces: Vec<i32> = r
-        .geometry
-        .faces
-        .iter()
-        .flatten()
-        .map(|&i| i as i32)
-        .collect();
+    let faces: Vec<i32> = r.geometry.faces.iter().flatten().map(|&i| i as i32).collect();
     let nf = r.geometry.faces.len();
-    d.set_item(
-        "faces",
-        loaded
-            .then(|| array_i32(py, faces, vec![nf, 3]))
-            .transpose()?,
-    )?;
+    d.set_item("faces", loaded.then(|| array_i32(py, faces, vec![nf, 3])).transpose()?)?;
     d.set_item("vertices", vertices(py, r.geometry.vertices, loaded)?)?;
     d.set_item("params", params_dict(py, r.params, n)?)?;
     Ok(d)
@@ -73,12 +54,7 @@ fn grab_dict<'py>(py: Python<'py>, s: GrabSequence) -> PyResult<Bound<'py, PyDic
     let n = s.n_frames;
     let d = PyDict::new(py);
     d.set_item("path", s.path.display().to_string())?;
-    for (k, v) in [
-        ("gender", &s.gender),
-        ("sbj_id", &s.sbj_id),
-        ("obj_name", &s.obj_name),
-        ("motion_intent", &s.motion_intent),
-    ] {
+    for (k, v) in [("gender", &s.gender), ("sbj_id", &s.sbj_id), ("obj_name", &s.obj_name), ("motion_intent", &s.motion_intent)] {
         d.set_item(k, v)?;
     }
     d.set_item("framerate", s.framerate)?;
@@ -128,13 +104,7 @@ fn amass_read<'py>(py: Python<'py>, path: &str) -> PyResult<Bound<'py, PyDict>> 
 fn rows_of(a: &PyReadonlyArrayDyn<'_, f32>, tail: &[usize], what: &str) -> PyResult<usize> {
     let sh = a.shape();
     if sh.len() != 1 + tail.len() || sh[1..] != *tail {
-        return Err(value_err(format!(
-            "{what} must have shape (N, {}), got {sh:?}",
-            tail.iter()
-                .map(|d| d.to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        )));
+        return Err(value_err(format!("{what} must have shape (N, {}), got {sh:?}", tail.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", "))));
     }
     Ok(sh[0])
 }
@@ -150,30 +120,18 @@ fn grab_rigid_vertices<'py>(
     let v = rows_of(&vertices, &[3], "vertices")?;
     let f = rows_of(&global_orient, &[3], "global_orient")?;
     if rows_of(&transl, &[3], "transl")? != f {
-        return Err(value_err(
-            "global_orient and transl must have the same number of frames",
-        ));
+        return Err(value_err("global_orient and transl must have the same number of frames"));
     }
-    let (m, o, t) = (
-        slice(&vertices, "vertices")?,
-        slice(&global_orient, "global_orient")?,
-        slice(&transl, "transl")?,
-    );
+    let (m, o, t) = (slice(&vertices, "vertices")?, slice(&global_orient, "global_orient")?, slice(&transl, "transl")?);
     let out = py.detach(|| grab::rigid_vertices(m, o, t));
     array(py, out, vec![f, v, 3])
 }
 
 /// Column-convention rotations (F,3,3) of GRAB rigid `global_orient` (F,3): `R = Rodrigues(aa)ᵀ`.
 #[pyfunction]
-fn grab_rigid_rotations<'py>(
-    py: Python<'py>,
-    global_orient: PyReadonlyArrayDyn<'py, f32>,
-) -> PyResult<F32Array<'py>> {
+fn grab_rigid_rotations<'py>(py: Python<'py>, global_orient: PyReadonlyArrayDyn<'py, f32>) -> PyResult<F32Array<'py>> {
     let f = rows_of(&global_orient, &[3], "global_orient")?;
-    let r: Vec<f32> = grab::rigid_rotations(slice(&global_orient, "global_orient")?)
-        .into_iter()
-        .flatten()
-        .collect();
+    let r: Vec<f32> = grab::rigid_rotations(slice(&global_orient, "global_orient")?).into_iter().flatten().collect();
     array(py, r, vec![f, 3, 3])
 }
 
@@ -186,9 +144,7 @@ fn resampled<'py>(
     let sh = a.shape().to_vec();
     let width: usize = sh.iter().skip(1).product();
     if sh.is_empty() || width == 0 {
-        return Err(value_err(format!(
-            "{what} must have shape (N, ...) with non-empty frames, got {sh:?}"
-        )));
+        return Err(value_err(format!("{what} must have shape (N, ...) with non-empty frames, got {sh:?}")));
     }
     let out = run(slice(a, what)?, width).map_err(value_err)?;
     let mut shape = sh;
@@ -198,63 +154,24 @@ fn resampled<'py>(
 
 /// (N,J,3) axis-angle at `src_rate` → (M,J,3) at `dst_rate` by quaternion slerp.
 #[pyfunction]
-fn resample_aa<'py>(
-    py: Python<'py>,
-    poses: PyReadonlyArrayDyn<'py, f32>,
-    src_rate: f64,
-    dst_rate: f64,
-) -> PyResult<F32Array<'py>> {
-    let j = poses
-        .shape()
-        .get(1)
-        .copied()
-        .filter(|_| poses.ndim() == 3 && poses.shape()[2] == 3);
-    let j = j.ok_or_else(|| {
-        value_err(format!(
-            "poses must have shape (N, J, 3), got {:?}",
-            poses.shape()
-        ))
-    })?;
-    resampled(py, &poses, "poses", |d, _| {
-        resample::resample_aa(d, j, src_rate, dst_rate)
-    })
+fn resample_aa<'py>(py: Python<'py>, poses: PyReadonlyArrayDyn<'py, f32>, src_rate: f64, dst_rate: f64) -> PyResult<F32Array<'py>> {
+    let j = poses.shape().get(1).copied().filter(|_| poses.ndim() == 3 && poses.shape()[2] == 3);
+    let j = j.ok_or_else(|| value_err(format!("poses must have shape (N, J, 3), got {:?}", poses.shape())))?;
+    resampled(py, &poses, "poses", |d, _| resample::resample_aa(d, j, src_rate, dst_rate))
 }
 
 /// (N,J,4) quaternions (w,x,y,z) → (M,J,4) by shortest-path slerp.
 #[pyfunction]
-fn resample_quat<'py>(
-    py: Python<'py>,
-    quats: PyReadonlyArrayDyn<'py, f32>,
-    src_rate: f64,
-    dst_rate: f64,
-) -> PyResult<F32Array<'py>> {
-    let j = quats
-        .shape()
-        .get(1)
-        .copied()
-        .filter(|_| quats.ndim() == 3 && quats.shape()[2] == 4);
-    let j = j.ok_or_else(|| {
-        value_err(format!(
-            "quaternions must have shape (N, J, 4), got {:?}",
-            quats.shape()
-        ))
-    })?;
-    resampled(py, &quats, "quaternions", |d, _| {
-        resample::resample_quat(d, j, src_rate, dst_rate)
-    })
+fn resample_quat<'py>(py: Python<'py>, quats: PyReadonlyArrayDyn<'py, f32>, src_rate: f64, dst_rate: f64) -> PyResult<F32Array<'py>> {
+    let j = quats.shape().get(1).copied().filter(|_| quats.ndim() == 3 && quats.shape()[2] == 4);
+    let j = j.ok_or_else(|| value_err(format!("quaternions must have shape (N, J, 4), got {:?}", quats.shape())))?;
+    resampled(py, &quats, "quaternions", |d, _| resample::resample_quat(d, j, src_rate, dst_rate))
 }
 
 /// (N, ...) values → (M, ...) by linear interpolation.
 #[pyfunction]
-fn resample_linear<'py>(
-    py: Python<'py>,
-    values: PyReadonlyArrayDyn<'py, f32>,
-    src_rate: f64,
-    dst_rate: f64,
-) -> PyResult<F32Array<'py>> {
-    resampled(py, &values, "values", |d, w| {
-        resample::resample_linear(d, w, src_rate, dst_rate)
-    })
+fn resample_linear<'py>(py: Python<'py>, values: PyReadonlyArrayDyn<'py, f32>, src_rate: f64, dst_rate: f64) -> PyResult<F32Array<'py>> {
+    resampled(py, &values, "values", |d, w| resample::resample_linear(d, w, src_rate, dst_rate))
 }
 
 #[pyfunction]

@@ -33,11 +33,7 @@ impl C3d {
     pub fn read_points(&self, frames: Range<usize>) -> Result<Points> {
         let n = self.check_range(&frames)?;
         let p = self.num_points;
-        let mut out = Points {
-            frames: n,
-            points: p,
-            ..Default::default()
-        };
+        let mut out = Points { frames: n, points: p, ..Default::default() };
         out.xyz.reserve_exact(n * p * 3);
         out.residuals.reserve_exact(n * p);
         out.cameras.reserve_exact(n * p);
@@ -46,8 +42,7 @@ impl C3d {
             for raw in frame.chunks_exact(width).take(p) {
                 let m = self.marker(raw);
                 out.xyz.extend(m.as_ref().map_or([f32::NAN; 3], |m| m.xyz));
-                out.residuals
-                    .push(m.as_ref().map_or(f32::NAN, |m| m.residual));
+                out.residuals.push(m.as_ref().map_or(f32::NAN, |m| m.residual));
                 out.cameras.push(m.map_or(0, |m| m.cameras));
             }
         })?;
@@ -65,24 +60,15 @@ impl C3d {
         }
         let skip = 4 * self.num_points * bytes;
         self.for_each_frame(frames, |frame| {
-            let samples = frame[skip..]
-                .chunks_exact(bytes)
-                .take(a.samples_per_frame * channels);
-            out.extend(
-                samples
-                    .enumerate()
-                    .map(|(i, raw)| self.analog_value(raw, i % channels)),
-            );
+            let samples = frame[skip..].chunks_exact(bytes).take(a.samples_per_frame * channels);
+            out.extend(samples.enumerate().map(|(i, raw)| self.analog_value(raw, i % channels)));
         })?;
         Ok(out)
     }
 
     fn check_range(&self, frames: &Range<usize>) -> Result<usize> {
         if frames.start > frames.end || frames.end > self.num_frames {
-            let msg = format!(
-                "frames {}..{} are out of range: the file has {} frames",
-                frames.start, frames.end, self.num_frames
-            );
+            let msg = format!("frames {}..{} are out of range: the file has {} frames", frames.start, frames.end, self.num_frames);
             return Err(ModelError::invalid(&self.name, msg));
         }
         Ok(frames.len())
@@ -102,9 +88,7 @@ impl C3d {
             let n = per_chunk.min(frames.end - start);
             let chunk = &mut buf[..n * fb];
             let offset = self.layout.data_offset + (start * fb) as u64;
-            reader
-                .read_at(offset, chunk)
-                .map_err(|e| ModelError::io(&self.name, e))?;
+            reader.read_at(offset, chunk).map_err(|e| ModelError::io(&self.name, e))?;
             chunk.chunks_exact(fb).for_each(&mut f);
             start += n;
         }
@@ -118,10 +102,7 @@ impl C3d {
         let (xyz, word) = match self.storage {
             Storage::Int16 => {
                 let v = |i: usize| p.i16(&raw[2 * i..]) as f32;
-                (
-                    [v(0) * self.scale, v(1) * self.scale, v(2) * self.scale],
-                    v(3),
-                )
+                ([v(0) * self.scale, v(1) * self.scale, v(2) * self.scale], v(3))
             }
             Storage::Float => {
                 let v = |i: usize| p.f32(&raw[4 * i..]);
@@ -133,11 +114,7 @@ impl C3d {
             return None;
         }
         let word = word.min(u16::MAX as f32) as u32;
-        Some(Marker {
-            xyz,
-            residual: (word & 0xff) as f32 * self.scale.abs(),
-            cameras: (word >> 8) as u8,
-        })
+        Some(Marker { xyz, residual: (word & 0xff) as f32 * self.scale.abs(), cameras: (word >> 8) as u8 })
     }
 
     fn analog_value(&self, raw: &[u8], channel: usize) -> f32 {

@@ -24,9 +24,7 @@ pub struct Param {
 impl Param {
     /// Char data as strings of `dims[0]` characters, trailing blanks removed; empty for numbers.
     pub fn strings(&self) -> Vec<String> {
-        let ParamData::Char(c) = &self.data else {
-            return vec![];
-        };
+        let ParamData::Char(c) = &self.data else { return vec![] };
         match self.dims.first() {
             None => vec![text(c)],
             Some(0) => vec![],
@@ -51,10 +49,7 @@ impl Param {
             ParamData::Char(_) => None,
             ParamData::Byte(v) => v.first().map(|&x| x as u32),
             ParamData::Int16(v) => v.first().map(|&x| x as u16 as u32),
-            ParamData::Float(v) => v
-                .first()
-                .filter(|x| x.is_finite() && **x >= 0.0)
-                .map(|&x| x.min(u32::MAX as f32) as u32),
+            ParamData::Float(v) => v.first().filter(|x| x.is_finite() && **x >= 0.0).map(|&x| x.min(u32::MAX as f32) as u32),
         }
     }
 
@@ -72,9 +67,7 @@ pub struct Params {
 
 impl Params {
     pub fn get(&self, group: &str, name: &str) -> Option<&Param> {
-        self.list
-            .iter()
-            .find(|p| p.group.eq_ignore_ascii_case(group) && p.name.eq_ignore_ascii_case(name))
+        self.list.iter().find(|p| p.group.eq_ignore_ascii_case(group) && p.name.eq_ignore_ascii_case(name))
     }
 
     pub fn iter(&self) -> impl Iterator<Item = &Param> {
@@ -141,12 +134,7 @@ struct Record {
 /// Parses the records after the 4-byte section header. Offsets must move forward (so a corrupt
 /// chain cannot loop); an offset pointing past the section ends the chain with a warning, since
 /// some writers (the c3d.org SGI samples) store the last record's offset byte-swapped.
-pub(crate) fn parse(
-    bytes: &[u8],
-    base: usize,
-    p: Processor,
-    warnings: &mut Vec<String>,
-) -> Result<Params, String> {
+pub(crate) fn parse(bytes: &[u8], base: usize, p: Processor, warnings: &mut Vec<String>) -> Result<Params, String> {
     let s = Section { bytes, base, p };
     let (mut groups, mut records) = (HashMap::new(), vec![]);
     let mut pos = 4;
@@ -175,9 +163,7 @@ pub(crate) fn parse(
         }
         pos = next as usize;
     }
-    Ok(Params {
-        list: attach_groups(records, &groups, warnings),
-    })
+    Ok(Params { list: attach_groups(records, &groups, warnings) })
 }
 
 fn record(s: &Section, pos: usize) -> Result<Record, String> {
@@ -186,51 +172,23 @@ fn record(s: &Section, pos: usize) -> Result<Record, String> {
     let name = text(s.take(pos + 2, name_len, pos)?);
     let offset_at = pos + 2 + name_len;
     let mut at = offset_at + 2;
-    let param = if id > 0 {
-        Some(param_body(s, &mut at, pos, &name)?)
-    } else {
-        None
-    };
+    let param = if id > 0 { Some(param_body(s, &mut at, pos, &name)?) } else { None };
     let desc_len = s.byte(at, pos)? as usize;
     let description = text(s.take(at + 1, desc_len, pos)?);
-    Ok(Record {
-        id,
-        name,
-        offset_at,
-        end: at + 1 + desc_len,
-        param,
-        description,
-    })
+    Ok(Record { id, name, offset_at, end: at + 1 + desc_len, param, description })
 }
 
-fn param_body(
-    s: &Section,
-    at: &mut usize,
-    pos: usize,
-    name: &str,
-) -> Result<(Vec<usize>, ParamData), String> {
+fn param_body(s: &Section, at: &mut usize, pos: usize, name: &str) -> Result<(Vec<usize>, ParamData), String> {
     let ty = s.byte(*at, pos)? as i8;
     let ndims = s.byte(*at + 1, pos)? as usize;
-    let dims: Vec<usize> = s
-        .take(*at + 2, ndims, pos)?
-        .iter()
-        .map(|&d| d as usize)
-        .collect();
+    let dims: Vec<usize> = s.take(*at + 2, ndims, pos)?.iter().map(|&d| d as usize).collect();
     *at += 2 + ndims;
-    let count = dims
-        .iter()
-        .try_fold(1usize, |a, &d| a.checked_mul(d))
-        .unwrap_or(usize::MAX);
+    let count = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).unwrap_or(usize::MAX);
     let width = match ty {
         -1 | 1 => 1,
         2 => 2,
         4 => 4,
-        _ => {
-            return Err(format!(
-                "parameter '{name}' at byte {} has unknown type {ty} (expected -1, 1, 2 or 4)",
-                s.base + pos
-            ))
-        }
+        _ => return Err(format!("parameter '{name}' at byte {} has unknown type {ty} (expected -1, 1, 2 or 4)", s.base + pos)),
     };
     let raw = s.take(*at, count.saturating_mul(width), pos)?;
     *at += raw.len();
@@ -243,11 +201,7 @@ fn param_body(
     Ok((dims, data))
 }
 
-fn attach_groups(
-    records: Vec<Record>,
-    groups: &HashMap<i16, String>,
-    warnings: &mut Vec<String>,
-) -> Vec<Param> {
+fn attach_groups(records: Vec<Record>, groups: &HashMap<i16, String>, warnings: &mut Vec<String>) -> Vec<Param> {
     let mut orphans = 0;
     let list = records
         .into_iter()
@@ -257,19 +211,11 @@ fn attach_groups(
                 return None;
             };
             let (dims, data) = r.param?;
-            Some(Param {
-                group: group.clone(),
-                name: r.name,
-                dims,
-                data,
-                description: r.description,
-            })
+            Some(Param { group: group.clone(), name: r.name, dims, data, description: r.description })
         })
         .collect();
     if orphans > 0 {
-        warnings.push(format!(
-            "{orphans} parameter(s) belong to no defined group; ignored"
-        ));
+        warnings.push(format!("{orphans} parameter(s) belong to no defined group; ignored"));
     }
     list
 }

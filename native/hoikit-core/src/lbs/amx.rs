@@ -43,16 +43,8 @@ fn request_tile_permission() -> bool {
     // SAFETY: arch_prctl with these codes only changes this process's xsave permissions (kernels
     // before 5.16 answer EINVAL, and we fall back to f32).
     unsafe {
-        libc::syscall(
-            libc::SYS_arch_prctl,
-            ARCH_REQ_XCOMP_PERM,
-            XFEATURE_XTILEDATA,
-        ) == 0
-            && libc::syscall(
-                libc::SYS_arch_prctl,
-                ARCH_GET_XCOMP_PERM,
-                &mut granted as *mut u64,
-            ) == 0
+        libc::syscall(libc::SYS_arch_prctl, ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA) == 0
+            && libc::syscall(libc::SYS_arch_prctl, ARCH_GET_XCOMP_PERM, &mut granted as *mut u64) == 0
             && granted & (1 << XFEATURE_XTILEDATA) != 0
     }
 }
@@ -110,19 +102,12 @@ impl PackedPosedirs {
     pub fn new(posedirs: &[f32], k: usize, n: usize) -> Self {
         let (k_steps, pairs) = (k.div_ceil(K_STEP), n / PAIR);
         let mut data = Aligned::zeroed(pairs * k_steps * 4 * TILE);
-        data.as_mut_slice()
-            .par_chunks_exact_mut(k_steps * 4 * TILE)
-            .enumerate()
-            .for_each(|(pair, out)| {
-                for (step, tiles) in out.chunks_exact_mut(4 * TILE).enumerate() {
-                    pack_b_step(posedirs, k, n, pair * PAIR, step * K_STEP, tiles);
-                }
-            });
-        PackedPosedirs {
-            data,
-            k_steps,
-            pairs,
-        }
+        data.as_mut_slice().par_chunks_exact_mut(k_steps * 4 * TILE).enumerate().for_each(|(pair, out)| {
+            for (step, tiles) in out.chunks_exact_mut(4 * TILE).enumerate() {
+                pack_b_step(posedirs, k, n, pair * PAIR, step * K_STEP, tiles);
+            }
+        });
+        PackedPosedirs { data, k_steps, pairs }
     }
 }
 
@@ -131,11 +116,7 @@ fn pack_b_step(p: &[f32], k: usize, n: usize, c0: usize, k0: usize, tiles: &mut 
         for c in 0..PAIR {
             for e in 0..2 {
                 let kk = k0 + 2 * r + e;
-                let (hi, lo) = if kk < k {
-                    split(p[kk * n + c0 + c])
-                } else {
-                    (0, 0)
-                };
+                let (hi, lo) = if kk < k { split(p[kk * n + c0 + c]) } else { (0, 0) };
                 let at = (c / 16) * TILE + r * 32 + (c % 16) * 2 + e;
                 tiles[at] = hi;
                 tiles[2 * TILE + at] = lo;
@@ -167,11 +148,7 @@ impl PackedFeatures {
                 }
             }
         }
-        PackedFeatures {
-            data,
-            k_steps,
-            frames,
-        }
+        PackedFeatures { data, k_steps, frames }
     }
 }
 
@@ -224,14 +201,7 @@ pub unsafe fn add_columns(
                 } else {
                     std::ptr::null()
                 };
-                tile_quad(
-                    a_tiles(row_tile),
-                    a_tiles(row_tile + 1),
-                    b_tiles,
-                    a.k_steps,
-                    &mut sum,
-                    next,
-                );
+                tile_quad(a_tiles(row_tile), a_tiles(row_tile + 1), b_tiles, a.k_steps, &mut sum, next);
                 add_rows(&sum, 2 * ROWS, c, ldc);
             } else {
                 tile_pair(a_tiles(row_tile), b_tiles, a.k_steps, &mut sum);
@@ -261,12 +231,10 @@ struct Sums([f32; 2 * ROWS * PAIR]);
 
 unsafe fn add_rows(sum: &Sums, rows: usize, c: *mut f32, ldc: usize) {
     for (r, row) in sum.0.chunks_exact(PAIR).take(rows).enumerate() {
-        std::slice::from_raw_parts_mut(c.add(r * ldc), PAIR)
-            .iter_mut()
-            .zip(row)
-            .for_each(|(o, x)| *o += x);
+        std::slice::from_raw_parts_mut(c.add(r * ldc), PAIR).iter_mut().zip(row).for_each(|(o, x)| *o += x);
     }
 }
+
 
 /// sum (32 × 32) = A·B over all K steps, bf16x3: two row tiles
 /// (`a0`, `a1`) × two column tiles. Tile loads, not the products, bound AMX here (~3 times a
@@ -274,28 +242,11 @@ unsafe fn add_rows(sum: &Sums, rows: usize, c: *mut f32, ldc: usize) {
 /// 6. tmm0–3: C; tmm4/5: A of the two row tiles (hi, then lo); tmm6/7: B of the two column
 /// tiles (hi, lo, then hi again).
 #[inline(always)]
-unsafe fn tile_quad(
-    a0: *const u16,
-    a1: *const u16,
-    b: *const u16,
-    k_steps: usize,
-    sum: &mut Sums,
-    next_b: *const u16,
-) {
+unsafe fn tile_quad(a0: *const u16, a1: *const u16, b: *const u16, k_steps: usize, sum: &mut Sums, next_b: *const u16) {
     let tile_stride = 64usize;
-    asm!(
-        "tilezero tmm0",
-        "tilezero tmm1",
-        "tilezero tmm2",
-        "tilezero tmm3",
-        options(nostack, nomem)
-    );
+    asm!("tilezero tmm0", "tilezero tmm1", "tilezero tmm2", "tilezero tmm3", options(nostack, nomem));
     for step in 0..k_steps {
-        let (p0, p1, bp) = (
-            a0.add(step * 2 * TILE),
-            a1.add(step * 2 * TILE),
-            b.add(step * 4 * TILE),
-        );
+        let (p0, p1, bp) = (a0.add(step * 2 * TILE), a1.add(step * 2 * TILE), b.add(step * 4 * TILE));
         if !next_b.is_null() {
             prefetch_tiles(next_b.add(step * 4 * TILE));
         }

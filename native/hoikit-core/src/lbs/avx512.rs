@@ -31,16 +31,13 @@ impl PackedPanels {
     pub fn new(posedirs: &[f32], k: usize, n: usize) -> Self {
         let panels = n / PANEL;
         let mut data = vec![Line([0.0; 16]); panels * k * 3];
-        data.par_chunks_exact_mut(k * 3)
-            .enumerate()
-            .for_each(|(p, panel)| {
-                for (kk, row) in panel.chunks_exact_mut(3).enumerate() {
-                    for (v, line) in row.iter_mut().enumerate() {
-                        line.0
-                            .copy_from_slice(&posedirs[kk * n + p * PANEL + v * 16..][..16]);
-                    }
+        data.par_chunks_exact_mut(k * 3).enumerate().for_each(|(p, panel)| {
+            for (kk, row) in panel.chunks_exact_mut(3).enumerate() {
+                for (v, line) in row.iter_mut().enumerate() {
+                    line.0.copy_from_slice(&posedirs[kk * n + p * PANEL + v * 16..][..16]);
                 }
-            });
+            }
+        });
         PackedPanels { data, k, panels }
     }
 
@@ -55,15 +52,7 @@ impl PackedPanels {
 /// # Safety
 /// `available()` must be true; `pf` is frames × k; `out` points to frames × `ldc` floats and no
 /// other thread touches columns c0..c1 meanwhile.
-pub unsafe fn add_columns(
-    pf: &[f32],
-    frames: usize,
-    b: &PackedPanels,
-    out: *mut f32,
-    ldc: usize,
-    c0: usize,
-    c1: usize,
-) -> usize {
+pub unsafe fn add_columns(pf: &[f32], frames: usize, b: &PackedPanels, out: *mut f32, ldc: usize, c0: usize, c1: usize) -> usize {
     debug_assert!(c0.is_multiple_of(PANEL) && pf.len() == frames * b.k);
     let panels = c0 / PANEL..(c1 / PANEL).min(b.panels);
     for row in (0..frames).step_by(ROWS) {
@@ -89,21 +78,11 @@ pub unsafe fn add_columns(
 /// products are summed from zero and added to C once: C holds vertex positions (~1 m), and
 /// summing 486 millimetre terms onto them would round each at C's magnitude (3.5e-6 m measured).
 #[target_feature(enable = "avx512f")]
-unsafe fn tile<const R: usize>(
-    a: *const f32,
-    panel: *const f32,
-    k: usize,
-    c: *mut f32,
-    ldc: usize,
-) {
+unsafe fn tile<const R: usize>(a: *const f32, panel: *const f32, k: usize, c: *mut f32, ldc: usize) {
     let mut acc = [[_mm512_setzero_ps(); 3]; R];
     for kk in 0..k {
         let p = panel.add(kk * PANEL);
-        let bv = [
-            _mm512_load_ps(p),
-            _mm512_load_ps(p.add(16)),
-            _mm512_load_ps(p.add(32)),
-        ];
+        let bv = [_mm512_load_ps(p), _mm512_load_ps(p.add(16)), _mm512_load_ps(p.add(32))];
         for (r, row) in acc.iter_mut().enumerate() {
             let w = _mm512_set1_ps(*a.add(r * k + kk));
             for (x, b) in row.iter_mut().zip(bv) {

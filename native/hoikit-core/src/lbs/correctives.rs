@@ -105,13 +105,7 @@ impl Columns {
     /// `base` points to frames × stride floats, and no one else touches columns c0..c1 while
     /// this view lives.
     pub unsafe fn new(base: SendPtr, stride: usize, frames: usize, c0: usize, c1: usize) -> Self {
-        Columns {
-            base,
-            stride,
-            frames,
-            c0,
-            c1,
-        }
+        Columns { base, stride, frames, c0, c1 }
     }
 
     /// # Safety
@@ -119,10 +113,7 @@ impl Columns {
     #[allow(clippy::mut_from_ref)]
     pub unsafe fn row(&self, b: usize) -> &mut [f32] {
         debug_assert!(b < self.frames);
-        std::slice::from_raw_parts_mut(
-            self.base.0.add(b * self.stride + self.c0),
-            self.c1 - self.c0,
-        )
+        std::slice::from_raw_parts_mut(self.base.0.add(b * self.stride + self.c0), self.c1 - self.c0)
     }
 
     pub fn range(&self) -> std::ops::Range<usize> {
@@ -130,11 +121,7 @@ impl Columns {
     }
 
     /// self += coeffs · dirs[:, columns] (coeffs: frames rows from `rows_from`; dirs D × stride).
-    pub fn add_product(
-        &self,
-        (coeffs, row_stride, width): (*const f32, usize, usize),
-        dirs: &[f32],
-    ) {
+    pub fn add_product(&self, (coeffs, row_stride, width): (*const f32, usize, usize), dirs: &[f32]) {
         if width == 0 {
             return;
         }
@@ -184,12 +171,7 @@ pub struct Correctives<'a> {
 }
 
 impl<'a> Correctives<'a> {
-    pub fn prepare(
-        model: &'a BodyModel,
-        plan: &'a super::ForwardPlan,
-        pf: Option<Vec<f32>>,
-        frames: usize,
-    ) -> Self {
+    pub fn prepare(model: &'a BodyModel, plan: &'a super::ForwardPlan, pf: Option<Vec<f32>>, frames: usize) -> Self {
         let p = model.num_pose_correctives();
         let mut c = Correctives {
             mode: Mode::None,
@@ -202,28 +184,16 @@ impl<'a> Correctives<'a> {
             panels: None,
         };
         let Some(pf) = pf else { return c };
-        c.mode = if frames < SMALL_BATCH {
-            Mode::Axpy
-        } else {
-            Mode::Sgemm
-        };
+        c.mode = if frames < SMALL_BATCH { Mode::Axpy } else { Mode::Sgemm };
         let v3 = model.v_template.len();
         #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
         if frames >= SMALL_BATCH && uses_amx(plan.kernel) {
-            c.packed = Some(
-                plan.packed
-                    .amx
-                    .get_or_init(|| amx::PackedPosedirs::new(&model.posedirs, p, v3)),
-            );
+            c.packed = Some(plan.packed.amx.get_or_init(|| amx::PackedPosedirs::new(&model.posedirs, p, v3)));
             c.mode = Mode::Amx(amx::PackedFeatures::new(&pf, frames, p));
         }
         #[cfg(target_arch = "x86_64")]
         if frames >= SMALL_BATCH && matches!(c.mode, Mode::Sgemm) && uses_avx512(plan.kernel) {
-            c.panels = Some(
-                plan.packed
-                    .avx512
-                    .get_or_init(|| avx512::PackedPanels::new(&model.posedirs, p, v3)),
-            );
+            c.panels = Some(plan.packed.avx512.get_or_init(|| avx512::PackedPanels::new(&model.posedirs, p, v3)));
             c.mode = Mode::Avx512;
         }
         let _ = (plan, v3);
@@ -251,22 +221,13 @@ impl<'a> Correctives<'a> {
             #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
             Mode::Amx(features) => unsafe {
                 let packed = self.packed.expect("packed posedirs");
-                let done =
-                    amx::add_columns(features, packed, cols.base.0, cols.stride, r.start, r.end);
+                let done = amx::add_columns(features, packed, cols.base.0, cols.stride, r.start, r.end);
                 self.axpy(cols, done, r.end);
             },
             #[cfg(target_arch = "x86_64")]
             Mode::Avx512 => unsafe {
                 let panels = self.panels.expect("packed panels");
-                let done = avx512::add_columns(
-                    &self.pf,
-                    cols.frames,
-                    panels,
-                    cols.base.0,
-                    cols.stride,
-                    r.start,
-                    r.end,
-                );
+                let done = avx512::add_columns(&self.pf, cols.frames, panels, cols.base.0, cols.stride, r.start, r.end);
                 self.axpy(cols, done, r.end);
             },
         }

@@ -56,10 +56,7 @@ impl<'a> Coeffs<'a> {
     fn check_frames(&self, what: &str, n: usize) -> std::result::Result<(), String> {
         if let Coeffs::PerFrame { data, width } = *self {
             if data.len() != n * width {
-                return Err(format!(
-                    "{what}: {} values for {n} frames of width {width}",
-                    data.len()
-                ));
+                return Err(format!("{what}: {} values for {n} frames of width {width}", data.len()));
             }
         }
         Ok(())
@@ -118,9 +115,7 @@ struct JointBlend {
 impl JointBlend {
     fn new(model: &BodyModel) -> Self {
         let reg = |dirs: &[f32]| -> Vec<f32> {
-            dirs.chunks_exact(model.v_template.len())
-                .flat_map(|d| model.j_regressor.apply(d))
-                .collect()
+            dirs.chunks_exact(model.v_template.len()).flat_map(|d| model.j_regressor.apply(d)).collect()
         };
         JointBlend {
             template: model.j_regressor.apply(&model.v_template),
@@ -150,10 +145,7 @@ pub fn forward(
     let (v3, j) = (model.v_template.len(), model.num_joints());
     let n = check_input(model, input, verts_out.len(), joints_out.len())?;
     if plan.shape != (v3, model.num_pose_correctives()) {
-        return Err(ModelError::invalid(
-            model.name(),
-            "forward plan was made for another model",
-        ));
+        return Err(ModelError::invalid(model.name(), "forward plan was made for another model"));
     }
     if n == 0 {
         return Ok(());
@@ -161,19 +153,10 @@ pub fn forward(
     let shared_shape = (!input.betas.is_per_frame() && !input.expression.is_per_frame())
         .then(|| model.shaped_vertices(input.betas.frame(0), input.expression.frame(0)))
         .transpose()?;
-    let blocks = verts_out
-        .chunks_mut(BLOCK_FRAMES * v3)
-        .zip(joints_out.chunks_mut(BLOCK_FRAMES * j * 3));
+    let blocks = verts_out.chunks_mut(BLOCK_FRAMES * v3).zip(joints_out.chunks_mut(BLOCK_FRAMES * j * 3));
     for (blk, (verts, joints)) in blocks.enumerate() {
         let frames = verts.len() / v3;
-        let block = Block {
-            model,
-            plan,
-            input,
-            first: blk * BLOCK_FRAMES,
-            frames,
-            shared: shared_shape.as_deref(),
-        };
+        let block = Block { model, plan, input, first: blk * BLOCK_FRAMES, frames, shared: shared_shape.as_deref() };
         block.run(verts, joints);
     }
     Ok(())
@@ -183,10 +166,7 @@ fn check_input(model: &BodyModel, input: &ForwardInput, nv: usize, nj: usize) ->
     let (v3, j) = (model.v_template.len(), model.num_joints());
     let bad = |m: String| ModelError::invalid(model.name(), m);
     if !input.rotmats.len().is_multiple_of(j) {
-        return Err(bad(format!(
-            "{} rotations is not a multiple of {j} joints",
-            input.rotmats.len()
-        )));
+        return Err(bad(format!("{} rotations is not a multiple of {j} joints", input.rotmats.len())));
     }
     let n = input.rotmats.len() / j;
     if nv != n * v3 || nj != n * j * 3 {
@@ -196,11 +176,7 @@ fn check_input(model: &BodyModel, input: &ForwardInput, nv: usize, nj: usize) ->
     if !matches!(input.transl, Coeffs::None) && input.transl.width() != 3 {
         return Err(bad("translation must have 3 components".into()));
     }
-    for (what, c) in [
-        ("betas", input.betas),
-        ("expression", input.expression),
-        ("transl", input.transl),
-    ] {
+    for (what, c) in [("betas", input.betas), ("expression", input.expression), ("transl", input.transl)] {
         c.check_frames(what, n).map_err(bad)?;
     }
     Ok(n)
@@ -218,8 +194,7 @@ struct Block<'a> {
 impl Block<'_> {
     fn run(&self, verts: &mut [f32], joints: &mut [f32]) {
         let transforms = self.pose_skeleton(joints);
-        let correctives =
-            Correctives::prepare(self.model, self.plan, self.pose_features(), self.frames);
+        let correctives = Correctives::prepare(self.model, self.plan, self.pose_features(), self.frames);
         let v3 = self.model.v_template.len();
         let width = correctives.chunk_columns();
         let out = SendPtr(verts.as_mut_ptr());
@@ -243,26 +218,16 @@ impl Block<'_> {
     fn pose_skeleton(&self, joints: &mut [f32]) -> Vec<SkinMatrix> {
         let (m, j) = (self.model, self.model.num_joints());
         let mut transforms = vec![[0f32; 16]; self.frames * j];
-        let frames = transforms
-            .par_chunks_exact_mut(j)
-            .zip(joints.par_chunks_exact_mut(j * 3))
-            .enumerate();
+        let frames = transforms.par_chunks_exact_mut(j).zip(joints.par_chunks_exact_mut(j * 3)).enumerate();
         frames.for_each_init(
             || (vec![0f32; j * 3], vec![[0f32; 12]; j]),
             |(rest, a), (b, (out, jbuf))| {
                 let f = self.first + b;
-                self.plan.joints.joints(
-                    self.input.betas.frame(f),
-                    self.input.expression.frame(f),
-                    rest,
-                );
+                self.plan.joints.joints(self.input.betas.frame(f), self.input.expression.frame(f), rest);
                 chain(&m.parents, self.rotations(b), rest, a, jbuf);
                 let t = self.translation(b);
-                jbuf.chunks_exact_mut(3)
-                    .for_each(|p| (0..3).for_each(|c| p[c] += t[c]));
-                out.iter_mut()
-                    .zip(a.iter())
-                    .for_each(|(o, a)| *o = skin_matrix(a, t));
+                jbuf.chunks_exact_mut(3).for_each(|p| (0..3).for_each(|c| p[c] += t[c]));
+                out.iter_mut().zip(a.iter()).for_each(|(o, a)| *o = skin_matrix(a, t));
             },
         );
         transforms
@@ -284,9 +249,7 @@ impl Block<'_> {
             return None;
         }
         let mut pf = vec![0f32; self.frames * p];
-        pf.chunks_exact_mut(p)
-            .enumerate()
-            .for_each(|(b, row)| pose_features(self.rotations(b), row));
+        pf.chunks_exact_mut(p).enumerate().for_each(|(b, row)| pose_features(self.rotations(b), row));
         Some(pf)
     }
 
@@ -309,12 +272,7 @@ impl Block<'_> {
         for b in 0..self.frames {
             // SAFETY: this task owns these columns (see run).
             let row = unsafe { cols.row(b) };
-            skin_dispatch(
-                &self.model.weights,
-                &transforms[b * j..(b + 1) * j],
-                row,
-                cols.range().start / 3,
-            );
+            skin_dispatch(&self.model.weights, &transforms[b * j..(b + 1) * j], row, cols.range().start / 3);
         }
     }
 }
@@ -328,16 +286,10 @@ fn chain(parents: &[i32], rot: &[Mat3], rest: &[f32], a: &mut [[f32; 12]], posed
         let r = &rot[ji];
         let p = jpos(ji);
         a[ji] = if parents[ji] < 0 {
-            [
-                r[0], r[1], r[2], p[0], r[3], r[4], r[5], p[1], r[6], r[7], r[8], p[2],
-            ]
+            [r[0], r[1], r[2], p[0], r[3], r[4], r[5], p[1], r[6], r[7], r[8], p[2]]
         } else {
             let pp = jpos(parents[ji] as usize);
-            compose(
-                &a[parents[ji] as usize],
-                r,
-                [p[0] - pp[0], p[1] - pp[1], p[2] - pp[2]],
-            )
+            compose(&a[parents[ji] as usize], r, [p[0] - pp[0], p[1] - pp[1], p[2] - pp[2]])
         };
     }
     for ji in 0..parents.len() {
@@ -436,21 +388,11 @@ unsafe fn skin_avx512(weights: &SparseWeights, a: &[SkinMatrix], verts: &mut [f3
         let (lo, hi) = (offsets[i] as usize, offsets[i + 1] as usize);
         let mut t = _mm512_setzero_ps();
         for (&ji, &w) in weights.joints[lo..hi].iter().zip(&weights.weights[lo..hi]) {
-            t = _mm512_fmadd_ps(
-                _mm512_set1_ps(w),
-                _mm512_loadu_ps(a[ji as usize].as_ptr()),
-                t,
-            );
+            t = _mm512_fmadd_ps(_mm512_set1_ps(w), _mm512_loadu_ps(a[ji as usize].as_ptr()), t);
         }
         let prod = _mm512_mul_ps(t, _mm512_permutexvar_ps(spread, _mm512_castps128_ps512(v)));
-        let s01 = _mm_add_ps(
-            _mm512_extractf32x4_ps::<0>(prod),
-            _mm512_extractf32x4_ps::<1>(prod),
-        );
-        let s23 = _mm_add_ps(
-            _mm512_extractf32x4_ps::<2>(prod),
-            _mm512_extractf32x4_ps::<3>(prod),
-        );
+        let s01 = _mm_add_ps(_mm512_extractf32x4_ps::<0>(prod), _mm512_extractf32x4_ps::<1>(prod));
+        let s23 = _mm_add_ps(_mm512_extractf32x4_ps::<2>(prod), _mm512_extractf32x4_ps::<3>(prod));
         let out = _mm_add_ps(s01, s23);
         if i + 1 < count {
             v = load(i + 1);

@@ -28,15 +28,8 @@ fn synthetic_model(v: usize, j: usize, rng: &mut Rng) -> BodyModel {
         dense[vi * j + a] = w;
         dense[vi * j + (a + 1) % j] += 1.0 - w;
     }
-    let reg: Vec<f32> = (0..j * v)
-        .map(|i| {
-            if i % v / (v / j).max(1) == i / v {
-                1.0 / (v / j) as f32
-            } else {
-                0.0
-            }
-        })
-        .collect();
+    let reg: Vec<f32> =
+        (0..j * v).map(|i| if i % v / (v / j).max(1) == i / v { 1.0 / (v / j) as f32 } else { 0.0 }).collect();
     BodyModel {
         kind: ModelKind::Generic,
         source: None,
@@ -62,40 +55,20 @@ pub(crate) fn test_model() -> BodyModel {
 }
 
 /// One frame through the batched forward pass: N·V·3 vertices.
-pub(crate) fn run_frames(
-    model: &BodyModel,
-    rot: &[Mat3],
-    betas: &[f32],
-    transl: &[f32],
-) -> Vec<f32> {
+pub(crate) fn run_frames(model: &BodyModel, rot: &[Mat3], betas: &[f32], transl: &[f32]) -> Vec<f32> {
     run(model, &ForwardPlan::new(model), rot, betas, transl)
 }
 
-fn run(
-    model: &BodyModel,
-    plan: &ForwardPlan,
-    rot: &[Mat3],
-    betas: &[f32],
-    transl: &[f32],
-) -> Vec<f32> {
+fn run(model: &BodyModel, plan: &ForwardPlan, rot: &[Mat3], betas: &[f32], transl: &[f32]) -> Vec<f32> {
     let n = rot.len() / model.num_joints();
     let input = ForwardInput {
         rotmats: rot,
-        betas: Coeffs::PerFrame {
-            data: betas,
-            width: 4,
-        },
+        betas: Coeffs::PerFrame { data: betas, width: 4 },
         expression: Coeffs::None,
-        transl: Coeffs::PerFrame {
-            data: transl,
-            width: 3,
-        },
+        transl: Coeffs::PerFrame { data: transl, width: 3 },
         correctives: true,
     };
-    let (mut v, mut jo) = (
-        vec![0f32; n * model.v_template.len()],
-        vec![0f32; n * model.num_joints() * 3],
-    );
+    let (mut v, mut jo) = (vec![0f32; n * model.v_template.len()], vec![0f32; n * model.num_joints() * 3]);
     forward(model, plan, &input, &mut v, &mut jo).unwrap();
     v
 }
@@ -108,10 +81,7 @@ fn random_frames(model: &BodyModel, n: usize, rng: &mut Rng) -> (Vec<Mat3>, Vec<
 }
 
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
 }
 
 #[test]
@@ -123,17 +93,8 @@ fn batched_frames_match_frames_posed_alone() {
     let batch = run(&model, &plan, &rot, &betas, &transl);
     let (v3, j) = (model.v_template.len(), model.num_joints());
     for f in [0, 7, 19] {
-        let alone = run(
-            &model,
-            &plan,
-            &rot[f * j..(f + 1) * j],
-            &betas[f * 4..f * 4 + 4],
-            &transl[f * 3..f * 3 + 3],
-        );
-        assert!(
-            max_diff(&alone, &batch[f * v3..(f + 1) * v3]) < 2e-6,
-            "frame {f}"
-        );
+        let alone = run(&model, &plan, &rot[f * j..(f + 1) * j], &betas[f * 4..f * 4 + 4], &transl[f * 3..f * 3 + 3]);
+        assert!(max_diff(&alone, &batch[f * v3..(f + 1) * v3]) < 2e-6, "frame {f}");
     }
 }
 
@@ -148,10 +109,7 @@ fn every_kernel_matches_the_portable_sgemm_across_block_and_tile_edges() {
         println!("{kernel:?}: {}", plan.kernel_name());
         for n in [1, 7, 8, 9, 17, 260] {
             let (rot, betas, transl) = random_frames(&model, n, &mut rng);
-            let d = max_diff(
-                &run(&model, &reference, &rot, &betas, &transl),
-                &run(&model, &plan, &rot, &betas, &transl),
-            );
+            let d = max_diff(&run(&model, &reference, &rot, &betas, &transl), &run(&model, &plan, &rot, &betas, &transl));
             assert!(d < 1e-6, "{kernel:?}, {n} frames: kernels differ by {d} m");
         }
     }
@@ -160,22 +118,13 @@ fn every_kernel_matches_the_portable_sgemm_across_block_and_tile_edges() {
 #[test]
 fn plan_for_another_model_is_an_error() {
     let mut rng = Rng(3);
-    let (a, b) = (
-        synthetic_model(300, 4, &mut rng),
-        synthetic_model(310, 4, &mut rng),
-    );
+    let (a, b) = (synthetic_model(300, 4, &mut rng), synthetic_model(310, 4, &mut rng));
     let (rot, betas, transl) = random_frames(&a, 2, &mut rng);
     let input = ForwardInput {
         rotmats: &rot,
-        betas: Coeffs::PerFrame {
-            data: &betas,
-            width: 4,
-        },
+        betas: Coeffs::PerFrame { data: &betas, width: 4 },
         expression: Coeffs::None,
-        transl: Coeffs::PerFrame {
-            data: &transl,
-            width: 3,
-        },
+        transl: Coeffs::PerFrame { data: &transl, width: 3 },
         correctives: true,
     };
     let (mut v, mut jo) = (vec![0f32; 2 * 900], vec![0f32; 2 * 12]);
@@ -201,15 +150,10 @@ fn avx512_panels_match_f64_products() {
         assert_eq!(done, n / 48 * 48);
         for f in 0..frames {
             for c in 0..n {
-                let sum: f64 = (0..k)
-                    .map(|i| pf[f * k + i] as f64 * p[i * n + c] as f64)
-                    .sum();
+                let sum: f64 = (0..k).map(|i| pf[f * k + i] as f64 * p[i * n + c] as f64).sum();
                 let got = out[f * n + c] as f64 - init[f * n + c] as f64;
                 let want = if c < done { sum } else { 0.0 }; // unpacked columns are left alone
-                assert!(
-                    (got - want).abs() < 2e-5,
-                    "{frames}×{k}×{n} at ({f},{c}): {got} vs {want}"
-                );
+                assert!((got - want).abs() < 2e-5, "{frames}×{k}×{n} at ({f},{c}): {got} vs {want}");
             }
         }
     }
@@ -223,20 +167,11 @@ fn amx_bf16x3_products_match_f64() {
         return;
     }
     let mut rng = Rng(5);
-    for (frames, k, n) in [
-        (16, 486, 31425 / 20),
-        (17, 63, 1500),
-        (40, 33, 100),
-        (128, 486, 2000),
-        (8, 9, 64),
-    ] {
+    for (frames, k, n) in [(16, 486, 31425 / 20), (17, 63, 1500), (40, 33, 100), (128, 486, 2000), (8, 9, 64)] {
         let (pf, p) = (rng.fill(frames * k, 4.0), rng.fill(k * n, 0.05));
         let mut out = rng.fill(frames * n, 1.0);
         let init = out.clone();
-        let (a, b) = (
-            amx::PackedFeatures::new(&pf, frames, k),
-            amx::PackedPosedirs::new(&p, k, n),
-        );
+        let (a, b) = (amx::PackedFeatures::new(&pf, frames, k), amx::PackedPosedirs::new(&p, k, n));
         // SAFETY: AMX is available and `out` is frames × n, used by this thread only.
         let done = unsafe { amx::add_columns(&a, &b, out.as_mut_ptr(), n, 0, n) };
         assert_eq!(done, n / 32 * 32);
@@ -249,24 +184,14 @@ fn amx_bf16x3_products_match_f64() {
                 // Worst case per product: 3 · 2^-16 (two split remainders, one dropped lo·lo),
                 // plus f32 accumulation and the rounding of `out`.
                 let bound = (3.0 * 2f64.powi(-16) + k as f64 * 2f64.powi(-24)) * abs + 2e-7;
-                assert!(
-                    err <= bound,
-                    "{frames}×{k}×{n} at ({f},{c}): error {err:e}, Σ|terms| {abs:e}"
-                );
+                assert!(err <= bound, "{frames}×{k}×{n} at ({f},{c}): error {err:e}, Σ|terms| {abs:e}");
                 relative.push(err / abs);
             }
-            assert_eq!(
-                &out[f * n + done..(f + 1) * n],
-                &init[f * n + done..(f + 1) * n],
-                "unpacked columns untouched"
-            );
+            assert_eq!(&out[f * n + done..(f + 1) * n], &init[f * n + done..(f + 1) * n], "unpacked columns untouched");
         }
         // Typical errors sit far below the bound; without the hi·lo terms they would be ~1e-3.
         relative.sort_by(f64::total_cmp);
         let median = relative[relative.len() / 2];
-        assert!(
-            median < 2e-6,
-            "{frames}×{k}×{n}: median relative error {median:e}"
-        );
+        assert!(median < 2e-6, "{frames}×{k}×{n}: median relative error {median:e}");
     }
 }
