@@ -347,6 +347,8 @@ def test_command_line_writes_takes_at_the_bodys_frame_rate(smplx, scripted, tmp_
     assert take.num_frames == report["frames"] == 2 * at30 - 1
     np.testing.assert_allclose(take.object_translations[0], obj, atol=1e-6)
     assert "reached the goal" in capsys.readouterr().out
+    annotated = contact.annotate(out)  # the take reads like any other: the hand touches the box at the end
+    assert annotated.num_frames == take.num_frames and annotated.body_offsets[-1] > annotated.body_offsets[-2]
     assert main(args[:-4] + ["--samples", "2", "--out", str(out)]) == 0
     assert (tmp_path / "goal_1.npz").exists() and (tmp_path / "goal_2.npz").exists()
 

@@ -460,6 +460,27 @@ def _add_goal_verb(verbs) -> None:
     g.set_defaults(run=_goal)
 
 
+def _export(args) -> int:
+    """hoikit export: a take or a fit as GLB, written by the Rust core."""
+    from . import export
+
+    out = export.export(args.source, args.out, args.format, model=args.model, correctives=args.correctives)
+    print(f"exported {args.source} → {out} ({out.stat().st_size / 1e6:.2f} MB)")
+    return 0
+
+
+def _add_export_verb(verbs) -> None:
+    from .export import FORMATS
+
+    e = verbs.add_parser("export", help="a take or a fit as glTF binary (GLB): skinned body, objects, animation")
+    e.add_argument("source", metavar="TAKE_OR_FIT.npz", help="a hoikit take, a GRAB sequence or an AMASS-style fit")
+    e.add_argument("--format", choices=FORMATS, default=None, help="default: from --out's suffix")
+    e.add_argument("--model", default=None, help="'open' or the model file (default: the take's)")
+    e.add_argument("--correctives", action="store_true", help="pose correctives as animated morph targets")
+    e.add_argument("--out", required=True, metavar="FILE.glb")
+    e.set_defaults(run=_export)
+
+
 def _checkpoints(args) -> int:
     """hoikit checkpoints: what a checkpoints folder holds for the neural features."""
     from . import checkpoints
@@ -592,6 +613,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_grip_verb(verbs)
     _add_grabnet_verb(verbs)
     _add_goal_verb(verbs)
+    _add_export_verb(verbs)
     return p
 
 

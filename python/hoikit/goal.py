@@ -124,13 +124,7 @@ def adam(x0, value_and_grad, opt: Adam, mask=None, progress=None):
     return best[1], values
 
 
-def rotate_body(aa, transl, rotation, root):
-    """The body turned by ``rotation`` about the world origin: its global orientation becomes
-    R·R₀ and its translation R·(t + J₀) − J₀ (J₀ the rest pelvis: SMPL-X turns about it)."""
-    aa, transl = np.array(aa, np.float64), np.asarray(transl, np.float64)
-    r0 = rotations.aa_to_matrix(aa[..., 0, :].astype(np.float32)).astype(np.float64)
-    aa[..., 0, :] = rotations.matrix_to_aa((rotation @ r0).astype(np.float32))
-    return aa, (transl + root) @ rotation.T - root
+rotate_body = motion.turn_body
 
 
 def heading_frame(global_orient, transl, root) -> tuple[np.ndarray, np.ndarray]:
@@ -539,7 +533,7 @@ def resampled(motion_aa, motion_transl, framerate: float) -> tuple[np.ndarray, n
 
 # ------------------------------------------------------------------------ start and takes
 
-Z_UP_TO_Y_UP = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # (x, y, z) → (x, z, −y), official-models.md §3.4
+Z_UP_TO_Y_UP = motion.Z_UP_TO_Y_UP
 OPEN_BODY_NOTE = ("GOAL ran on SMPL-X (mean shape) from the open body's joint rotations; its motion is applied "
                   "to the open body, which has the same skeleton but other proportions, so the hand's contact "
                   "with the object is approximate")

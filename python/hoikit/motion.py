@@ -270,3 +270,19 @@ def inspect(path, frame: int | None = None, model=None) -> dict:
         info["model"] = "open" if model is None else (m.path or m.kind)
         info["frame"] = _frame_summary(pose[frame], transl[frame], m, frame)
     return info
+
+
+# Z up (GRAB, AMASS) → Y up (the models' own axes): (x, y, z) → (x, z, −y), official-models.md §3.4.
+Z_UP_TO_Y_UP = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])
+
+
+def turn_body(aa, transl, rotation, root):
+    """A body's (…, J, 3) axis-angle and (…, 3) translation turned by ``rotation`` about the world
+    origin: the global orientation becomes R·R₀, the translation R·(t + J₀) − J₀ (J₀ the rest
+    pelvis, about which SMPL-X turns)."""
+    from . import rotations
+
+    aa, transl = np.array(aa, np.float64), np.asarray(transl, np.float64)
+    r0 = rotations.aa_to_matrix(aa[..., 0, :].astype(np.float32)).astype(np.float64)
+    aa[..., 0, :] = rotations.matrix_to_aa((np.asarray(rotation) @ r0).astype(np.float32))
+    return aa, (transl + root) @ np.asarray(rotation).T - root

@@ -3,6 +3,7 @@ pub mod amass;
 pub mod bvh;
 pub mod c3d;
 pub mod error;
+pub mod export;
 pub mod grab;
 pub mod lbs;
 pub mod mesh;

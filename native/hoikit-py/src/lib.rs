@@ -13,6 +13,7 @@ use std::path::Path;
 mod bvh;
 mod c3d;
 mod contact;
+mod export;
 mod fit;
 mod fit_rigid;
 mod grasp;
@@ -432,6 +433,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     grasp::register(m)?;
     nets::register(m)?;
     subset::register(m)?;
+    export::register(m)?;
     for f in [
         wrap_pyfunction!(aa_to_matrix, m)?,
         wrap_pyfunction!(matrix_to_aa, m)?,

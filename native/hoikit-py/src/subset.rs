@@ -45,6 +45,8 @@ fn out<'py>(
     PyArray1::from_vec(py, v.iter().flat_map(|x| x.to_array()).collect()).reshape(shape)
 }
 
+type Array<'py> = Bound<'py, PyArrayDyn<f64>>;
+
 #[pyclass(name = "Subset", module = "hoikit._native", frozen)]
 pub struct PySubset {
     inner: Subset,
@@ -89,7 +91,7 @@ impl PySubset {
         py: Python<'py>,
         poses: PyReadonlyArrayDyn<'py, f64>,
         grad: PyReadonlyArrayDyn<'py, f64>,
-    ) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>)> {
+    ) -> PyResult<(Array<'py>, Array<'py>)> {
         let (nj, nv) = (self.inner.num_joints(), self.inner.num_vertices());
         let aa = vectors(&poses, "poses", &[0, nj])?;
         let f = aa.len() / nj;

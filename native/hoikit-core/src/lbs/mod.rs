@@ -404,4 +404,4 @@ unsafe fn skin_avx512(weights: &SparseWeights, a: &[SkinMatrix], verts: &mut [f3
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

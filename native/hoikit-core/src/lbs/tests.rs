@@ -59,6 +59,23 @@ pub(crate) fn run_frames(model: &BodyModel, rot: &[Mat3], betas: &[f32], transl:
     run(model, &ForwardPlan::new(model), rot, betas, transl)
 }
 
+/// Posed joints (+ transl) of frames given as axis-angle: N·J·3.
+pub(crate) fn run_joints(model: &BodyModel, aa: &[[f32; 3]], betas: &[f32], transl: &[[f32; 3]]) -> Vec<f32> {
+    let rot: Vec<Mat3> = aa.iter().map(|a| aa_to_mat(*a)).collect();
+    let n = transl.len();
+    let t: Vec<f32> = transl.iter().flatten().copied().collect();
+    let input = ForwardInput {
+        rotmats: &rot,
+        betas: Coeffs::Shared(betas),
+        expression: Coeffs::None,
+        transl: Coeffs::PerFrame { data: &t, width: 3 },
+        correctives: true,
+    };
+    let (mut v, mut jo) = (vec![0f32; n * model.v_template.len()], vec![0f32; n * model.num_joints() * 3]);
+    forward(model, &ForwardPlan::new(model), &input, &mut v, &mut jo).unwrap();
+    jo
+}
+
 fn run(model: &BodyModel, plan: &ForwardPlan, rot: &[Mat3], betas: &[f32], transl: &[f32]) -> Vec<f32> {
     let n = rot.len() / model.num_joints();
     let input = ForwardInput {
