@@ -3,9 +3,9 @@
 The add-on only creates objects and writes data/keys; every computation happens in the
 `hoikit` package (bundled as a wheel).
 """
-from . import contacts, fitting, generating, grasping, gripping, importers, keyframes, operators, panels, preferences, swapping  # noqa: F401  (keyframes: for importers/scripts)
+from . import contacts, exporting, fitting, generating, grasping, gripping, importers, keyframes, operators, panels, preferences, swapping  # noqa: F401  (keyframes: for importers/scripts)
 
-_MODULES = (preferences, operators, importers, panels, fitting, contacts, grasping, swapping, gripping, generating)
+_MODULES = (preferences, operators, importers, panels, fitting, contacts, grasping, swapping, gripping, generating, exporting)
 
 
 def register():

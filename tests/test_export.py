@@ -3,6 +3,8 @@ Its joints are recomputed here from the file alone (pygltflib reads it; the node
 animation samplers are evaluated in numpy) and compared with hoikit's own forward pass at every
 frame; the object's keys against the take's; a Z-up take comes out Y up; bad input and
 unwritable folders fail without leaving a file."""
+import json
+
 import numpy as np
 import pytest
 
@@ -175,3 +177,39 @@ def test_pose_correctives_are_morph_targets(tmp_path):
     np.testing.assert_allclose(weights.reshape(3, -1), want, atol=1e-6)
     g, _ = read(export.export(take, tmp_path / "plain.glb"))
     assert not g.meshes[next(n for n in g.nodes if n.skin is not None).mesh].primitives[0].targets
+
+
+def usd_check(take, out, correctives=False):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    pytest.importorskip("pxr")
+    here = Path(__file__).parent
+    run = subprocess.run([sys.executable, str(here / "usd_check.py"), str(take), str(out), "1" if correctives else "0"],
+                         capture_output=True, text=True, env={**__import__("os").environ, "PYTHONPATH": str(here)})
+    assert run.returncode == 0, run.stderr
+    return json.loads(run.stdout.splitlines()[-1])
+
+
+def test_usd_joints_through_usdskel_are_hoikits(take, tmp_path):
+    t = contact.read_take(take)
+    r = usd_check(take, tmp_path / "carry.usdc")
+    assert r["valid"] and r["joints"] == hoikit.open_body().num_joints and len(r["errors"]) == t.num_frames
+    assert max(r["errors"]) < 1e-4 and r["object_error"] < 1e-5
+    assert r["fps"] == t.framerate and r["up"] == "Y"
+    assert r["blend_shapes"] == 0
+
+
+def test_usd_pose_correctives_are_blend_shapes(tmp_path):
+    from hoikit.testbody import write_test_body
+
+    path = write_test_body(tmp_path / "SMPLX_TEST.npz")
+    model = hoikit.load_model(path)
+    poses = np.random.default_rng(1).normal(size=(2, model.num_joints, 3)).astype(np.float32) * 0.3
+    take = tmp_path / "t.npz"
+    contact.write_take(take, model=str(path), poses=poses, trans=np.zeros((2, 3)), framerate=24.0,
+                       object_rotations=np.tile(np.eye(3), (2, 1, 1)), object_translations=np.zeros((2, 3)),
+                       object_vertices=np.eye(3), object_faces=[[0, 1, 2]])
+    r = usd_check(take, tmp_path / "t.usda", correctives=True)
+    assert r["blend_shapes"] == model.num_pose_correctives and max(r["errors"]) < 1e-4
