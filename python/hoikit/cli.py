@@ -481,6 +481,25 @@ def _add_export_verb(verbs) -> None:
     e.set_defaults(run=_export)
 
 
+def _run(args) -> int:
+    """hoikit run: a job file's steps over its takes; non-zero when any take failed."""
+    from . import jobs
+
+    summary = jobs.run(args.job, workers=args.workers, dask=args.dask)
+    print(f"{summary['done']} done, {summary['failed']} failed in {summary['seconds']:.1f} s → "
+          f"{Path(summary['job']).parent}/… summary.json")
+    return 0 if summary["failed"] == 0 else 1
+
+
+def _add_run_verb(verbs) -> None:
+    r = verbs.add_parser("run", help="run a job file (docs/jobs.md): steps over many takes, resumable, in parallel")
+    r.add_argument("job", metavar="JOB.toml")
+    r.add_argument("--workers", type=int, default=None, help="takes at once in a process pool (default: the job's, 1)")
+    r.add_argument("--dask", default=None, metavar="local:N|ADDRESS",
+                   help="run the takes on Dask: a local cluster of N worker processes, or a scheduler's address")
+    r.set_defaults(run=_run)
+
+
 def _checkpoints(args) -> int:
     """hoikit checkpoints: what a checkpoints folder holds for the neural features."""
     from . import checkpoints
@@ -614,6 +633,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_grabnet_verb(verbs)
     _add_goal_verb(verbs)
     _add_export_verb(verbs)
+    _add_run_verb(verbs)
     return p
 
 
