@@ -485,7 +485,7 @@ def _run(args) -> int:
     """hoikit run: a job file's steps over its takes; non-zero when any take failed."""
     from . import jobs
 
-    summary = jobs.run(args.job, workers=args.workers, dask=args.dask)
+    summary = jobs.run(args.job, workers=args.workers, dask=args.dask, takes=args.take)
     print(f"{summary['done']} done, {summary['failed']} failed in {summary['seconds']:.1f} s → "
           f"{Path(summary['job']).parent}/… summary.json")
     return 0 if summary["failed"] == 0 else 1
@@ -497,6 +497,8 @@ def _add_run_verb(verbs) -> None:
     r.add_argument("--workers", type=int, default=None, help="takes at once in a process pool (default: the job's, 1)")
     r.add_argument("--dask", default=None, metavar="local:N|ADDRESS",
                    help="run the takes on Dask: a local cluster of N worker processes, or a scheduler's address")
+    r.add_argument("--take", action="append", default=None, metavar="NAME",
+                   help="only this take (repeatable): what one farm task runs (docs/jobs.md, Flamenco)")
     r.set_defaults(run=_run)
 
 

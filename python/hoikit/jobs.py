@@ -288,11 +288,18 @@ def _run_path(path: str, take: dict) -> dict:
     return _retrying(load(path), take)
 
 
-def run(path, workers: int | None = None, dask: str | None = None, progress=print) -> dict:
-    """Every take of the job at ``path``; returns the summary (also ``<output>/summary.json``).
-    ``workers`` > 1 runs takes in a process pool; ``dask`` "local:N" on a local Dask cluster of N
-    worker processes, or a scheduler address ("tcp://host:8786")."""
+def run(path, workers: int | None = None, dask: str | None = None, takes=None, progress=print) -> dict:
+    """Every take of the job at ``path`` (or those named in ``takes``); returns the summary (also
+    ``<output>/summary.json``, or ``summary-<take>.json`` for a selection: a farm task's). ``workers``
+    > 1 runs takes in a process pool; ``dask`` "local:N" on a local Dask cluster of N worker
+    processes, or a scheduler address ("tcp://host:8786")."""
     job = load(path)
+    if takes:
+        unknown = sorted(set(takes) - {t["name"] for t in job.takes})
+        if unknown:
+            raise JobError(f"{job.path}: no take named {', '.join(unknown)} (the job has "
+                           f"{', '.join(t['name'] for t in job.takes)})")
+        job.takes = [t for t in job.takes if t["name"] in takes]
     try:
         job.output.mkdir(parents=True, exist_ok=True)
         probe = job.output / ".write_test"
@@ -318,7 +325,8 @@ def run(path, workers: int | None = None, dask: str | None = None, progress=prin
     summary = {"job": str(job.path), "digest": job.digest, "seconds": round(time.perf_counter() - started, 3),
                "done": sum(r["status"] == "done" for r in results), "failed": sum(r["status"] != "done" for r in results),
                "takes": [{k: r.get(k) for k in ("take", "status", "error", "seconds", "attempts", "skipped")} for r in results]}
-    _write_json(job.output / "summary.json", summary)
+    name = "summary.json" if not takes else f"summary-{'+'.join(sorted(takes))}.json"
+    _write_json(job.output / name, summary)
     return summary
 
 
