@@ -106,6 +106,15 @@ class C3D:
         return [raw if counts[l] > 1 else l for l, raw in zip(self.labels, self.raw_labels)]
 
 
+def write_c3d(path, labels, points, rate: float, units: str = "mm") -> None:
+    """Markers as a C3D file (Intel, float): ``points`` (frames, markers, 3) in ``units``, NaN
+    for a gap; written through a temporary file. Read back by ``read_c3d`` like any capture."""
+    p = np.ascontiguousarray(points, dtype=np.float32)
+    if p.ndim != 3 or p.shape[2] != 3 or p.shape[1] != len(labels):
+        raise ValueError(f"points must have shape (frames, {len(labels)}, 3), got {p.shape}")
+    _native.c3d_write(str(path), [str(x) for x in labels], p, float(rate), str(units))
+
+
 def inspect(path, frame: int | None = None) -> dict:
     """A JSON-ready summary of a C3D file (shape documented in docs/c3d.md)."""
     c = read_c3d(path)

@@ -19,6 +19,7 @@ mod meta;
 mod params;
 #[cfg(test)]
 mod tests;
+pub mod write;
 
 pub use data::Points;
 pub use format::{vax_f_to_f32, Processor, Storage};

@@ -148,6 +148,17 @@ impl PyC3d {
     }
 }
 
+/// Writes markers (frames × labels × 3 float32, NaN for gaps) as an Intel float C3D file.
+#[pyfunction]
+#[pyo3(signature = (path, labels, points, rate, units = "mm"))]
+fn c3d_write(py: Python<'_>, path: &str, labels: Vec<String>, points: numpy::PyReadonlyArrayDyn<'_, f32>, rate: f32,
+             units: &str) -> PyResult<()> {
+    let flat = points.as_slice().map_err(|_| super::value_err("points must be a C-contiguous float32 array"))?;
+    let rows: Vec<[f32; 3]> = flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    py.detach(|| hoikit_core::c3d::write::write(Path::new(path), &labels, &rows, rate, units)).map_err(super::model_err)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(c3d_write, m)?)?;
     m.add_class::<PyC3d>()
 }

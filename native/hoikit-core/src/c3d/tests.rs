@@ -436,3 +436,23 @@ fn real_files_match_the_reference_values() {
     let qtm = open("ezc3d_qualisys_qtm.c3d");
     assert_eq!((qtm.first_frame, qtm.num_frames, qtm.events.len(), qtm.events[0].label.as_str()), (705, 340, 7, "LHS"));
 }
+
+#[test]
+fn written_files_read_back() {
+    let labels: Vec<String> = ["LFHD", "RFHD", "box:m1"].iter().map(|s| s.to_string()).collect();
+    let mut points: Vec<[f32; 3]> = (0..4 * 3).map(|i| [i as f32, 2.0 * i as f32 + 0.5, -(i as f32)]).collect();
+    points[4] = [f32::NAN; 3]; // frame 1, marker 1: a gap
+    let bytes = write::to_bytes("w.c3d", &labels, &points, 120.0, "mm").unwrap();
+    let c = C3d::from_bytes("w.c3d", bytes).unwrap();
+    assert_eq!(c.raw_labels, labels);
+    assert_eq!((c.num_frames, c.rate, c.units.as_str(), c.warnings.len()), (4, 120.0, "mm", 0), "{:?}", c.warnings);
+    let p = c.read_points(0..4).unwrap();
+    for (k, want) in points.iter().enumerate() {
+        for a in 0..3 {
+            let got = p.xyz[3 * k + a];
+            assert!(if want[a].is_nan() { got.is_nan() } else { got == want[a] }, "{k} {a}");
+        }
+    }
+    assert!(write::to_bytes("w.c3d", &labels, &points[..5], 120.0, "mm").is_err());
+    assert!(write::to_bytes("w.c3d", &[], &[], 120.0, "mm").is_err());
+}
