@@ -502,6 +502,44 @@ def _add_run_verb(verbs) -> None:
     r.set_defaults(run=_run)
 
 
+def _take(args) -> int:
+    """hoikit take: a body fit and an object fit of one capture, with the object's mesh, as a take."""
+    import numpy as np
+
+    from . import contact, mesh, motion
+
+    body = motion.read_amass(args.body)
+    model = args.model or (body.body_kind if body.body_kind == "open" else None)
+    if model is None:
+        raise ValueError(f"{args.body}: the fit names no model file; pass --model (open or the SMPL-X .npz)")
+    try:
+        with np.load(args.object, allow_pickle=False) as f:
+            rotations, translations = np.asarray(f["rotations"]), np.asarray(f["translations"])
+    except (KeyError, ValueError, OSError) as e:
+        raise ValueError(f"{args.object}: not an object fit of hoikit fit-object ({e})") from None
+    if len(rotations) != body.num_frames:
+        raise ValueError(f"{args.object} has {len(rotations)} frames and {args.body} {body.num_frames}: "
+                         "fit both from the same capture and frame range")
+    vertices, faces = mesh.load_mesh(args.mesh, args.node)
+    out = contact.write_take(args.out, model=model, poses=body.full_pose, trans=body.trans, object_rotations=rotations,
+                             object_translations=translations, framerate=body.rate, object_vertices=vertices,
+                             object_faces=faces, object_name=Path(args.mesh).stem, betas=body.betas, up_axis=args.up)
+    print(f"take of {body.num_frames} frames at {body.rate:g} fps ({Path(args.mesh).name}) → {out}")
+    return 0
+
+
+def _add_take_verb(verbs) -> None:
+    t = verbs.add_parser("take", help="a take from a body fit and an object fit of one capture, and the object's mesh")
+    t.add_argument("--body", required=True, metavar="FIT.npz", help="hoikit fit's result (AMASS-style)")
+    t.add_argument("--object", required=True, metavar="OBJECT_FIT.npz", help="hoikit fit-object's result (with --mesh)")
+    t.add_argument("--mesh", required=True, metavar="MESH", help="the object's mesh, the one fit-object placed")
+    t.add_argument("--node", default=None, help="glTF node (default: the whole scene)")
+    t.add_argument("--model", default=None, help="'open' or the SMPL-X .npz (default: the fit's body when open)")
+    t.add_argument("--up", choices=("z", "y"), default="z", help="the capture's up axis (default z)")
+    t.add_argument("--out", required=True, metavar="TAKE.npz")
+    t.set_defaults(run=_take)
+
+
 def _checkpoints(args) -> int:
     """hoikit checkpoints: what a checkpoints folder holds for the neural features."""
     from . import checkpoints
@@ -635,6 +673,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_grabnet_verb(verbs)
     _add_goal_verb(verbs)
     _add_export_verb(verbs)
+    _add_take_verb(verbs)
     _add_run_verb(verbs)
     return p
 

@@ -9,6 +9,8 @@ on. Everything is built from the body model and the grasp solver, nothing is key
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from . import grasp
@@ -137,3 +139,38 @@ def _raise(model, side: str, shoulder: int, lift_m: float) -> np.ndarray:
     arm = wrist - joints[shoulder]
     angle = lift_m / np.hypot(arm[0], arm[1])
     return np.array([0.0, 0.0, angle if arm[0] > 0 else -angle])
+
+
+BOX_MARKERS = (0, 3, 5, 6, 7, 2)  # six of the box's eight corners: no three in a line
+
+
+def write_capture(folder, layout: str = "cmu41", carry_s: float = 1.5, fps: float = 60.0, offset_m: float = 0.006,
+                  **carry) -> dict:
+    """A synthetic optical capture of ``pick_and_carry`` on the open body, as a real one arrives:
+    ``capture.c3d`` (millimetres, Z up) with the ``layout``'s body markers and six markers on the
+    box (subject ``box``), ``box.obj`` (the dummy prop, metres) and ``box_markers.json`` (the
+    markers' places on it, for ``fit-object --mesh --correspondence``). Returns their paths and
+    the true motion (``pick_and_carry``'s arrays)."""
+    from . import layouts, open_body
+    from .c3d import write_c3d
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    model = open_body()
+    truth = pick_and_carry(model, carry_s=carry_s, fps=fps, **carry)
+    verts, _ = model.forward(truth["poses"], transl=truth["trans"])
+    body = layouts.load(layout)
+    body_points = np.stack([body.surface_points(v, model.faces) for v in verts])
+    box_v, box_f = truth["object_vertices"], truth["object_faces"]
+    places = layouts.new("box", ("mesh", len(box_v)), [
+        {"label": f"B{k + 1}", "vertex": int(i), "offset_m": offset_m} for k, i in enumerate(BOX_MARKERS)])
+    world_box = np.einsum("fij,vj->fvi", truth["object_rotations"], box_v) + truth["object_translations"][:, None]
+    box_points = np.stack([places.surface_points(v, box_f) for v in world_box])
+    points = layouts.model_to_world(np.concatenate([body_points, box_points], axis=1), up="z")
+    labels = list(body.labels) + [f"box:B{k + 1}" for k in range(len(BOX_MARKERS))]
+    paths = {"c3d": folder / "capture.c3d", "mesh": folder / "box.obj", "correspondence": folder / "box_markers.json"}
+    write_c3d(paths["c3d"], labels, points * 1000.0, fps, "mm")
+    paths["mesh"].write_text("".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in box_v)
+                             + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in box_f))
+    places.save(paths["correspondence"])
+    return {**paths, "truth": truth}
