@@ -56,3 +56,51 @@ def test_fit_fit_object_and_take_rebuild_the_motion(capture, tmp_path):
     assert main(["fit-object", c3d, "--subject", "box", "--stop", "50", "--out", str(d / "short.npz")]) == 0
     assert main(["take", "--body", str(d / "fit.npz"), "--object", str(d / "short.npz"), "--mesh",
                  str(capture["mesh"]), "--out", str(d / "bad.npz")]) == 1
+
+
+def test_the_capture_pipeline_as_one_job(capture, tmp_path):
+    """C3D → fit, fit-object → take (naming the earlier steps' outputs) → contacts → GLB."""
+    import json
+
+    from hoikit import jobs
+
+    job = tmp_path / "job.toml"
+    job.write_text(f'''[job]
+output = "out"
+
+[[take]]
+name = "carry"
+input = "{capture['c3d']}"
+
+[[step]]
+run = "fit"
+layout = "cmu41"
+
+[[step]]
+run = "fit-object"
+subject = "box"
+mesh = "{capture['mesh']}"
+correspondence = "{capture['correspondence']}"
+
+[[step]]
+run = "take"
+body = "@1"
+object = "@2"
+mesh = "{capture['mesh']}"
+
+[[step]]
+run = "contacts"
+
+[[step]]
+run = "export"
+''')
+    summary = jobs.run(job, progress=lambda _: None)
+    assert summary["done"] == 1, summary
+    result = json.loads((tmp_path / "out" / "carry" / "result.json").read_text())
+    assert [s["run"] for s in result["steps"]] == ["fit", "fit-object", "take", "contacts", "export"]
+    assert contact.read_take(tmp_path / "out" / "carry" / "03_take.npz").num_frames == len(capture["truth"]["poses"])
+    assert (tmp_path / "out" / "carry" / "05_export.glb").read_bytes()[:4] == b"glTF"
+    bad = job.read_text().replace('body = "@1"', 'body = "@4"')
+    job.write_text(bad)
+    with pytest.raises(jobs.JobError, match=r"'body' = '@4' must name an earlier step \(@1 … @2\)"):
+        jobs.load(job)

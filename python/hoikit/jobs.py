@@ -34,9 +34,10 @@ STEPS = {
     "export": (None, ".glb", False),
     "fit": (None, ".npz", False),
     "fit-object": (None, ".npz", False),
+    "take": ("", ".npz", True),  # no input of its own: --body and --object name earlier steps ("@1", "@2")
 }
-# options the runner sets itself
-RUNNER_SET = {"out", "report", "take", "source", "body", "markers"}
+# options the runner sets itself (and each verb's input, STEPS[verb][0])
+RUNNER_SET = {"out", "report"}
 
 
 class JobError(ValueError):
@@ -95,7 +96,7 @@ def _step_options(verb: str) -> dict:
     out = {}
     for action in sub._actions:
         longs = [s for s in action.option_strings if s.startswith("--")]
-        if longs and action.dest not in ("help",) and action.dest not in RUNNER_SET:
+        if longs and action.dest != "help" and action.dest not in RUNNER_SET and longs[0] != STEPS[verb][0]:
             out[longs[0][2:]] = action
     return out
 
@@ -114,6 +115,8 @@ def _check_step(path, text, table: dict, line: int, index: int) -> Step:
         action = actions.get(key)
         if action is None:
             raise JobError(f"{path}:{at}: {where} ({verb}): unknown key '{key}' (known: {', '.join(sorted(actions))})")
+        if isinstance(value, str) and value.startswith("@") and not (value[1:].isdigit() and 1 <= int(value[1:]) <= index):
+            raise JobError(f"{path}:{at}: {where} ({verb}): '{key}' = '{value}' must name an earlier step (@1 … @{index})")
         _check_value(path, at, where, verb, key, value, action)
     return Step(verb, options, line)
 
@@ -176,16 +179,26 @@ def load(path) -> Job:
 # ------------------------------------------------------------------------------- running
 
 
-def _argv(job: Job, step: Step, index: int, current: str, folder: Path) -> tuple[list, Path]:
+def _resolve(job: Job, value, outputs: list, step: Step, index: int):
+    """"@N" is step N's output; a string naming a file beside the job file is that file."""
+    if isinstance(value, str) and value.startswith("@"):
+        n = int(value[1:]) if value[1:].isdigit() else 0
+        if not 1 <= n <= index:
+            raise JobError(f"{job.path}:{step.line}: step {index + 1} ({step.verb}): '{value}' must name an "
+                           f"earlier step (@1 … @{index})")
+        return str(outputs[n - 1])
+    base = job.path.parent
+    return str(base / value) if isinstance(value, str) and (base / value).exists() else value
+
+
+def _argv(job: Job, step: Step, index: int, current: str, folder: Path, outputs: list) -> tuple[list, Path]:
     """The verb's command line: its input, its options, its outputs in ``folder``."""
     input_flag, suffix, _ = STEPS[step.verb]
     if step.verb == "export" and str(step.options.get("format", "glb")).startswith("usd"):
         suffix = ".usdc"
     out = folder / f"{index + 1:02d}_{step.verb}{suffix}"
-    argv = [step.verb] + ([current] if input_flag is None else [input_flag, current])
-    base = job.path.parent
-    # a string that names a file beside the job file means that file
-    options = {k: str(base / v) if isinstance(v, str) and (base / v).exists() else v for k, v in step.options.items()}
+    argv = [step.verb] + ([current] if input_flag is None else [input_flag, current] if input_flag else [])
+    options = {k: _resolve(job, v, outputs, step, index) for k, v in step.options.items()}
     actions = _step_options(step.verb)
     if "model" in actions and "model" not in options and job.model:
         options["model"] = job.model
@@ -231,7 +244,7 @@ def run_take(job: Job, take: dict) -> dict:
         if not Path(current).exists():
             raise FileNotFoundError(f"{current}: no such input file")
         for k, step in enumerate(job.steps):
-            argv, out = _argv(job, step, k, current, partial)
+            argv, out = _argv(job, step, k, current, partial, [partial / Path(e["output"]).name for e in steps])
             t0 = time.perf_counter()
             with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
                 print(f"$ hoikit {' '.join(argv)}")
