@@ -565,7 +565,79 @@ class HOIKIT_OT_import_grab(BodyImport, bpy.types.Operator):
         return armature, mesh_obj
 
 
-IMPORTERS = (HOIKIT_OT_import_c3d, HOIKIT_OT_import_amass, HOIKIT_OT_import_grab, HOIKIT_OT_import_bvh)
+@dataclass
+class PreparedTake:
+    timing: Timing
+    name: str
+    body: PreparedBody
+    rigid: PreparedRigid
+    up: str
+
+    @property
+    def num_keys(self):
+        return self.body.num_keys
+
+
+class HOIKIT_OT_import_take(BodyImport, bpy.types.Operator):
+    """Import a hoikit take (what hoikit swap, grip, goal and take write): the body on the model the
+    take names (the open body, or SMPL-X from the preferences when the file is not found) and the
+    object with its motion, into a new collection"""
+    bl_idname = "hoikit.import_take"
+    bl_label = "Import hoikit take"
+    menu_text = "hoikit take (.npz)"
+    filename_ext = ".npz"
+
+    filter_glob: StringProperty(default="*.npz", options={'HIDDEN'})
+
+    def draw_options(self, layout):
+        layout.prop(self, "correctives")
+
+    def prepare(self, context, path):
+        take = hoikit_module("contact").read_take(path)
+        timing = self.timing(context, take.framerate)
+        model, model_path = self.take_model(context, take)
+        betas = None if model.kind == "open" else np.asarray(take.betas, np.float32)
+        poses, trans = np.asarray(take.poses, np.float32), np.asarray(take.trans, np.float32)
+        body = PreparedBody(timing, model, model_path, None, betas,
+                            body_motion(timing, poses, trans, self.keys_correctives(model)))
+        rotations = np.asarray(take.object_rotations, np.float32)
+        translations = np.asarray(take.object_translations, np.float32)
+        if take.up_axis == "y":  # model axes → Blender's: the rig does it for the body, here for the object
+            axes = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], np.float32)
+            rotations, translations = axes @ rotations, translations @ axes.T
+        rigid = PreparedRigid(take.object_name or "object", np.asarray(take.object_vertices),
+                              np.asarray(take.object_faces), *rigid_motion(timing, rotations, translations))
+        return PreparedTake(timing, path.stem, body, rigid, take.up_axis)
+
+    def take_model(self, context, take):
+        ref = take.model
+        if ref == "open":
+            return models.load_model("open"), ""
+        if isinstance(ref, tuple) or not Path(str(ref)).is_file():
+            gender = ref[1] if isinstance(ref, tuple) else "NEUTRAL"
+            path = models.smplx_file(get_preferences(context).smplx_dir, str(gender).upper() or "NEUTRAL")
+            return models.load_model("smplx", str(path)), str(path)
+        return models.load_model("smplx", str(ref)), str(ref)
+
+    def create(self, context, path, prepared):
+        collection = import_scene.new_collection(context, prepared.name)
+        frames = prepared.timing.frames(prepared.num_keys)
+        body = prepared.body
+        armature, mesh_obj = self.build_body(context, prepared.name, body.model, body.model_path, None, body.betas)
+        key_body(armature, mesh_obj, body.model.joint_names, frames, body.motion)
+        rigid = import_scene.create_rigid_mesh(collection, prepared.rigid.name, prepared.rigid.vertices,
+                                               prepared.rigid.faces)
+        import_scene.key_object_motion(rigid, frames, prepared.rigid.quaternions, prepared.rigid.locations)
+        if prepared.up == "z":
+            armature.rotation_euler = Z_UP_OBJECT_ROTATION
+        import_scene.move_to_collection(collection, (armature, mesh_obj))
+        for obj in (armature, rigid):
+            import_scene.set_source(obj, path, prepared.timing.source_rate)
+        return armature, f"Imported {prepared.num_keys} frames of {path.name}: body and {prepared.rigid.name}"
+
+
+IMPORTERS = (HOIKIT_OT_import_c3d, HOIKIT_OT_import_amass, HOIKIT_OT_import_grab, HOIKIT_OT_import_bvh,
+             HOIKIT_OT_import_take)
 
 
 def menu_import(self, context):
