@@ -3,7 +3,7 @@
 The add-on only creates objects and writes data/keys; every computation happens in the
 `hoikit` package (bundled as a wheel).
 """
-from . import contacts, exporting, fitting, generating, grasping, gripping, importers, keyframes, operators, panels, preferences, swapping  # noqa: F401  (keyframes: for importers/scripts)
+from . import contacts, exporting, fitting, generating, grasping, gripping, headless, importers, keyframes, operators, panels, preferences, swapping  # noqa: F401  (keyframes, headless: for scripts)
 
 _MODULES = (preferences, operators, importers, panels, fitting, contacts, grasping, swapping, gripping, generating, exporting)
 

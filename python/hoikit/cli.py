@@ -540,6 +540,25 @@ def _add_take_verb(verbs) -> None:
     t.set_defaults(run=_take)
 
 
+def _bake(args) -> int:
+    """hoikit bake: a take as a .blend (and previews), made by Blender headless."""
+    from . import bake
+
+    frames = [int(f) for f in args.frames.split(",")] if args.frames else ()
+    pngs = bake.bake(args.take, args.out, args.render, frames)
+    print(f"baked {args.take} → {args.out}" + (f" and {len(pngs)} previews in {args.render}" if pngs else ""))
+    return 0
+
+
+def _add_bake_verb(verbs) -> None:
+    b = verbs.add_parser("bake", help="a take as a .blend with ordinary keys, and Workbench previews (Blender headless)")
+    b.add_argument("take", metavar="TAKE.npz")
+    b.add_argument("--out", required=True, metavar="SCENE.blend")
+    b.add_argument("--render", default=None, metavar="DIR", help="also render previews (front and side) into DIR")
+    b.add_argument("--frames", default=None, help="the frames to render, e.g. 1,40,80 (default: first, middle, last)")
+    b.set_defaults(run=_bake)
+
+
 def _checkpoints(args) -> int:
     """hoikit checkpoints: what a checkpoints folder holds for the neural features."""
     from . import checkpoints
@@ -674,6 +693,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_goal_verb(verbs)
     _add_export_verb(verbs)
     _add_take_verb(verbs)
+    _add_bake_verb(verbs)
     _add_run_verb(verbs)
     return p
 

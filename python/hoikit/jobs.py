@@ -34,7 +34,8 @@ STEPS = {
     "export": (None, ".glb", False),
     "fit": (None, ".npz", False),
     "fit-object": (None, ".npz", False),
-    "take": ("", ".npz", True),  # no input of its own: --body and --object name earlier steps ("@1", "@2")
+    "take": ("", ".npz", True),
+    "bake": (None, ".blend", False),  # no input of its own: --body and --object name earlier steps ("@1", "@2")
 }
 # options the runner sets itself (and each verb's input, STEPS[verb][0])
 RUNNER_SET = {"out", "report"}
