@@ -98,10 +98,11 @@ def bake(take, blend, render_dir=None, frames=(), resolution=(960, 720)):
         return []
     frames = list(frames) or [scene.frame_start, (scene.frame_start + scene.frame_end) // 2, scene.frame_end]
     setup_workbench(scene, *resolution)
-    lo, hi = mesh_bounds(meshes, frames)
     pngs = []
-    for view, direction in (("front", (0.0, -1.0, 0.1)), ("side", (1.0, 0.0, 0.1))):
-        camera = add_camera(lo, hi, resolution[0] / resolution[1], direction)
-        pngs += render_frames(scene, render_dir, frames, prefix=view)
-        bpy.data.objects.remove(camera)
-    return pngs
+    for frame in frames:  # each frame framed on its own: the body fills the picture wherever it walked
+        lo, hi = mesh_bounds(meshes, [frame])
+        for view, direction in (("front", (0.0, -1.0, 0.1)), ("side", (1.0, 0.0, 0.1))):
+            camera = add_camera(lo, hi, resolution[0] / resolution[1], direction, margin=1.1)
+            pngs += render_frames(scene, render_dir, [frame], prefix=view)
+            bpy.data.objects.remove(camera)
+    return sorted(pngs)

@@ -39,6 +39,8 @@ STEPS = {
 }
 # options the runner sets itself (and each verb's input, STEPS[verb][0])
 RUNNER_SET = {"out", "report"}
+# options naming something a step writes: a relative path goes into the take's folder
+OUTPUT_OPTIONS = {"render"}
 
 
 class JobError(ValueError):
@@ -199,7 +201,8 @@ def _argv(job: Job, step: Step, index: int, current: str, folder: Path, outputs:
         suffix = ".usdc"
     out = folder / f"{index + 1:02d}_{step.verb}{suffix}"
     argv = [step.verb] + ([current] if input_flag is None else [input_flag, current] if input_flag else [])
-    options = {k: _resolve(job, v, outputs, step, index) for k, v in step.options.items()}
+    options = {k: str(folder / v) if k in OUTPUT_OPTIONS and not Path(str(v)).is_absolute() else
+               _resolve(job, v, outputs, step, index) for k, v in step.options.items()}
     actions = _step_options(step.verb)
     if "model" in actions and "model" not in options and job.model:
         options["model"] = job.model

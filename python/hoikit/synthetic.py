@@ -142,15 +142,41 @@ def _raise(model, side: str, shoulder: int, lift_m: float) -> np.ndarray:
 
 
 BOX_MARKERS = (0, 3, 5, 6, 7, 2)  # six of the box's eight corners: no three in a line
+HAND_MARKER_OFFSET_M = 0.004  # small finger markers
+
+
+def _far_vertex(model, joint: str) -> int:
+    """The vertex mostly skinned to ``joint`` farthest from it (a fingertip on a distal joint)."""
+    j = model.joint_names.index(joint)
+    ids = np.flatnonzero(np.asarray(model.weights).argmax(axis=1) == j)
+    return int(ids[np.argmax(np.linalg.norm(model.v_template[ids] - model.joints_rest()[j], axis=1))])
+
+
+def hand_layout(model, base: str = "cmu41"):
+    """``base`` plus seven markers a hand (five fingertips, the index and pinky knuckles): what a
+    capture needs for the fingers to be fitted, and so for the hand's contacts with the prop."""
+    from . import layouts
+
+    data = layouts.load(base).to_dict()
+    data["name"], data["description"] = f"{base}_hands", f"{base} with 7 markers on each hand (synthetic captures)"
+    for side, s in (("left", "L"), ("right", "R")):
+        for finger in ("thumb", "index", "middle", "ring", "pinky"):
+            data["markers"].append({"label": f"{s}{finger[:3].upper()}T", "vertex": _far_vertex(model, f"{side}_{finger}3"),
+                                    "offset_m": HAND_MARKER_OFFSET_M})
+        for finger in ("index", "pinky"):
+            data["markers"].append({"label": f"{s}{finger[:3].upper()}K", "vertex": _far_vertex(model, f"{side}_{finger}1"),
+                                    "offset_m": HAND_MARKER_OFFSET_M})
+    return layouts.from_dict(data, source=data["name"])
 
 
 def write_capture(folder, layout: str = "cmu41", carry_s: float = 1.5, fps: float = 60.0, offset_m: float = 0.006,
-                  **carry) -> dict:
+                  hands: bool = False, **carry) -> dict:
     """A synthetic optical capture of ``pick_and_carry`` on the open body, as a real one arrives:
-    ``capture.c3d`` (millimetres, Z up) with the ``layout``'s body markers and six markers on the
-    box (subject ``box``), ``box.obj`` (the dummy prop, metres) and ``box_markers.json`` (the
-    markers' places on it, for ``fit-object --mesh --correspondence``). Returns their paths and
-    the true motion (``pick_and_carry``'s arrays)."""
+    ``capture.c3d`` (millimetres, Z up) with the ``layout``'s body markers (with ``hands``, seven
+    more on each hand, ``hand_layout``; the layout is written as ``layout.json``) and six markers
+    on the box (subject ``box``), ``box.obj`` (the dummy prop, metres) and ``box_markers.json``
+    (the markers' places on it, for ``fit-object --mesh --correspondence``). Returns their paths
+    and the true motion (``pick_and_carry``'s arrays)."""
     from . import layouts, open_body
     from .c3d import write_c3d
 
@@ -159,7 +185,7 @@ def write_capture(folder, layout: str = "cmu41", carry_s: float = 1.5, fps: floa
     model = open_body()
     truth = pick_and_carry(model, carry_s=carry_s, fps=fps, **carry)
     verts, _ = model.forward(truth["poses"], transl=truth["trans"])
-    body = layouts.load(layout)
+    body = hand_layout(model, layout) if hands else layouts.load(layout)
     body_points = np.stack([body.surface_points(v, model.faces) for v in verts])
     box_v, box_f = truth["object_vertices"], truth["object_faces"]
     places = layouts.new("box", ("mesh", len(box_v)), [
@@ -168,7 +194,8 @@ def write_capture(folder, layout: str = "cmu41", carry_s: float = 1.5, fps: floa
     box_points = np.stack([places.surface_points(v, box_f) for v in world_box])
     points = layouts.model_to_world(np.concatenate([body_points, box_points], axis=1), up="z")
     labels = list(body.labels) + [f"box:B{k + 1}" for k in range(len(BOX_MARKERS))]
-    paths = {"c3d": folder / "capture.c3d", "mesh": folder / "box.obj", "correspondence": folder / "box_markers.json"}
+    paths = {"c3d": folder / "capture.c3d", "mesh": folder / "box.obj", "correspondence": folder / "box_markers.json",
+             "layout": body.save(folder / "layout.json")}
     write_c3d(paths["c3d"], labels, points * 1000.0, fps, "mm")
     paths["mesh"].write_text("".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in box_v)
                              + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in box_f))
