@@ -23,7 +23,11 @@ def take(tmp_path_factory):
 
 
 def read(path):
-    g = pygltflib.GLTF2().load(str(path))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # an independent reader's warning fails the test
+        g = pygltflib.GLTF2().load(str(path))
     blob = g.binary_blob()
 
     def array(index):
