@@ -4,6 +4,7 @@ posed in between; random weights in the official format, the test MANO hand. The
 checked against numpy in test_grabnet_goal_nets.py; here: the plumbing, and the refinement loop
 against the numpy reference step by step."""
 import hashlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -120,3 +121,28 @@ def test_command_line_writes_a_take(folder, mano, tmp_path, monkeypatch, capsys)
     assert take.num_frames == 3 and take.poses.shape == (3, 16, 3) and len(take.object_vertices) == len(v)
     assert len(json.loads(report.read_text())["contact_mm"]) == 3
     assert "GrabNet: 3 grasps" in capsys.readouterr().out
+
+
+def numpy_surface_samples(vertices, faces, n, seed):
+    """The area-weighted draw as NumPy makes it (the reference for nets.surface_samples)."""
+    v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    rng = np.random.RandomState(seed)
+    tri = rng.choice(len(f), n, p=area / area.sum())
+    a, b = rng.random_sample((2, n, 1))
+    flip = a + b > 1
+    a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
+    t = v[f[tri]]
+    return t[:, 0] + a * (t[:, 1] - t[:, 0]) + b * (t[:, 2] - t[:, 0])
+
+
+def test_surface_samples_are_numpys_draws():
+    from hoikit import mesh
+
+    v, f = mesh.load_mesh(Path(__file__).parent / "data" / "meshes" / "ycb_006_mustard_bottle.obj")
+    np.testing.assert_allclose(nets.surface_samples(v, f, 10000, 100), numpy_surface_samples(v, f, 10000, 100),
+                               rtol=0, atol=1e-12)
+    cv, cf = cylinder(0.03, 0.12)
+    np.testing.assert_allclose(nets.surface_samples(cv, cf, 500, 7), numpy_surface_samples(cv, cf, 500, 7), atol=1e-12)
+    with pytest.raises(ValueError, match="no triangle with an area"):
+        nets.surface_samples(np.zeros((3, 3)), [[0, 1, 2]], 10, 0)

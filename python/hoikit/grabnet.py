@@ -69,22 +69,19 @@ def prepare_object(vertices, faces) -> tuple[np.ndarray, np.ndarray, float]:
     f = np.asarray(faces, np.int64)
     if v.ndim != 2 or v.shape[1] != 3 or len(v) < 3 or not np.all(np.isfinite(v)):
         raise GrabNetError("the object needs at least 3 finite vertices (V, 3)")
-    area = _areas(v, f)
-    if not area.sum() > 0:
-        raise GrabNetError("the object's mesh is degenerate (no triangle has an area)")
     far = float(np.sqrt(np.einsum("ij,ij->i", v, v).max()))
     scale = far / SCALED_RADIUS_M if far > MAX_RADIUS_M else 1.0
     centre = (v.min(axis=0) + v.max(axis=0)) / 2
     local = (v - centre) / scale
+    degenerate = GrabNetError("the object's mesh is degenerate (no triangle has an area)")
     if len(local) >= OBJECT_POINTS:
+        if not _areas(v, f).sum() > 0:
+            raise degenerate
         return local[nets.sample_ids(len(local), OBJECT_POINTS, OBJECT_SEED)], centre, scale
-    rng = np.random.RandomState(OBJECT_SEED)
-    tri = rng.choice(len(f), OBJECT_POINTS, p=area / area.sum())
-    a, b = rng.random_sample((2, OBJECT_POINTS, 1))
-    flip = a + b > 1
-    a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
-    t = local[f[tri]]
-    return t[:, 0] + a * (t[:, 1] - t[:, 0]) + b * (t[:, 2] - t[:, 0]), centre, scale
+    try:
+        return nets.surface_samples(local, f, OBJECT_POINTS, OBJECT_SEED), centre, scale
+    except ValueError:
+        raise degenerate from None
 
 
 def _areas(v, f) -> np.ndarray:

@@ -188,6 +188,17 @@ def sample_ids(n_vertices: int, k: int, seed: int = 100) -> np.ndarray:
     return _native.sample_ids(int(n_vertices), int(k), int(seed))
 
 
+def surface_samples(vertices, faces, n: int, seed: int = 100) -> np.ndarray:
+    """``n`` area-weighted points on a triangle mesh (float64), as NumPy draws them with
+    ``rng = RandomState(seed)``: ``rng.choice(F, n, p=area / area.sum())``, then
+    ``a, b = rng.random_sample((2, n, 1))`` folded into the triangle, ``v0 + a·e1 + b·e2``."""
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or (f.size and f.min() < 0):
+        raise ValueError(f"vertices (V, 3) and faces (F, 3) of non-negative indices expected, got {v.shape}, {f.shape}")
+    return _native.surface_samples(v, np.ascontiguousarray(f, dtype=np.uint32), int(n), int(seed))
+
+
 # ---------------------------------------------------------------------------- GRIP's inputs
 
 HAND_SAMPLES = 99  # sampled vertices per hand (GRIP's 400-vertex subset)

@@ -144,6 +144,43 @@ pub fn sample_ids(n: usize, k: usize, seed: u32) -> Option<Vec<usize>> {
     Some(p)
 }
 
+/// `n` points on a triangle mesh, area-weighted, as NumPy draws them with
+/// `rng = RandomState(seed)`: `rng.choice(F, n, p=area/area.sum())` (the cumulative areas searched
+/// with `n` uniform draws), then `a, b = rng.random_sample((2, n, 1))`, folded into the triangle
+/// where `a + b > 1`, point `v0 + a (v1 − v0) + b (v2 − v0)`. None without any area.
+pub fn surface_samples(vertices: &[[f64; 3]], faces: &[[u32; 3]], n: usize, seed: u32) -> Option<Vec<[f64; 3]>> {
+    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    let corner = |f: &[u32; 3], k: usize| vertices[f[k] as usize];
+    let areas: Vec<f64> = faces
+        .iter()
+        .map(|f| {
+            let (e1, e2) = (sub(corner(f, 1), corner(f, 0)), sub(corner(f, 2), corner(f, 0)));
+            let c = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+            0.5 * (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()
+        })
+        .collect();
+    let total: f64 = areas.iter().sum();
+    if !(total > 0.0) || faces.iter().flatten().any(|&i| i as usize >= vertices.len()) {
+        return None;
+    }
+    let mut cdf: Vec<f64> = areas.iter().scan(0.0, |acc, a| { *acc += a / total; Some(*acc) }).collect();
+    let last = *cdf.last()?;
+    cdf.iter_mut().for_each(|c| *c /= last);
+    let mut rng = LegacyRng::new(seed);
+    let tri: Vec<usize> = (0..n).map(|_| { let u = rng.double(); cdf.partition_point(|&c| c <= u).min(faces.len() - 1) }).collect();
+    let a: Vec<f64> = (0..n).map(|_| rng.double()).collect();
+    let b: Vec<f64> = (0..n).map(|_| rng.double()).collect();
+    Some((0..n).map(|k| {
+        let (mut x, mut y) = (a[k], b[k]);
+        if x + y > 1.0 {
+            (x, y) = (1.0 - x, 1.0 - y);
+        }
+        let f = &faces[tri[k]];
+        let (v0, e1, e2) = (corner(f, 0), sub(corner(f, 1), corner(f, 0)), sub(corner(f, 2), corner(f, 0)));
+        std::array::from_fn(|c| v0[c] + x * e1[c] + y * e2[c])
+    }).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

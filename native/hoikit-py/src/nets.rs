@@ -4,7 +4,7 @@ use hoikit_nets::features::{anet_apply, anet_inputs, bps_distances, PointIndex, 
 use hoikit_nets::net::{Kind, Net};
 use hoikit_nets::bps;
 use hoikit_nets::Checkpoint;
-use numpy::{PyArray1, PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -100,6 +100,19 @@ fn bps_hemisphere<'py>(py: Python<'py>, n: usize, radius: f64, axis: usize, nega
 fn sample_ids<'py>(py: Python<'py>, n: usize, k: usize, seed: u32) -> PyResult<Bound<'py, PyArray1<i64>>> {
     let ids = bps::sample_ids(n, k, seed).ok_or_else(|| PyValueError::new_err(format!("cannot sample {k} of {n} without replacement")))?;
     Ok(PyArray1::from_vec(py, ids.into_iter().map(|i| i as i64).collect()))
+}
+
+/// `n` area-weighted points on a mesh as NumPy's `RandomState(seed)` draws them (hoikit-nets `bps`).
+#[pyfunction]
+fn surface_samples<'py>(py: Python<'py>, vertices: PyReadonlyArrayDyn<'py, f64>, faces: PyReadonlyArrayDyn<'py, u32>,
+                        n: usize, seed: u32) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let v: Vec<[f64; 3]> = vertices.as_slice().map_err(|_| PyValueError::new_err("vertices must be C-contiguous"))?
+        .chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let faces: Vec<[u32; 3]> = faces.as_slice().map_err(|_| PyValueError::new_err("faces must be C-contiguous"))?
+        .chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let points = py.detach(|| bps::surface_samples(&v, &faces, n, seed))
+        .ok_or_else(|| PyValueError::new_err("the mesh has no triangle with an area (or a face names a missing vertex)"))?;
+    PyArray1::from_vec(py, points.into_iter().flatten().collect()).reshape(vec![n, 3])
 }
 
 fn slice<'a>(a: &'a PyReadonlyArrayDyn<'_, f32>, name: &str) -> PyResult<&'a [f32]> {
@@ -253,6 +266,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
         wrap_pyfunction!(bps_sphere, m)?,
         wrap_pyfunction!(bps_hemisphere, m)?,
         wrap_pyfunction!(sample_ids, m)?,
+        wrap_pyfunction!(surface_samples, m)?,
         wrap_pyfunction!(bps_encode, m)?,
         wrap_pyfunction!(grip_cnet_inputs, m)?,
         wrap_pyfunction!(grip_rnet_inputs, m)?,
