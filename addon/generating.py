@@ -301,9 +301,7 @@ class HOIKIT_OT_goal_use_sample(bpy.types.Operator):
 
 
 def stored_goal_report(context):
-    _, body = rig.find_body(context.active_object)
-    text = body.get(PROP_GOAL) if body is not None else None
-    return json.loads(text) if text else None
+    return gripping.stored_report(context, PROP_GOAL)
 
 
 # ---------------------------------------------------------------------------------- panel

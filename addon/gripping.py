@@ -171,9 +171,10 @@ class HOIKIT_OT_grip_hands(jobs.CaptureJob, bpy.types.Operator):
         return {'FINISHED'}
 
 
-def stored_report(context):
+def stored_report(context, prop=PROP_REPORT):
+    """The JSON report `prop` the last run stored on the active body, or None."""
     _, body = rig.find_body(context.active_object)
-    text = body.get(PROP_REPORT) if body is not None else None
+    text = body.get(prop) if body is not None else None
     return json.loads(text) if text else None
 
 

@@ -128,3 +128,15 @@ def missing_message(items: list[Item], feature: str = "GRIP") -> str:
     if not bad:
         return f"{feature}: all files verified"
     return f"{feature} needs " + ", ".join(f"{i.name} ({i.status})" for i in bad) + f" from {SITES[feature]}"
+
+
+def verified_items(folder, feature: str, verify_md5: bool = True) -> dict:
+    """``feature``'s files in ``folder`` by name, or ValueError naming what is missing or wrong.
+    ``verify_md5=False`` accepts constant files other than the official ones (tests); a network
+    must always match."""
+    items = {i.name: i for i in of_feature(survey(folder), feature)}
+    bad = [i for i in items.values() if i.status == "missing" or (i.status == "wrong" and
+                                                                   (i.name.endswith(".pt") or verify_md5))]
+    if bad:
+        raise ValueError(f"{folder}: " + missing_message(bad, feature))
+    return items
