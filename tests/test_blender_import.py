@@ -488,7 +488,7 @@ def test_undo_removes_the_import(scene, tmp_path):
 def test_importers_are_registered_in_the_file_menu(addon):
     importers = addon.importers.IMPORTERS
     assert sorted(cls.bl_idname for cls in importers) == [
-        "hoikit.import_amass", "hoikit.import_bvh", "hoikit.import_c3d", "hoikit.import_grab"]
+        "hoikit.import_amass", "hoikit.import_bvh", "hoikit.import_c3d", "hoikit.import_grab", "hoikit.import_take"]
     for cls in importers:
         assert hasattr(bpy.ops.hoikit, cls.bl_idname.split(".")[1])
         assert {'REGISTER', 'UNDO'} <= cls.bl_options
