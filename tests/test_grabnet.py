@@ -121,6 +121,13 @@ def test_command_line_writes_a_take(folder, mano, tmp_path, monkeypatch, capsys)
     assert take.num_frames == 3 and take.poses.shape == (3, 16, 3) and len(take.object_vertices) == len(v)
     assert len(json.loads(report.read_text())["contact_mm"]) == 3
     assert "GrabNet: 3 grasps" in capsys.readouterr().out
+    # without --mano: MANO_RIGHT is looked for in the checkpoints folder, and named when missing
+    assert main(["grabnet", str(obj), "--checkpoints", str(folder), "--out", str(out)]) == 1
+    assert "no MANO_RIGHT.npz" in capsys.readouterr().err
+    (folder / "mano").mkdir(exist_ok=True)
+    (folder / "mano" / "MANO_RIGHT.npz").write_bytes(Path(mano.path).read_bytes())
+    assert main(["grabnet", str(obj), "--checkpoints", str(folder), "--samples", "2", "--out", str(out)]) == 0
+    assert contact.read_take(out).num_frames == 2
 
 
 def numpy_surface_samples(vertices, faces, n, seed):

@@ -360,11 +360,12 @@ def _grabnet(args) -> int:
     from . import contact, grabnet, mesh
 
     vertices, triangles = mesh.load_mesh(args.mesh, args.node)
-    assets = grabnet.load_assets(args.checkpoints, args.mano)
+    mano = args.mano or grabnet.find_mano(args.checkpoints)
+    assets = grabnet.load_assets(args.checkpoints, mano)
     g = grabnet.grasps(vertices, triangles, assets, samples=args.samples, seed=args.seed)
     n = args.samples
     local = (np.asarray(vertices, np.float64) - g["object_centre"]) / g["object_scale"]
-    contact.write_take(args.out, model=str(args.mano), poses=g["aa"], trans=g["transl"],
+    contact.write_take(args.out, model=str(mano), poses=g["aa"], trans=g["transl"],
                        object_rotations=np.tile(np.eye(3), (n, 1, 1)), object_translations=np.zeros((n, 3)),
                        framerate=1.0, object_vertices=local, object_faces=triangles, object_name=Path(args.mesh).stem)
     _write_report(args.report, {"mesh": str(args.mesh), "out": str(args.out), "samples": n,
@@ -380,7 +381,8 @@ def _add_grabnet_verb(verbs) -> None:
     g.add_argument("mesh", metavar="MESH", help="OBJ, glTF or GLB, metres")
     g.add_argument("--node", default=None, help="glTF node (default: the whole scene)")
     g.add_argument("--checkpoints", required=True, metavar="DIR", help="coarsenet.pt, refinenet.pt, bps.npz")
-    g.add_argument("--mano", required=True, metavar="MANO_RIGHT.npz", help="the MANO right-hand model")
+    g.add_argument("--mano", default=None, metavar="MANO_RIGHT.npz",
+                   help="the MANO right-hand model (default: MANO_RIGHT.npz or .pkl in the checkpoints folder or its mano/)")
     g.add_argument("--samples", type=int, default=10, help="latent draws (default 10)")
     g.add_argument("--seed", type=int, default=None, help="the draws' seed (default: random)")
     g.add_argument("--out", required=True, metavar="GRASPS.npz", help="a take: one grasp a frame")

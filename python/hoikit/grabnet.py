@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -38,6 +39,17 @@ class Assets:
     refine: nets.RefineNet
     basis: np.ndarray  # (4096, 3)
     mano: object  # a hoikit MANO right-hand Model
+
+
+def find_mano(folder) -> Path:
+    """MANO_RIGHT (.npz or .pkl) in ``folder`` or its ``mano/`` or ``models/`` sub-folder."""
+    root = Path(folder).expanduser()
+    for sub in ("", "mano", "models", "mano/models"):
+        for ext in (".npz", ".pkl"):
+            if (root / sub / f"MANO_RIGHT{ext}").is_file():
+                return root / sub / f"MANO_RIGHT{ext}"
+    raise GrabNetError(f"{root}: no MANO_RIGHT.npz or .pkl here or in mano/ (GrabNet poses the MANO right hand; "
+                       "download it from https://mano.is.tue.mpg.de, or pass --mano)")
 
 
 def load_assets(folder, mano, verify_md5: bool = True) -> Assets:
