@@ -390,7 +390,7 @@ def _add_grabnet_verb(verbs) -> None:
     g.set_defaults(run=_grabnet)
 
 
-def _parse_pose(text: str) -> tuple[np.ndarray, np.ndarray]:
+def _parse_pose(text: str) -> tuple:
     """"x,y,z" or "x,y,z,rx,ry,rz" (metres, axis-angle radians) → (R, t)."""
     import numpy as np
 

@@ -156,7 +156,7 @@ def usd_stage(scene: Scene, path, correctives: bool = False):
     rate, time code = frame): a SkelRoot with the Skeleton, its SkelAnimation (local joint
     rotations, the root's translation J₀ + transl), the skinned body mesh (8 influences a vertex,
     renormalised, as in the GLB) and each object as a mesh under an Xform keyed per frame."""
-    from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+    from pxr import Gf, Usd, UsdGeom, UsdSkel, Vt
 
     from . import rotations
 
@@ -196,7 +196,7 @@ def usd_stage(scene: Scene, path, correctives: bool = False):
 
 
 def _usd_body(stage, scene, skel, correctives):
-    from pxr import Sdf, UsdGeom, UsdSkel, Vt
+    from pxr import UsdGeom, UsdSkel, Vt
 
     model = scene.model
     mesh = UsdGeom.Mesh.Define(stage, "/Scene/Body")
@@ -230,7 +230,6 @@ def _usd_body(stage, scene, skel, correctives):
     features = rotations.pose_features(rotations.aa_to_matrix(np.asarray(scene.poses, np.float32)))
     for f, row in enumerate(features):
         weights_attr.Set(Vt.FloatArray(row.astype(np.float32).tolist()), f)
-    del Sdf
 
 
 def _influences(model):
