@@ -474,12 +474,12 @@ def _export(args) -> int:
 def _add_export_verb(verbs) -> None:
     from .export import FORMATS
 
-    e = verbs.add_parser("export", help="a take or a fit as glTF binary (GLB): skinned body, objects, animation")
+    e = verbs.add_parser("export", help="a take or a fit as GLB (Rust) or USD: skinned body, objects, animation")
     e.add_argument("source", metavar="TAKE_OR_FIT.npz", help="a hoikit take, a GRAB sequence or an AMASS-style fit")
     e.add_argument("--format", choices=FORMATS, default=None, help="default: from --out's suffix")
     e.add_argument("--model", default=None, help="'open' or the model file (default: the take's)")
     e.add_argument("--correctives", action="store_true", help="pose correctives as animated morph targets")
-    e.add_argument("--out", required=True, metavar="FILE.glb")
+    e.add_argument("--out", required=True, metavar="FILE.glb|FILE.usdc")
     e.set_defaults(run=_export)
 
 
