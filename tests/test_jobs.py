@@ -141,3 +141,17 @@ def test_a_missing_input_fails_its_take_only(batch):
     assert summary["done"] == 2
     shutil.rmtree(batch / "missing")
     assert np.isfinite(summary["seconds"])
+
+
+def test_a_bvh_take_is_fitted_and_exported(tmp_path):
+    """The BVH path: fit-joints (CMU's skeleton → the open body), then a GLB of the fit."""
+    from pathlib import Path
+
+    bvh = Path(__file__).parent / "data" / "bvh" / "cmu_02_05.bvh"
+    job = tmp_path / "job.toml"
+    job.write_text(f'[job]\noutput = "out"\n[[take]]\ninput = "{bvh}"\n[[step]]\nrun = "fit-joints"\nstop = 40\n'
+                   '[[step]]\nrun = "export"\ninput = "@1"\n')  # the fit, not the take's BVH
+    summary = jobs.run(job, progress=lambda _: None)
+    assert summary["done"] == 1, summary
+    glb = tmp_path / "out" / "cmu_02_05" / "02_export.glb"
+    assert glb.read_bytes()[:4] == b"glTF"

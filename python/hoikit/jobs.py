@@ -34,6 +34,7 @@ STEPS = {
     "export": (None, ".glb", False),
     "fit": (None, ".npz", False),
     "fit-object": (None, ".npz", False),
+    "fit-joints": (None, ".npz", False),  # a BVH skeleton → an AMASS-style fit (export reads it)
     "take": ("", ".npz", True),
     "bake": (None, ".blend", False),  # no input of its own: --body and --object name earlier steps ("@1", "@2")
 }
@@ -113,6 +114,8 @@ def _check_step(path, text, table: dict, line: int, index: int) -> Step:
         raise JobError(f"{path}:{_line_of(text, 'run', line)}: {where}: unknown step '{verb}' (one of {', '.join(STEPS)})")
     actions = _step_options(verb)
     options = {k: v for k, v in table.items() if k != "run"}
+    if "input" in options:  # the step's own input instead of the running take: "@N" or a file
+        actions = {**actions, "input": _INPUT}
     for key, value in options.items():
         at = _line_of(text, key, line)
         action = actions.get(key)
@@ -122,6 +125,14 @@ def _check_step(path, text, table: dict, line: int, index: int) -> Step:
             raise JobError(f"{path}:{at}: {where} ({verb}): '{key}' = '{value}' must name an earlier step (@1 … @{index})")
         _check_value(path, at, where, verb, key, value, action)
     return Step(verb, options, line)
+
+
+class _Input:
+    """What the runner's own 'input' key accepts: a string (a file, or "@N")."""
+    nargs, type, choices = None, str, None
+
+
+_INPUT = _Input()
 
 
 def _check_value(path, at, where, verb, key, value, action):
@@ -200,10 +211,11 @@ def _argv(job: Job, step: Step, index: int, current: str, folder: Path, outputs:
     if step.verb == "export" and str(step.options.get("format", "glb")).startswith("usd"):
         suffix = ".usdc"
     out = folder / f"{index + 1:02d}_{step.verb}{suffix}"
-    argv = [step.verb] + ([current] if input_flag is None else [input_flag, current] if input_flag else [])
     options = {k: str(folder / v) if k in OUTPUT_OPTIONS and not Path(str(v)).is_absolute() else
                _resolve(job, v, outputs, step, index) for k, v in step.options.items()}
-    actions = _step_options(step.verb)
+    current = options.pop("input", current)
+    argv = [step.verb] + ([current] if input_flag is None else [input_flag, current] if input_flag else [])
+    actions = {**_step_options(step.verb), "input": _INPUT}
     if "model" in actions and "model" not in options and job.model:
         options["model"] = job.model
     if "checkpoints" in actions and "checkpoints" not in options and job.checkpoints:
