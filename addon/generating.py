@@ -19,14 +19,14 @@ import numpy as np
 from bpy.props import BoolProperty, IntProperty, PointerProperty
 from mathutils import Matrix
 
-from . import contacts, gripping, import_scene, importers, jobs, keyframes, models, preferences, rig
+from . import contacts, gripping, import_scene, importers, keyframes, models, preferences, rig
 from .grasping import HOIKIT_OT_auto_grasp, from_blender
 from .operators import report_failure
 
 PROP_GOAL = "hoikit_goal_report"  # JSON of the last GOAL run (body mesh object)
 PROP_GRABNET = "hoikit_grabnet_report"  # JSON on the generated hand's armature
 ERRORS = (ValueError, OSError, models.BodyModelError)
-_cache = {}  # (feature, folder) → (stamp, Assets)
+_cache = gripping._assets  # the add-on's one cache of loaded checkpoints
 
 
 def hoikit_modules():
@@ -48,17 +48,6 @@ class GenerateSettings(bpy.types.PropertyGroup):
         name="Open body through SMPL-X", default=True,
         description="For an open body: run GOAL on SMPL-X (SMPLX_NEUTRAL.npz from the preferences' SMPL-X folder, "
                     "mean shape) and key its motion on the open body (same skeleton, other proportions)")
-
-
-def cached_assets(context, feature, load):
-    folder = gripping.checkpoints_folder(context)
-    if not folder:
-        raise ValueError(f"set the Checkpoints folder in the add-on preferences (the {feature} files)")
-    stamp = gripping._stamp(folder)
-    key = (feature, folder)
-    if key not in _cache or _cache[key][0] != stamp:
-        _cache[key] = (stamp, load(folder))
-    return _cache[key][1]
 
 
 # ------------------------------------------------------------------------------- GrabNet
@@ -114,7 +103,7 @@ class HOIKIT_OT_generate_grasp(bpy.types.Operator):
         try:
             _, grabnet, _ = hoikit_modules()
             mano = mano_right(context)
-            assets = cached_assets(context, "GrabNet", lambda folder: grabnet.load_assets(folder, mano))
+            assets = gripping.cached_assets(context, "GrabNet", lambda folder: grabnet.load_assets(folder, mano))
             vertices, faces = object_metres(obj)
             g = grabnet.grasps(vertices, faces, assets, samples=settings.samples, seed=settings.seed)
             with import_scene.rollback_on_error(context):
@@ -184,10 +173,10 @@ class GoalCapture(contacts.Capture):
         elif self.model.kind != "smplx":
             raise ValueError(f"GOAL needs an SMPL-X body; {self.armature.name} is the {self.model.kind} body "
                              "(for the open body, tick 'Open body through SMPL-X')")
-        self.assets = cached_assets(context, "GOAL", goal.load_assets)
+        self.assets = gripping.cached_assets(context, "GOAL", goal.load_assets)
         self.samples, self.seed = settings.samples, settings.seed
 
-    def goal_call(self):
+    def call(self):
         goal, _, _ = hoikit_modules()
         return functools.partial(goal.generate_take, self.take(), self.assets, model=self.goal_model,
                                  samples=self.samples, seed=self.seed)
@@ -233,7 +222,7 @@ def use_action(armature, action):
         data.action_slot = action.slots[0]
 
 
-class HOIKIT_OT_generate_goal(jobs.CaptureJob, bpy.types.Operator):
+class HOIKIT_OT_generate_goal(gripping.CheckpointJob, bpy.types.Operator):
     """Walk the active SMPL-X body from its pose at the current frame to the chosen mesh and grasp it
     (GOAL): each sample keyed from the current frame in a new action "<action> goal N". Esc cancels"""
     bl_idname = "hoikit.generate_goal"
@@ -242,26 +231,9 @@ class HOIKIT_OT_generate_goal(jobs.CaptureJob, bpy.types.Operator):
     ERRORS = ERRORS
     job_name = "GOAL"
     failure = "Generate approach and grasp (GOAL) failed"
-
-    @classmethod
-    def poll(cls, context):
-        armature, body = rig.find_body(context.active_object)
-        if armature is None or body is None or context.scene.hoikit_generate.object is None:
-            return False
-        ready, message = gripping.survey(context, "GOAL")
-        if not ready:
-            cls.poll_message_set(message)
-        return ready
-
-    def make_capture(self, context):
-        return GoalCapture(context)
-
-    def make_call(self, capture):
-        return capture.goal_call()
-
-    def fail(self, context, err):
-        self.report({'ERROR'}, f"GOAL could not run: {err}")
-        return {'CANCELLED'}
+    feature = "GOAL"
+    settings = "hoikit_generate"
+    capture_class = GoalCapture
 
     def finish(self, capture, result):
         results, report = result

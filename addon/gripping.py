@@ -21,7 +21,7 @@ from .operators import report_failure
 PROP_REPORT = "hoikit_grip_report"  # JSON of the last run (body mesh object)
 ERRORS = (ValueError, OSError, models.BodyModelError)  # hoikit.grip.GripError is a ValueError
 _status = {}  # folder → (stamp, items): the survey loads the networks, so it runs once per change
-_assets = {}  # folder → (stamp, Assets)
+_assets = {}  # (feature, folder) → (stamp, assets)
 
 
 def hoikit_modules():
@@ -77,15 +77,21 @@ def survey(context, feature="GRIP"):
     return checkpoints.ready(items, feature), checkpoints.missing_message(items, feature)
 
 
-def assets(context):
-    grip, _, _ = hoikit_modules()
+def cached_assets(context, feature, load):
+    """`load(folder)` for the preferences' checkpoints folder, kept until a file there changes."""
     folder = checkpoints_folder(context)
     if not folder:
-        raise ValueError("set the Checkpoints folder in the add-on preferences (the GRIP files)")
+        raise ValueError(f"set the Checkpoints folder in the add-on preferences (the {feature} files)")
     stamp = _stamp(folder)
-    if folder not in _assets or _assets[folder][0] != stamp:
-        _assets[folder] = (stamp, grip.load_assets(folder))
-    return _assets[folder][1]
+    key = (feature, folder)
+    if key not in _assets or _assets[key][0] != stamp:
+        _assets[key] = (stamp, load(folder))
+    return _assets[key][1]
+
+
+def assets(context):
+    grip, _, _ = hoikit_modules()
+    return cached_assets(context, "GRIP", grip.load_assets)
 
 
 class GripCapture(contacts.Capture):
@@ -103,7 +109,7 @@ class GripCapture(contacts.Capture):
                              "(for the open body, tick 'Open body through SMPL-X')")
         self.assets = assets(context)
 
-    def grip_call(self):
+    def call(self):
         grip, _, _ = hoikit_modules()
         return functools.partial(grip.generate_take, self.take(), self.assets, model=self.grip_model,
                                  denoise_arms=self.denoise_arms)
@@ -128,7 +134,36 @@ def key_hands(capture, poses):
     return action
 
 
-class HOIKIT_OT_grip_hands(jobs.CaptureJob, bpy.types.Operator):
+class CheckpointJob(jobs.CaptureJob):
+    """A `jobs.CaptureJob` of a neural feature: enabled with the active body, the object chosen in
+    the scene settings `settings` and `feature`'s files verified; `capture_class(context)` reads
+    the scene and its `call()` is the job."""
+    feature = "GRIP"
+    settings = "hoikit_grip"
+    capture_class = None
+
+    @classmethod
+    def poll(cls, context):
+        armature, body = rig.find_body(context.active_object)
+        if armature is None or body is None or getattr(context.scene, cls.settings).object is None:
+            return False
+        ready, message = survey(context, cls.feature)
+        if not ready:
+            cls.poll_message_set(message)
+        return ready
+
+    def make_capture(self, context):
+        return self.capture_class(context)
+
+    def make_call(self, capture):
+        return capture.call()
+
+    def fail(self, context, err):
+        self.report({'ERROR'}, f"{self.job_name} could not run: {err}")
+        return {'CANCELLED'}
+
+
+class HOIKIT_OT_grip_hands(CheckpointJob, bpy.types.Operator):
     """Make both hands' motion with GRIP for the active SMPL-X body and the chosen object over the
     scene's frame range: keyed in a new action "<action> grip" (the captured one kept). Esc cancels"""
     bl_idname = "hoikit.grip_hands"
@@ -137,26 +172,7 @@ class HOIKIT_OT_grip_hands(jobs.CaptureJob, bpy.types.Operator):
     ERRORS = ERRORS
     job_name = "GRIP"
     failure = "Generate hands (GRIP) failed"
-
-    @classmethod
-    def poll(cls, context):
-        armature, body = rig.find_body(context.active_object)
-        if armature is None or body is None or context.scene.hoikit_grip.object is None:
-            return False
-        ready, message = survey(context)
-        if not ready:
-            cls.poll_message_set(message)
-        return ready
-
-    def make_capture(self, context):
-        return GripCapture(context)
-
-    def make_call(self, capture):
-        return capture.grip_call()
-
-    def fail(self, context, err):
-        self.report({'ERROR'}, f"GRIP could not run: {err}")
-        return {'CANCELLED'}
+    capture_class = GripCapture
 
     def finish(self, capture, result):
         poses, report = result

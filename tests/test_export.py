@@ -159,19 +159,26 @@ def test_command_line_export_and_its_errors(take, tmp_path, capsys):
     assert not list(tmp_path.glob("**/.*.tmp"))
 
 
-def test_pose_correctives_are_morph_targets(tmp_path):
-    """On the SMPL-X-format test body (the open body has no correctives): one morph target per
-    pose feature, their weights R − I of each frame; off by default."""
-    from hoikit import rotations
+def corrective_take(tmp_path, frames, seed):
+    """A take of random poses on the SMPL-X-format test body (the open body has no correctives):
+    (take path, model, poses)."""
     from hoikit.testbody import write_test_body
 
     path = write_test_body(tmp_path / "SMPLX_TEST.npz")
     model = hoikit.load_model(path)
-    poses = np.random.default_rng(0).normal(size=(3, model.num_joints, 3)).astype(np.float32) * 0.3
+    poses = np.random.default_rng(seed).normal(size=(frames, model.num_joints, 3)).astype(np.float32) * 0.3
     take = tmp_path / "t.npz"
-    contact.write_take(take, model=str(path), poses=poses, trans=np.zeros((3, 3)), framerate=24.0,
-                       object_rotations=np.tile(np.eye(3), (3, 1, 1)), object_translations=np.zeros((3, 3)),
+    contact.write_take(take, model=str(path), poses=poses, trans=np.zeros((frames, 3)), framerate=24.0,
+                       object_rotations=np.tile(np.eye(3), (frames, 1, 1)), object_translations=np.zeros((frames, 3)),
                        object_vertices=np.eye(3), object_faces=[[0, 1, 2]])
+    return take, model, poses
+
+
+def test_pose_correctives_are_morph_targets(tmp_path):
+    """One morph target per pose feature, their weights R − I of each frame; off by default."""
+    from hoikit import rotations
+
+    take, model, poses = corrective_take(tmp_path, 3, seed=0)
     g, array = read(export.export(take, tmp_path / "c.glb", correctives=True))
     prim = g.meshes[next(n for n in g.nodes if n.skin is not None).mesh].primitives[0]
     assert model.num_pose_correctives > 0 and len(prim.targets) == model.num_pose_correctives
@@ -184,6 +191,7 @@ def test_pose_correctives_are_morph_targets(tmp_path):
 
 
 def usd_check(take, out, correctives=False):
+    import os
     import subprocess
     import sys
     from pathlib import Path
@@ -191,7 +199,7 @@ def usd_check(take, out, correctives=False):
     pytest.importorskip("pxr")
     here = Path(__file__).parent
     run = subprocess.run([sys.executable, str(here / "usd_check.py"), str(take), str(out), "1" if correctives else "0"],
-                         capture_output=True, text=True, env={**__import__("os").environ, "PYTHONPATH": str(here)})
+                         capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(here)})
     assert run.returncode == 0, run.stderr
     return json.loads(run.stdout.splitlines()[-1])
 
@@ -206,14 +214,6 @@ def test_usd_joints_through_usdskel_are_hoikits(take, tmp_path):
 
 
 def test_usd_pose_correctives_are_blend_shapes(tmp_path):
-    from hoikit.testbody import write_test_body
-
-    path = write_test_body(tmp_path / "SMPLX_TEST.npz")
-    model = hoikit.load_model(path)
-    poses = np.random.default_rng(1).normal(size=(2, model.num_joints, 3)).astype(np.float32) * 0.3
-    take = tmp_path / "t.npz"
-    contact.write_take(take, model=str(path), poses=poses, trans=np.zeros((2, 3)), framerate=24.0,
-                       object_rotations=np.tile(np.eye(3), (2, 1, 1)), object_translations=np.zeros((2, 3)),
-                       object_vertices=np.eye(3), object_faces=[[0, 1, 2]])
+    take, model, _ = corrective_take(tmp_path, 2, seed=1)
     r = usd_check(take, tmp_path / "t.usda", correctives=True)
     assert r["blend_shapes"] == model.num_pose_correctives and max(r["errors"]) < 1e-4

@@ -37,17 +37,17 @@ def compile_job(settings, tmp_path):
 
 
 def test_one_task_per_take_then_the_summary(tmp_path):
-    out = compile_job({"job_file": "/farm/job.toml", "takes": "a, b,c", "hoikit": "/opt/hoikit/bin/hoikit"}, tmp_path)
+    out = compile_job({"job_file": "jobs/batch.toml", "takes": "a, b,c", "hoikit": ".venv/bin/hoikit"}, tmp_path)
     assert out["type"]["label"] == "hoikit batch"
     assert {s["key"] for s in out["type"]["settings"]} == {"job_file", "takes", "hoikit"}
     tasks = out["tasks"]
     assert [t["name"] for t in tasks] == ["hoikit a", "hoikit b", "hoikit c", "hoikit summary"]
     for name, task in zip("abc", tasks):
         (command,) = task["commands"]
-        assert command == {"name": "exec", "parameters": {"exe": "/opt/hoikit/bin/hoikit",
-                                                          "args": ["run", "/farm/job.toml", "--take", name]}}
+        assert command == {"name": "exec", "parameters": {"exe": ".venv/bin/hoikit",
+                                                          "args": ["run", "jobs/batch.toml", "--take", name]}}
     assert tasks[-1]["deps"] == ["hoikit a", "hoikit b", "hoikit c"]
-    assert tasks[-1]["commands"][0]["parameters"]["args"] == ["run", "/farm/job.toml"]
+    assert tasks[-1]["commands"][0]["parameters"]["args"] == ["run", "jobs/batch.toml"]
 
 
 @pytest.mark.parametrize("takes, message", [(" , ", "names no take"), ("a,b,a", "'a' is named twice")])

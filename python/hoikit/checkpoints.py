@@ -130,13 +130,20 @@ def missing_message(items: list[Item], feature: str = "GRIP") -> str:
     return f"{feature} needs " + ", ".join(f"{i.name} ({i.status})" for i in bad) + f" from {SITES[feature]}"
 
 
-def verified_items(folder, feature: str, verify_md5: bool = True) -> dict:
-    """``feature``'s files in ``folder`` by name, or ValueError naming what is missing or wrong.
-    ``verify_md5=False`` accepts constant files other than the official ones (tests); a network
-    must always match."""
+def verified_items(folder, feature: str, verify_md5: bool = True, error=ValueError) -> dict:
+    """``feature``'s files in ``folder`` by name, or ``error`` (a ValueError) naming what is missing
+    or wrong. ``verify_md5=False`` accepts constant files other than the official ones (tests); a
+    network must always match."""
     items = {i.name: i for i in of_feature(survey(folder), feature)}
     bad = [i for i in items.values() if i.status == "missing" or (i.status == "wrong" and
                                                                    (i.name.endswith(".pt") or verify_md5))]
     if bad:
-        raise ValueError(f"{folder}: " + missing_message(bad, feature))
+        raise error(f"{folder}: " + missing_message(bad, feature))
     return items
+
+
+def vertex_ids(items: dict, name: str):
+    """A verified vertex-list file (``verts_ids_0512.npy``, ``rhand_smplx_ids.npy``, …) as int64."""
+    import numpy as np
+
+    return np.load(items[name].path, allow_pickle=False).astype(np.int64).ravel()

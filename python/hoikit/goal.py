@@ -77,11 +77,8 @@ class Assets:
 def load_assets(folder, verify_md5: bool = True) -> Assets:
     """GNet, MNet and the vertex lists from a checkpoints folder (``hoikit checkpoints``).
     ``verify_md5=False`` accepts constant files other than the official ones (tests)."""
-    try:
-        items = checkpoints.verified_items(folder, "GOAL", verify_md5)
-    except ValueError as e:
-        raise GoalError(str(e)) from None
-    load = lambda name: np.load(items[name].path, allow_pickle=False).astype(np.int64).ravel()  # noqa: E731
+    items = checkpoints.verified_items(folder, "GOAL", verify_md5, GoalError)
+    load = lambda name: checkpoints.vertex_ids(items, name)  # noqa: E731
     ids400, mano = load("verts_ids_0512.npy"), load("rhand_smplx_ids.npy")
     right = np.flatnonzero(np.isin(ids400, mano))
     if len(ids400) != 400 or len(right) != nets.HAND_SAMPLES or len(mano) != 778:

@@ -57,10 +57,7 @@ def load_assets(folder, mano, verify_md5: bool = True) -> Assets:
     ``verify_md5=False`` accepts another basis file than the official one (tests)."""
     from . import load_model
 
-    try:
-        items = checkpoints.verified_items(folder, "GrabNet", verify_md5)
-    except ValueError as e:
-        raise GrabNetError(str(e)) from None
+    items = checkpoints.verified_items(folder, "GrabNet", verify_md5, GrabNetError)
     model = mano if hasattr(mano, "forward") else load_model(mano)
     if model.kind != "mano" or model.num_vertices != 778:
         raise GrabNetError(f"GrabNet needs the MANO right hand (778 vertices); got {model.kind} with {model.num_vertices}")

@@ -50,11 +50,8 @@ class Assets:
 def load_assets(folder, verify_md5: bool = True) -> Assets:
     """The networks and constant files from a checkpoints folder (``hoikit checkpoints``).
     ``verify_md5=False`` accepts constant files other than the official ones (tests)."""
-    try:
-        items = checkpoints.verified_items(folder, "GRIP", verify_md5)
-    except ValueError as e:
-        raise GripError(str(e)) from None
-    load = lambda name: np.load(items[name].path, allow_pickle=False).astype(np.int64).ravel()  # noqa: E731
+    items = checkpoints.verified_items(folder, "GRIP", verify_md5, GripError)
+    load = lambda name: checkpoints.vertex_ids(items, name)  # noqa: E731
     ids400 = load("verts_ids_0512.npy")
     mano = {"right": load("rhand_smplx_ids.npy"), "left": load("lhand_smplx_ids.npy")}
     sampled = {s: ids400[np.isin(ids400, mano[s])] for s in mano}

@@ -12,6 +12,7 @@ or a scheduler's address), with per-take retries; a summary lists every take.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import io
 import json
@@ -92,13 +93,19 @@ def _check_keys(path, text, table: dict, known: dict, where: str, line: int):
             raise JobError(f"{path}:{at}: {where}: '{key}' must be {want.__name__}, got {type(value).__name__} {value!r}")
 
 
-def _step_options(verb: str) -> dict:
-    """The verb's options as {key: (dest, action)}; keys are the long option names without dashes."""
+@functools.lru_cache(maxsize=None)
+def _verb_actions(verb: str) -> tuple:
+    """The argparse actions of a ``hoikit`` verb (the parser is built once)."""
     from .cli import build_parser
 
-    sub = next(a for a in build_parser()._subparsers._group_actions if hasattr(a, "choices")).choices[verb]
+    return tuple(next(a for a in build_parser()._subparsers._group_actions if hasattr(a, "choices")).choices[verb]._actions)
+
+
+def _step_options(verb: str) -> dict:
+    """The verb's settable options by their long names without dashes (the runner's own and the
+    verb's input left out)."""
     out = {}
-    for action in sub._actions:
+    for action in _verb_actions(verb):
         longs = [s for s in action.option_strings if s.startswith("--")]
         if longs and action.dest != "help" and action.dest not in RUNNER_SET and longs[0] != STEPS[verb][0]:
             out[longs[0][2:]] = action
@@ -231,15 +238,9 @@ def _argv(job: Job, step: Step, index: int, current: str, folder: Path, outputs:
         argv += ["--report", str(out)]
     else:
         argv += ["--out", str(out)]
-        if "report" in {a.dest for a in _parser_actions(step.verb)}:
+        if "report" in {a.dest for a in _verb_actions(step.verb)}:
             argv += ["--report", str(out.with_suffix(".report.json"))]
     return argv, out
-
-
-def _parser_actions(verb):
-    from .cli import build_parser
-
-    return next(a for a in build_parser()._subparsers._group_actions if hasattr(a, "choices")).choices[verb]._actions
 
 
 def run_take(job: Job, take: dict) -> dict:
