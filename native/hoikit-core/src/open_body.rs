@@ -30,7 +30,7 @@ pub fn build(assets_dir: &Path) -> Result<BodyModel> {
     let mesh = obj::read(&mesh_path)?;
     let body = BodyMesh::extract(&mesh, &mesh_path)?;
     let rig = Rig::read(&assets_dir.join(RIG_FILE), &mesh)?;
-    let joints = rig.smplx_joint_positions();
+    let joints = joint_positions(&rig, &mesh).map_err(|m| ModelError::invalid(&mesh_path, m))?;
     let weights_path = assets_dir.join(WEIGHTS_FILE);
     let mut rows = joint_weight_rows(&weights_path, &rig, &body, mesh.num_vertices())?;
     fill_unweighted(&mut rows, &body.v_template);
@@ -157,6 +157,44 @@ impl Rig {
         }
         sum.iter().map(|&(p, n)| p / n as f64).collect()
     }
+}
+
+/// Skin vertices over the pelvis landmarks (original mesh numbering): left and right ASIS, left
+/// and right PSIS. They are the skin points nearest the `cmu41`/Plug-in Gait waist markers.
+const ASIS: [usize; 2] = [10991, 4368];
+const PSIS: [usize; 2] = [11010, 4392];
+
+/// The 55 joints at rest: the rig's bone heads, but the hips at their anatomical centres.
+fn joint_positions(rig: &Rig, mesh: &ObjMesh) -> std::result::Result<Vec<DVec3>, String> {
+    let mut joints = rig.smplx_joint_positions();
+    place_hip_joint_centres(&mut joints, mesh)?;
+    Ok(joints)
+}
+
+/// The hip joint centres from the pelvis landmarks by Harrington et al. (2007, J. Biomech. 40,
+/// 595–602), in mm from the ASIS midpoint: 0.24·PD + 9.9 back, 0.30·PW + 10.9 down and
+/// 0.33·PW + 7.3 out, with PW the ASIS distance and PD the ASIS-to-PSIS midpoint depth.
+/// MakeHuman's `upperleg01` heads sit 5 cm further back (56 % of the pelvis depth behind the
+/// ASIS; Harrington and CMU's own solve of 01_01 both give 29 %), see docs/open-body.md.
+fn place_hip_joint_centres(joints: &mut [DVec3], mesh: &ObjMesh) -> std::result::Result<(), String> {
+    let at = |i: usize| mean_position(mesh, [i]);
+    let (asis_l, asis_r, psis_l, psis_r) = (at(ASIS[0])?, at(ASIS[1])?, at(PSIS[0])?, at(PSIS[1])?);
+    for (side, hjc) in [("left", 1.0), ("right", -1.0)].map(|(n, s)| (n, harrington(asis_l, asis_r, psis_l, psis_r, s))) {
+        let j = SMPLX_JOINT_NAMES.iter().position(|&n| n == format!("{side}_hip")).expect("SMPL-X has both hips");
+        joints[j] = hjc;
+    }
+    Ok(())
+}
+
+/// One hip joint centre (`side` +1 left, −1 right) from the four landmarks, in metres.
+fn harrington(asis_l: DVec3, asis_r: DVec3, psis_l: DVec3, psis_r: DVec3, side: f64) -> DVec3 {
+    let (front, back) = ((asis_l + asis_r) / 2.0, (psis_l + psis_r) / 2.0);
+    let (pw, pd) = ((asis_l - asis_r).length() * 1e3, (front - back).length() * 1e3);
+    let lateral = (asis_l - asis_r).normalize();
+    let forward = (front - back).reject_from_normalized(lateral).normalize();
+    let up = forward.cross(lateral); // +Z × +X = +Y
+    let mm = -(0.24 * pd + 9.9) * forward - (0.30 * pw + 10.9) * up + side * (0.33 * pw + 7.3) * lateral;
+    front + mm * 1e-3
 }
 
 fn cube_vertices(mesh: &ObjMesh) -> HashMap<&str, Vec<u32>> {
@@ -583,14 +621,25 @@ mod tests {
     }
 
     #[test]
-    fn hip_is_the_head_of_upperleg01() {
-        // upperleg02's head (8-10 cm lower) would give a thigh shorter than the shank.
+    fn hip_is_the_harrington_centre_of_the_pelvis_landmarks() {
+        // Recomputed by hand in the model axes (left +X, up +Y, front +Z): the four landmarks
+        // are symmetric, so the pelvis frame is the sagittal plane tilted by the PSIS drop.
         let p = parts();
-        let head = |b: &str| p.rig.heads[p.rig.names.binary_search(&b.to_string()).unwrap()];
-        let shank = (head("lowerleg01.L") - head("foot.L")).length();
-        let thigh = |b: &str| (head(b) - head("lowerleg01.L")).length();
-        assert!(thigh("upperleg01.L") > shank && thigh("upperleg02.L") < shank);
-        assert!((rest_joints()[joint("left_hip")] - head("upperleg01.L")).length() < 1e-6);
+        let v = |i: usize| vertex_metres(&p.mesh, i);
+        let (al, ar, pl, pr) = (v(ASIS[0]), v(ASIS[1]), v(PSIS[0]), v(PSIS[1]));
+        assert!(al.x > 0.1 && ar.x < -0.1 && al.z > pl.z + 0.15, "ASIS in front, left at +X");
+        let (front, back) = ((al + ar) / 2.0, (pl + pr) / 2.0);
+        let (pw, pd) = ((al.x - ar.x) * 1e3, (front - back).length() * 1e3);
+        let tilt = ((front.y - back.y) / (front.z - back.z)).atan();
+        let (back_mm, down_mm, out_mm) = (0.24 * pd + 9.9, 0.30 * pw + 10.9, 0.33 * pw + 7.3);
+        let expect = DVec3::new(out_mm, -back_mm * tilt.sin() - down_mm * tilt.cos(), -back_mm * tilt.cos() + down_mm * tilt.sin()) * 1e-3 + front;
+        let hip = rest_joints()[joint("left_hip")];
+        assert!((hip - expect).length() < 1e-6, "{hip} vs {expect}");
+        let right = rest_joints()[joint("right_hip")];
+        assert!((right - DVec3::new(-hip.x, hip.y, hip.z)).length() < 1e-6, "mirrored");
+        // Deeper than the skin in front of it and about 5 cm in front of MakeHuman's own head.
+        let head = p.rig.heads[p.rig.names.binary_search(&"upperleg01.L".to_string()).unwrap()];
+        assert!(hip.z < al.z - 0.03 && (hip.z - head.z - 0.05).abs() < 0.01, "{hip} vs upperleg01 {head}");
     }
 
     #[test]
@@ -622,7 +671,7 @@ mod tests {
     #[test]
     fn regressor_is_exact_at_the_template() {
         let p = parts();
-        let expected = p.rig.smplx_joint_positions();
+        let expected = joint_positions(&p.rig, &p.mesh).unwrap();
         let got = rest_joints();
         let worst = expected.iter().zip(&got).map(|(e, g)| (*e - *g).length()).fold(0.0, f64::max);
         assert!(worst < 1e-6, "worst joint error {worst} m");
