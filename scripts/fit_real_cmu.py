@@ -173,9 +173,17 @@ def issue10_rows(take: str, fit: dict, cmp: dict) -> list[dict]:
         rest = _median(o["without_offset_deg"])
         row(f"{'thorax (spine3)' if joint == 'spine3' else joint} orientation vs {ref}", _median(o["angle_deg"]),
             target, note=f"constant {o['offset_angle_deg']:.1f}° {o['offset_deg']}, varying {rest:.1f}°")
+        c = o.get("marker_convention")
+        if c:  # the skeletons' rest conventions for the segment, from the markers alone (docs/compare.md)
+            row("  without the markers' rest convention", _median(c["without_deg"]),
+                note=f"convention {c['angle_deg']:.1f}° {c['turn_deg']} ({'/'.join(c['markers'])})")
     for line, what in (("hips", "hip line vs waist markers"), ("shoulders", "shoulder line vs LSHO−RSHO")):
         e = cmp.get("lines_deg", {}).get(line)
         row(what, None if e is None else _median(e["fit"]), 3.0, cmu=None if e is None else _median(e.get("reference")))
+    chain = cmp.get("neck_chain_deg")
+    if chain:  # two joints share this turn: one of them carries at least half of it
+        row("total turn thorax → head (neck + head)", _median(chain["fit_deg"]), cmu=f"{_median(chain['reference_deg']):.1f}°",
+            note="a two-joint neck carries ≥ half of it at one joint")
     fit_local, ref_local = cmp["local_deg"]["fit"], cmp["local_deg"]["reference"]
     for joint, refs in LOCAL_PAIRS:
         cmu = " / ".join(f"{r} {_median(ref_local[r]):.1f}°" for r in refs if r in ref_local)

@@ -284,7 +284,8 @@ def test_cli_report_and_table(files, capsys):
     assert r["offset"] == 1 and r["orientation"]["pelvis"]["angle_deg"]["max"] < 1e-3
     rows = out.strip().splitlines()
     assert rows[0].split() == ["measure", "fit", "reference"]
-    assert len(rows) == 1 + 3 + 1 + 54 + 1  # header, orientations, local rotations, segments, distance
+    assert len(rows) == 1 + 3 + 1 + 1 + 54 + 1  # header, orientations, neck chain, local rotations, segments, distance
+    assert r["neck_chain_deg"]["fit_deg"]["median"] == pytest.approx(r["neck_chain_deg"]["reference_deg"]["median"], abs=1e-3)
     assert rows[1].startswith("pelvis orientation vs pelvis") and "constant part 0.0°" in rows[1]
     assert any(row.startswith("local rotation spine1 / spine2 / spine3 / neck / head") for row in rows)
     assert any(row.startswith("direction left_hip->left_knee") for row in rows)
@@ -467,3 +468,46 @@ def test_segment_direction_splits_a_constant_offset_from_what_varies():
     assert entry["median"] == pytest.approx(12.0, abs=1e-6)
     assert entry["constant_deg"] == pytest.approx(12.0, abs=1e-6)
     assert entry["without_constant_deg"]["max"] < 1e-4
+
+
+def _posed(names, globals_):
+    f, j = globals_.shape[:2]
+    return compare.Skeletal(list(names), np.full(j, -1), np.zeros((f, j, 3)), globals_, globals_)
+
+
+def test_marker_convention_separates_the_rest_convention_from_the_fit_error():
+    """The thorax markers sit at p in the fit's rest frame and at Qᵀp in the reference joint's
+    frame (a rest convention Q of 9° about X). The fit's thorax is the reference's turned by Qᵀ
+    (what the convention alone explains) and then by a 2° error E about Y: the convention comes
+    out as Q and what is left is E, whatever the motion."""
+    rng = np.random.default_rng(3)
+    frames = 6
+    q, e = axis_rotation("x", 9.0), axis_rotation("y", 2.0)
+    ref_g = np.array([rodrigues(rng.normal(0, 0.5, 3)) for _ in range(frames)])
+    placed = {"C7": np.array([0.0, 0.1, -0.1]), "T10": np.array([0.0, -0.15, -0.12]),
+              "CLAV": np.array([0.0, 0.08, 0.08]), "STRN": np.array([0.0, -0.05, 0.11])}
+    origin = np.array([0.2, 1.3, -0.4])
+    captured = {n: np.einsum("fab,b->fa", ref_g, q.T @ p) + origin for n, p in placed.items()}
+    captured["T10"][1] = np.nan  # a gap: that frame is left out
+    fit = _posed(["spine3"], (ref_g @ q.T @ e)[:, None])
+    ref = _posed(["Spine1"], ref_g[:, None])
+    out = compare.marker_convention(fit, ref, "spine3", "Spine1", captured, placed)
+    assert out["markers"] == ["C7", "T10", "CLAV", "STRN"]
+    assert out["turn_deg"] == pytest.approx([9.0, 0.0, 0.0], abs=0.01) and out["angle_deg"] == pytest.approx(9.0, abs=1e-3)
+    assert out["without_deg"]["median"] == pytest.approx(2.0, abs=1e-3) and out["without_deg"]["max"] == pytest.approx(2.0, abs=1e-3)
+    assert compare.marker_convention(fit, ref, "spine3", "Spine1", {k: v for k, v in captured.items() if k != "C7"}, placed) is None
+
+
+def test_neck_chain_is_the_total_turn_from_thorax_to_head():
+    """Thorax → head turns of 10° about X and then 20° about X: 30° in all, for either skeleton
+    whatever the joints between, and at least half of it at one of two joints."""
+    frames = 4
+    thorax = np.array([rodrigues(np.array([0.1 * k, 0.3, 0.0])) for k in range(frames)])
+    neck, head = thorax @ axis_rotation("x", 10.0), thorax @ axis_rotation("x", 30.0)
+    fit = _posed(["spine3", "neck", "head"], np.stack([thorax, neck, head], 1))
+    ref = _posed(["Spine1", "Head"], np.stack([thorax, head @ axis_rotation("z", 4.0)], 1))
+    out = compare.chain_entry(fit, ref, {"Spine1": "spine3", "Head": "head"})
+    assert out["fit"] == ["spine3", "head"] and out["reference"] == ["Spine1", "Head"]
+    assert out["fit_deg"]["median"] == pytest.approx(30.0, abs=1e-6)
+    expected = np.degrees(np.arccos((np.trace(axis_rotation("x", 30.0) @ axis_rotation("z", 4.0)) - 1) / 2))
+    assert out["reference_deg"]["median"] == pytest.approx(expected, abs=1e-6)

@@ -41,16 +41,17 @@ def test_takes_line_up_with_cmus_solve(reports):
 
 
 TARGETS_01_01 = {
-    "pelvis orientation": 8.0, "spine3 orientation": 10.0, "hips line": 3.0, "shoulders line": 3.0,
+    "pelvis orientation": 8.0, "hips line": 3.0, "shoulders line": 3.0,
     "spine1 local": 15.0, "spine2 local": 15.0, "spine3 local": 15.0, "neck local": 15.0, "head local": 15.0,
-    "right_hip->right_knee": 6.0, "left_knee->left_ankle": 6.0, "right_knee->right_ankle": 6.0,
+    "left_hip->left_knee": 6.0, "right_hip->right_knee": 6.0, "left_knee->left_ankle": 6.0, "right_knee->right_ankle": 6.0,
     "left_shoulder->left_elbow": 6.0, "left_elbow->left_wrist": 8.0, "right_elbow->right_wrist": 8.0,
     "residual median": 5.0, "residual p95": 12.0,
 }
-# Not met (issue 10 stays open for them): the constant part of these directions is where CMU's
-# skeleton puts its joints (its shoulder joint sits 18-19 cm from the acromion marker, ours 6-8
-# cm; see the issue note); what varies from frame to frame is under 2°.
-SHORT_01_01 = {"left_hip->left_knee": (6.0, 7.0), "right_shoulder->right_elbow": (6.0, 7.0)}
+# Not met (issue 10 stays open for them), each (target, bound here). The right upper arm's constant
+# part is where CMU's skeleton puts its shoulder (18-19 cm from the acromion marker, ours 6-8 cm);
+# what varies is under 2°. The thorax is the two skeletons' rest conventions: see
+# test_thorax_error_is_mostly_the_rest_convention.
+SHORT_01_01 = {"spine3 orientation": (10.0, 11.0), "right_shoulder->right_elbow": (6.0, 7.0)}
 
 
 def test_cmu_01_01_fit_is_anatomically_plausible(reports):
@@ -62,6 +63,28 @@ def test_cmu_01_01_fit_is_anatomically_plausible(reports):
     # the reference's own hip and shoulder lines against the same markers (the issue's table)
     lines = reports["01_01"][1]["lines_deg"]
     assert lines["hips"]["reference"]["median"] < 1.5 and lines["shoulders"]["reference"]["median"] < 2.5
+
+
+def test_thorax_error_is_mostly_the_rest_convention(reports):
+    """Where the thorax markers sit in CMU's Spine1 frame against where they sit on the fitted
+    body's rest (no pose involved) is a 5-8° pitch; the fitted thorax, once that is removed, is
+    within 5° of CMU's on both takes."""
+    for take in TAKES:
+        c = reports[take][1]["orientation"]["spine3"]["marker_convention"]
+        assert 4.0 < c["angle_deg"] < 9.0 and abs(c["turn_deg"][0]) > 0.9 * c["angle_deg"], (take, c)
+        assert c["without_deg"]["median"] < 5.0, (take, c)
+
+
+def test_two_neck_joints_cannot_share_02_05s_head_turn_under_15_degrees(reports):
+    """CMU's own thorax-to-head turn in 02_05 is about 30° (its Neck and Neck1 carry 16° each).
+    Composed turns add at most, so one of two joints carries at least half the total: our fit's
+    larger neck/head rotation is at least half its own total, and that total is CMU's plus the
+    thorax convention."""
+    chain = reports["02_05"][1]["neck_chain_deg"]
+    assert chain["reference_deg"]["median"] > 29.0
+    m = medians(reports["02_05"])
+    assert max(m["neck local"], m["head local"]) >= chain["fit_deg"]["median"] / 2 - 0.5
+    assert chain["fit_deg"]["median"] < chain["reference_deg"]["median"] + 8.0
 
 
 def test_direction_errors_are_constant_offsets(reports):

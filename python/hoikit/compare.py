@@ -42,6 +42,12 @@ MARKER_LINES = {
     "shoulders": ((("LSHO",), ("RSHO",)),),
 }
 FIT_LINES = {"hips": ("left_hip", "right_hip"), "shoulders": ("left_shoulder", "right_shoulder")}
+# Landmark markers that ride on one segment (Plug-in Gait / CMU names), per fit joint: first set
+# the capture has wins. They measure each skeleton's rest convention for that segment.
+SEGMENT_MARKERS = {"pelvis": (("LFWT", "RFWT", "LBWT", "RBWT"), ("LASI", "RASI", "LPSI", "RPSI")),
+                   "spine3": (("C7", "T10", "CLAV", "STRN"),), "head": (("LFHD", "RFHD", "LBHD", "RBHD"),)}
+# The chain between the thorax and the head: its total turn bounds what its joints carry.
+NECK_CHAIN = ("spine3", "head")
 
 
 class CompareError(ValueError):
@@ -173,6 +179,45 @@ def orientation_entry(fit: Skeletal, ref: Skeletal, fit_joint: str, ref_joint: s
     return {"fit": fit_joint, "reference": ref_joint, "angle_deg": _stats(_angle_deg(relative)),
             "offset_deg": np.degrees(offset).round(2).tolist(), "offset_angle_deg": float(np.degrees(np.linalg.norm(offset))),
             "without_offset_deg": _stats(_angle_deg(left))}
+
+
+def _kabsch(a, b) -> np.ndarray:
+    """The rotation R (3×3) with R·(a − ā) ≈ b − b̄ for point sets (N, 3)."""
+    a, b = a - a.mean(axis=0), b - b.mean(axis=0)
+    u, _, vt = np.linalg.svd(b.T @ a)
+    return u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+
+
+def marker_convention(fit: Skeletal, ref: Skeletal, fit_joint: str, ref_joint: str, captured: dict, placed: dict):
+    """The turn between the two skeletons' frames for one segment that the markers alone give, or
+    None: the captured landmark markers in the reference joint's frame (median over frames)
+    against the fit's own markers on its shaped rest body in the fit joint's frame (Kabsch). The
+    pose plays no part, so what it leaves of the orientation difference is the fit's error."""
+    for names in SEGMENT_MARKERS.get(fit_joint, ()):
+        if not all(n in captured and n in placed for n in names):
+            continue
+        frame = ref.globals[:, ref.index(ref_joint)]  # the rotation alone: Kabsch centres both sets
+        local = np.einsum("fba,fkb->fka", frame, np.stack([captured[n] for n in names], 1))
+        seen = np.isfinite(local).all(axis=(1, 2))
+        if seen.sum() < 1:
+            return None
+        turn = _kabsch(np.median(local[seen], axis=0), np.array([placed[n] for n in names]))
+        relative = np.swapaxes(frame, -1, -2) @ fit.globals[:, fit.index(fit_joint)]
+        vector = np.degrees(rotations.matrix_to_aa(turn.astype(np.float32)).astype(np.float64))
+        return {"markers": list(names), "turn_deg": vector.round(2).tolist(), "angle_deg": float(np.linalg.norm(vector)),
+                "without_deg": _stats(_angle_deg(relative @ turn))}
+    return None
+
+
+def chain_entry(fit: Skeletal, ref: Skeletal, orientations: dict) -> dict:
+    """The total turn from the thorax to the head, rest to pose, in each skeleton. A chain of n
+    joints carries at least total / n at one of them (the angles of composed rotations add at
+    most), so the fit's neck and head cannot both stay under half the total."""
+    inverse = {f: r for r, f in orientations.items()}
+    turn = lambda s, a, b: _angle_deg(np.swapaxes(s.globals[:, s.index(a)], -1, -2) @ s.globals[:, s.index(b)])  # noqa: E731
+    a, b = NECK_CHAIN
+    return {"fit": [a, b], "reference": [inverse[a], inverse[b]], "fit_deg": _stats(turn(fit, a, b)),
+            "reference_deg": _stats(turn(ref, inverse[a], inverse[b]))}
 
 
 def local_entries(skeleton: Skeletal, names) -> dict:
@@ -309,9 +354,38 @@ def compare(fit_path, reference_path, skeleton: Skeleton, model, *, axes: str | 
     ref_pos = np.array([ref.positions[:, ref.index(r)] for r in skeleton.joints]).transpose(1, 0, 2)
     fit_pos = np.array([fit.positions[:, fit.index(f)] for f in skeleton.joints.values()]).transpose(1, 0, 2)
     report["joint_distance_mm"] = _stats(np.linalg.norm(ref_pos - fit_pos, axis=-1).ravel() * 1e3)
+    if all(j in skeleton.orientations.values() for j in NECK_CHAIN):
+        report["neck_chain_deg"] = chain_entry(fit, ref, skeleton.orientations)
     if markers is not None:
-        report["lines_deg"] = line_entries(fit, ref, skeleton.joints, *_capture_points(markers, meta, len(fit.positions)))
+        labels, points = _capture_points(markers, meta, len(fit.positions))
+        report["lines_deg"] = line_entries(fit, ref, skeleton.joints, labels, points)
+        placed = _placed_markers(fit_path, model, meta)
+        if placed:
+            from .fit import normalise_label
+
+            captured = {normalise_label(n).upper(): points[:, i] for i, n in enumerate(labels)}
+            for ref_joint, fit_joint in skeleton.orientations.items():
+                entry = marker_convention(fit, ref, fit_joint, ref_joint, captured, placed)
+                if entry:
+                    report["orientation"][fit_joint]["marker_convention"] = entry
     return report
+
+
+def _placed_markers(fit_path, model, meta) -> dict:
+    """Label (upper case) → the fit's marker place on its shaped rest body (model axes, which are
+    every joint's rest frame). Empty when the fit records no placement."""
+    from .layouts import from_placement
+
+    keys = ("labels", "vertex", "face", "barycentric", "offset")
+    if not all(f"hoikit_marker_{k}" in meta for k in keys):
+        return {}
+    labels, vertex, face, bary, offset = (meta[f"hoikit_marker_{k}"] for k in keys)
+    with np.load(fit_path, allow_pickle=False) as npz:
+        betas = np.asarray(npz["betas"], np.float32).ravel()[:model.num_betas] if model.num_betas else None
+    verts = np.asarray(model.shaped_vertices(betas) if betas is not None and len(betas) else model.v_template, np.float64)
+    layout = from_placement([str(n) for n in labels], vertex, face, bary, offset, model)
+    points = layout.surface_points(verts, np.asarray(model.faces))
+    return {str(n).upper(): p for n, p in zip(layout.labels, points)}
 
 
 def _capture_points(path, meta, frames):
@@ -338,6 +412,14 @@ def table(report: dict) -> str:
     for fit_joint, o in report["orientation"].items():
         rows.append((f"{fit_joint} orientation vs {o['reference']}", med(o["angle_deg"]),
                      f"constant part {o['offset_angle_deg']:.1f}° {o['offset_deg']}, rest {med(o['without_offset_deg'])}"))
+        if "marker_convention" in o:
+            c = o["marker_convention"]
+            rows.append((f"  without the markers' rest convention", med(c["without_deg"]),
+                         f"convention {c['angle_deg']:.1f}° {c['turn_deg']} from {'/'.join(c['markers'])}"))
+    if "neck_chain_deg" in report:
+        c = report["neck_chain_deg"]
+        rows.append((f"total turn {' -> '.join(c['fit'])} (reference {' -> '.join(c['reference'])})", med(c["fit_deg"]),
+                     med(c["reference_deg"])))
     for line, e in report.get("lines_deg", {}).items():
         rows.append((f"{line} line vs {'/'.join(e['markers'])} left-right", med(e["fit"]), med(e.get("reference"))))
     fit_local, ref_local = report["local_deg"]["fit"], report["local_deg"]["reference"]
