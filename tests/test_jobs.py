@@ -155,3 +155,19 @@ def test_a_bvh_take_is_fitted_and_exported(tmp_path):
     assert summary["done"] == 1, summary
     glb = tmp_path / "out" / "cmu_02_05" / "02_export.glb"
     assert glb.read_bytes()[:4] == b"glTF"
+
+
+def test_a_grasp_step_closes_a_hand_on_each_mesh_and_exports_it(tmp_path, data_dir):
+    """Auto-grasp as a job step: one take per prop mesh, its grasp (with its report) exported as GLB."""
+    import json
+
+    mesh = data_dir / "meshes" / "ycb_006_mustard_bottle.obj"
+    job = tmp_path / "job.toml"
+    job.write_text(f'[job]\noutput = "out"\n[[take]]\ninput = "{mesh}"\n[[step]]\nrun = "grasp"\napproach = "1,0,0"\n'
+                   '[[step]]\nrun = "export"\ninput = "@1"\n')
+    summary = jobs.run(job, progress=lambda _: None)
+    assert summary["done"] == 1, summary
+    take = tmp_path / "out" / "ycb_006_mustard_bottle"
+    report = json.loads((take / "01_grasp.report.json").read_text())
+    assert "thumb" in report["fingers_in_contact"] and report["penetration_depth_mm"] <= 2.0
+    assert (take / "02_export.glb").read_bytes()[:4] == b"glTF"

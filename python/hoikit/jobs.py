@@ -37,6 +37,7 @@ STEPS = {
     "fit-object": (None, ".npz", False),
     "fit-joints": (None, ".npz", False),  # a BVH skeleton → an AMASS-style fit (export reads it)
     "take": ("", ".npz", True),
+    "grasp": (None, ".npz", False),  # auto-grasp of a mesh (the take's input or the step's own): export reads it
     "bake": (None, ".blend", False),  # no input of its own: --body and --object name earlier steps ("@1", "@2")
 }
 # options the runner sets itself (and each verb's input, STEPS[verb][0])
