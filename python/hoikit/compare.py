@@ -414,7 +414,7 @@ def table(report: dict) -> str:
                      f"constant part {o['offset_angle_deg']:.1f}° {o['offset_deg']}, rest {med(o['without_offset_deg'])}"))
         if "marker_convention" in o:
             c = o["marker_convention"]
-            rows.append((f"  without the markers' rest convention", med(c["without_deg"]),
+            rows.append(("  without the markers' rest convention", med(c["without_deg"]),
                          f"convention {c['angle_deg']:.1f}° {c['turn_deg']} from {'/'.join(c['markers'])}"))
     if "neck_chain_deg" in report:
         c = report["neck_chain_deg"]
