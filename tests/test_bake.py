@@ -33,3 +33,29 @@ def test_a_bad_take_is_refused(tmp_path, capsys):
     assert main(["bake", str(bad), "--out", str(tmp_path / "bad.blend")]) == 1
     assert "bad.npz" in capsys.readouterr().err
     assert not (tmp_path / "bad.blend").exists()
+
+
+STAND_IN = '''#!{python}
+"""A stand-in for a Blender executable (none is installed here): it takes Blender's command line
+and runs the --python-expr code with this Python's bpy module, sys.argv as Blender leaves it."""
+import sys
+argv = sys.argv[1:]
+assert argv[:4] == ["-b", "--factory-startup", "--python-exit-code", "1"], argv
+code = argv[argv.index("--python-expr") + 1]
+sys.argv = ["blender"] + argv
+exec(compile(code, "<python-expr>", "exec"), {{"__name__": "__main__"}})
+'''
+
+
+def test_a_blender_executable_is_run_in_the_background_with_factory_settings(tmp_path, capsys):
+    import sys
+
+    blender = tmp_path / "blender"
+    blender.write_text(STAND_IN.format(python=sys.executable))
+    blender.chmod(0o755)
+    take = tmp_path / "carry.npz"
+    contact.write_take(take, **synthetic.pick_and_carry(carry_s=0.2))
+    assert main(["bake", str(take), "--out", str(tmp_path / "carry.blend"), "--blender", str(blender)]) == 0
+    assert (tmp_path / "carry.blend").stat().st_size > 100_000
+    assert main(["bake", str(take), "--out", str(tmp_path / "x.blend"), "--blender", str(tmp_path / "nowhere")]) == 1
+    assert "nowhere: no such Blender executable" in capsys.readouterr().err

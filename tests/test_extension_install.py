@@ -97,3 +97,39 @@ def test_install_in_fresh_blender(extension_zip, tmp_path):
     assert info["body_kind"] == "open"
     assert info["mesh_vertices"] == info["open_body_vertices"]
     assert len(info["objects"]) == 2
+
+
+BAKE_SCRIPT = r'''
+import sys
+from pathlib import Path
+take, blend = sys.argv[1:3]
+from hoikit import bake, contact, synthetic
+contact.write_take(take, **synthetic.pick_and_carry(carry_s=0.2))
+bake.bake(take, blend, source_addon=False)  # the installed extension, not the checkout's addon/
+print("BAKED", Path(blend).stat().st_size)
+'''
+
+
+def _tree_mode(root: Path, dirs: int, files: int) -> None:
+    for p in sorted(root.rglob("*"), reverse=True) + [root]:
+        p.chmod(dirs if p.is_dir() else files)
+
+
+def test_bake_enables_the_extension_from_a_read_only_system_repository(extension_zip, tmp_path):
+    """A farm's shared, read-only extension folder (BLENDER_SYSTEM_EXTENSIONS holding
+    system/hoikit/): `bake` enables bl_ext.system.hoikit explicitly in a fresh Blender whose user
+    folder is empty; only that user folder is written (the wheel goes into its .local)."""
+    system = tmp_path / "shared_extensions"
+    with zipfile.ZipFile(extension_zip) as archive:
+        archive.extractall(system / "system" / "hoikit")
+    _tree_mode(system, 0o555, 0o444)
+    env = dict(os.environ, BLENDER_SYSTEM_EXTENSIONS=str(system), BLENDER_USER_RESOURCES=str(tmp_path / "user"),
+               HOME=str(tmp_path))
+    try:
+        result = subprocess.run([sys.executable, "-c", BAKE_SCRIPT, str(tmp_path / "carry.npz"), str(tmp_path / "carry.blend")],
+                                cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    finally:
+        _tree_mode(system, 0o755, 0o644)  # so that pytest can clean up
+    assert result.returncode == 0 and "BAKED" in result.stdout, result.stdout[-3000:] + result.stderr[-3000:]
+    assert (tmp_path / "carry.blend").stat().st_size > 100_000
+    assert any((tmp_path / "user").rglob("site-packages")), "the wheel went into the user folder"

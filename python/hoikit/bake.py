@@ -1,9 +1,13 @@
 """``hoikit bake``: a take as a ``.blend`` (and Workbench previews), made by Blender headless.
 
-Blender runs in a child process: the bpy module of this Python (``bpy`` from PyPI) by default.
+Blender runs in a child process: the bpy module of this Python (``bpy`` from PyPI) by default,
+or a Blender executable (``blender=``) as ``blender -b --factory-startup --python-expr … -- ARGS``:
+no user preferences or startup file, so a farm node's own settings cannot change the result.
 Inside it the hoikit add-on is enabled explicitly — from the source tree beside this package in
-a checkout, else the installed extension — and ``addon.headless.bake`` imports the take
-(File > Import > hoikit take), saves the file under a temporary name and renames it, and renders.
+a checkout, else the installed extension (user or system repository; a read-only system folder,
+``BLENDER_SYSTEM_EXTENSIONS``, works: nothing is written there) — and ``addon.headless.bake``
+imports the take (File > Import > hoikit take), saves the file under a temporary name and
+renames it, and renders.
 """
 from __future__ import annotations
 
@@ -17,7 +21,7 @@ import json, sys, tempfile
 from pathlib import Path
 import bpy  # noqa: F401  (first: addon_utils comes with it)
 import addon_utils
-args = json.loads(sys.argv[1])
+args = json.loads(sys.argv[sys.argv.index("--") + 1] if "--" in sys.argv else sys.argv[1])
 source = Path(args["source_addon"]) if args["source_addon"] else None
 if source is not None:
     root = Path(tempfile.mkdtemp(prefix="hoikit_bake_"))
@@ -43,13 +47,26 @@ def _source_addon() -> str | None:
     return str(repo / "addon") if (repo / "addon" / "headless.py").exists() else None
 
 
-def bake(take, blend, render_dir=None, frames=(), resolution=(960, 720), python: str | None = None) -> list[Path]:
+def command(args: dict, python: str | None = None, blender: str | None = None) -> list[str]:
+    """The child process: a Blender executable in the background with factory settings, or a
+    Python with the bpy module."""
+    if blender:
+        return [blender, "-b", "--factory-startup", "--python-exit-code", "1", "--python-expr", SCRIPT, "--",
+                json.dumps(args)]
+    return [python or sys.executable, "-c", SCRIPT, json.dumps(args)]
+
+
+def bake(take, blend, render_dir=None, frames=(), resolution=(960, 720), python: str | None = None,
+         blender: str | None = None, source_addon: bool = True) -> list[Path]:
     """Bake ``take`` into ``blend``; with ``render_dir``, previews of ``frames`` from the front and
-    the side. Returns the PNGs."""
+    the side. ``blender``: a Blender executable to run instead of this Python's bpy module;
+    ``source_addon=False`` uses the installed extension even in a checkout. Returns the PNGs."""
     args = {"take": str(Path(take).resolve()), "blend": str(Path(blend).resolve()),
             "render": str(Path(render_dir).resolve()) if render_dir else None, "frames": [int(f) for f in frames],
-            "resolution": [int(r) for r in resolution], "source_addon": _source_addon()}
-    run = subprocess.run([python or sys.executable, "-c", SCRIPT, json.dumps(args)], capture_output=True, text=True)
+            "resolution": [int(r) for r in resolution], "source_addon": _source_addon() if source_addon else None}
+    if blender and not Path(blender).is_file():
+        raise BakeError(f"{blender}: no such Blender executable")
+    run = subprocess.run(command(args, python, blender), capture_output=True, text=True)
     done = [line for line in run.stdout.splitlines() if line.startswith("BAKED ")]
     if run.returncode != 0 or not done:
         words = [line for line in (run.stderr + run.stdout).splitlines() if line.strip()][-3:]

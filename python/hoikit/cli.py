@@ -547,7 +547,7 @@ def _bake(args) -> int:
     from . import bake
 
     frames = [int(f) for f in args.frames.split(",")] if args.frames else ()
-    pngs = bake.bake(args.take, args.out, args.render, frames)
+    pngs = bake.bake(args.take, args.out, args.render, frames, blender=args.blender)
     print(f"baked {args.take} → {args.out}" + (f" and {len(pngs)} previews in {args.render}" if pngs else ""))
     return 0
 
@@ -558,6 +558,8 @@ def _add_bake_verb(verbs) -> None:
     b.add_argument("--out", required=True, metavar="SCENE.blend")
     b.add_argument("--render", default=None, metavar="DIR", help="also render previews (front and side) into DIR")
     b.add_argument("--frames", default=None, help="the frames to render, e.g. 1,40,80 (default: first, middle, last)")
+    b.add_argument("--blender", default=None, metavar="EXECUTABLE",
+                   help="run this Blender (-b --factory-startup) instead of the bpy module of this Python")
     b.set_defaults(run=_bake)
 
 
