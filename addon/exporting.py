@@ -30,7 +30,14 @@ PRESETS = {
         filepath=path, selected_objects_only=True, export_animation=True, export_armatures=True,
         export_shapekeys=True)),
 }
-PRESET_ITEMS = tuple((key, label, f"{label} of the hoikit scene") for key, (_, label, _) in PRESETS.items())
+# What each preset sets, as its tooltip and in the guide's picture of the options
+PRESET_HELP = {
+    'FBX_UNITY': "Y up, -Z forward, every frame baked, no key reduction, no leaf bones",
+    'FBX_UNREAL': "Z up, -Y forward, every frame baked, no key reduction, no leaf bones",
+    'GLB': "every frame sampled, all skin influences, deforming bones only, Y up",
+    'USD': ".usdc with the animation, armatures and shape keys",
+}
+PRESET_ITEMS = tuple((key, label, PRESET_HELP[key]) for key, (_, label, _) in PRESETS.items())
 
 
 def export_objects(context):

@@ -186,7 +186,7 @@ class Guide:
             obj.select_set(obj == body or obj in frame_on)
         assert bpy.ops.hoikit.export_scene(filepath=str(export), preset='GLB') == {'FINISHED'}
         self.picture("options-export", guide_panels.panel_parts("File › Export › hoikit scene",
-                                                                guide_panels.operator_rows("hoikit.export_scene")))
+                                                                guide_panels.operator_rows("hoikit.export_scene"), width=600))
         self.handoff(export, frame, scene.render.fps)
         self.autograsp()
         self.new_scene()
