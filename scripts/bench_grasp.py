@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Auto-grasp benchmark (run by hand): seconds per grasp on the shipped YCB meshes and the tea cup,
 5 approaches each (the acceptance set of tests/test_grasp.py), against the issue 11 target of
-≤ 0.2 s per grasp. The machine is shared and noisy, so the open body's forward pass (a full posed
-mesh, the unit of work a grasp repeats on its hand) is timed in the same run and each grasp is
-also given in forward passes.
+≤ 0.2 s per grasp, with the candidates judged in the physics check (the default) and without
+(the first that grips is taken), and how many of each are stable. The machine is shared and
+noisy, so the open body's forward pass (a full posed mesh, the unit of work a grasp repeats on
+its hand) is timed in the same run and each grasp is also given in forward passes.
 
     .venv/bin/python scripts/bench_grasp.py [--repeat 3]
 """
@@ -44,23 +45,28 @@ def main(argv=None):
     args = parser.parse_args(argv)
     model = hoikit.open_body()
     base = forward_seconds(model, args.repeat)
-    times, held = [], 0
+    meshes = []
     for name, node in OBJECTS:
         v, f = mesh.load_mesh(MESHES / name, node)
-        v = v - (v.min(axis=0) + v.max(axis=0)) / 2
-        row = []
-        for approach in APPROACHES:
-            best = min(grasp.auto_grasp(model, v, f, approach=approach).seconds for _ in range(args.repeat))
-            g = grasp.auto_grasp(model, v, f, approach=approach)
-            held += g.holds()
-            times.append(best)
-            row.append(f"{best:.3f}")
-        print(f"{name + (':' + node if node else ''):45s} s per grasp: {'  '.join(row)}")
-    t = np.array(times)
+        meshes.append((name + (':' + node if node else ''), v - (v.min(axis=0) + v.max(axis=0)) / 2, f))
     print(f"open body forward pass (same run): {base * 1e3:.2f} ms")
-    print(f"auto-grasp: median {np.median(t):.3f} s ({np.median(t) / base:.0f} forward passes), p90 {np.percentile(t, 90):.3f} s, "
-          f"max {t.max():.3f} s; target <= {TARGET_S} s: {np.mean(t <= TARGET_S) * 100:.0f} % of grasps; "
-          f"{held} of {len(t)} hold")
+    for physics in (True, False):
+        times, held, stable = [], 0, 0
+        for name, v, f in meshes:
+            row = []
+            for approach in APPROACHES:
+                runs = [grasp.auto_grasp(model, v, f, approach=approach, physics=physics) for _ in range(args.repeat)]
+                g = runs[-1]
+                r = grasp.report(model, g, v, f)
+                held, stable = held + g.holds(), stable + bool(r["stable"])
+                times.append(min(x.seconds for x in runs))
+                row.append(f"{times[-1]:.3f}{'S' if r['stable'] else ' '}")
+            print(f"{name:45s} s per grasp (S: stable): {'  '.join(row)}")
+        t = np.array(times)
+        print(f"auto-grasp, candidates {'judged in the physics check' if physics else 'taken once they grip'}: "
+              f"median {np.median(t):.3f} s ({np.median(t) / base:.0f} forward passes), p90 {np.percentile(t, 90):.3f} s, "
+              f"max {t.max():.3f} s; target <= {TARGET_S} s: {np.mean(t <= TARGET_S) * 100:.0f} % of grasps; "
+              f"{held} of {len(t)} hold, {stable} stable")
 
 
 if __name__ == "__main__":

@@ -71,21 +71,44 @@ OBJECTS = [("ycb_006_mustard_bottle.obj", None), ("ycb_011_banana.obj", None), (
 APPROACHES = [(0, 0, -1), (1, 0, 0), (-1, 0, 0), (0, -1, 0), (0.7, 0, -0.7)]
 
 
+# Stable grasps per object in the physics check, of the five approaches (measured: 5 each, the
+# scissors 4; one below that here, as a verdict on a marginal grasp can flip with sub-millimetre
+# differences between machines).
+STABLE_AT_LEAST = {"ycb_037_scissors.obj": 3}
+
+
 @pytest.mark.parametrize("name, node", OBJECTS)
 def test_auto_grasp_on_real_meshes(body, data_dir, name, node):
     """Five approaches per object: no penetration beyond 2 mm and 1.95 cm³ (GRAB's captured
-    level), and every approach holds (thumb plus two fingers within 2 mm), trying the placements
-    in turn where the first does not."""
+    level), every approach holds (thumb plus two fingers within 2 mm), trying the placements in
+    turn where the first does not, and the grasps hold the object in the thesis' physics check."""
+    pytest.importorskip("pybullet")
     v, f = mesh.load_mesh(data_dir / MESHES / name, node)
     v = v - (v.min(axis=0) + v.max(axis=0)) / 2
-    held = 0
+    held = stable = 0
     for approach in APPROACHES:
         g = grasp.auto_grasp(body, v, f, approach=approach)
-        r = grasp.report(body, g, v, f, physics=False)
+        r = grasp.report(body, g, v, f)
         assert r["penetration_depth_mm"] <= 2.0 and r["penetration_volume_cm3"] <= 1.95, (approach, r)
         held += r["holds"]
+        stable += r["stable"]
+        assert r["stable"] == (r["object_displacement_mm"] < 1.0)
         assert g.info["placement"]["candidate"] < len(grasp.PLACEMENTS)
     assert held == 5, f"{held} of 5 approaches hold"
+    assert stable >= STABLE_AT_LEAST.get(name, 4), f"{stable} of 5 approaches stable"
+
+
+def test_placement_turns_the_fingers_down_unless_asked(body):
+    """The fingers point down where the approach allows (they curl under the object and carry
+    its weight); fingers_up turns the hand over."""
+    v, f = icosphere(0.04)
+    v = v * [2.0, 1.0, 1.0]  # long along x: fingers across it, in the y-z plane
+    names = body.joint_names
+    for up, sign in ((False, -1.0), (True, 1.0)):
+        pose, transl = grasp.place_hand(body, v, f, approach=(0, 0, -1), fingers_up=up)
+        _, joints = body.forward(pose[None].astype(np.float32), transl=transl[None].astype(np.float32))
+        wrist, middle = (joints[0][names.index(f"right_{n}")] for n in ("wrist", "middle1"))
+        assert sign * (middle - wrist)[1] > 0.8 * np.linalg.norm(middle - wrist), (up, middle - wrist)
 
 
 def test_bad_input_is_reported(body):

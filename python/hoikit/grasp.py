@@ -20,7 +20,13 @@ from .spatial import MeshIndex
 
 DIGITS = ("thumb", "index", "middle", "ring", "pinky")
 CONTACT_M = 0.002  # a digit this close to the surface touches it (the issue's 2 mm)
-PLACEMENTS = ((0, 0.0), (1, 0.0), (0, 0.33), (0, -0.33))  # (wrap axis, palm shift / half length), tried in turn
+# (wrap axis, palm shift / half length, fingers turned up), tried in turn: fingers across the
+# longest axis, across the next, the palm a third of the way to either end; then the same with the
+# hand turned over (fingers up, thumb below); then two thirds of the way to either end.
+PLACEMENTS = ((0, 0.0, False), (1, 0.0, False), (0, 0.33, False), (0, -0.33, False),
+              (0, 0.0, True), (1, 0.0, True), (0, 0.33, True), (0, -0.33, True),
+              (0, 0.66, False), (0, -0.66, False), (0, 0.66, True), (0, -0.66, True))
+DOWN = np.array([0.0, -1.0, 0.0])  # gravity in model axes (Y up), as the physics check has it
 PALM_GAP_M = 0.012  # place_hand puts the palm this far in front of the object
 PALM_RADIUS_M = 0.03  # place_hand puts the palm over the object's material within this of its centre line
 
@@ -87,12 +93,14 @@ def _frame(x, y):
 
 
 def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str = "right", betas=None,
-               gap: float = PALM_GAP_M, index: MeshIndex | None = None, wrap: int = 0, shift: float = 0.0):
+               gap: float = PALM_GAP_M, index: MeshIndex | None = None, wrap: int = 0, shift: float = 0.0,
+               fingers_up: bool = False):
     """A body pose ``(pose (J, 3), transl (3,))`` that puts the ``side`` hand ``gap`` metres in
     front of the object, coming along ``approach`` (the direction from the hand to the object),
     palm towards it, fingers across the object's longest axis (``wrap=1``: across the next one),
-    the palm ``shift`` metres along that axis from the centre. The rest of the body is its rest
-    pose turned and moved as a whole (no arm reaching is solved)."""
+    the palm ``shift`` metres along that axis from the centre. The fingers point down where they
+    can (they curl under the object and carry its weight; ``fingers_up`` turns the hand over).
+    The rest of the body is its rest pose turned and moved as a whole (no arm reaching is solved)."""
     v = np.asarray(vertices, dtype=np.float64)
     a = np.asarray(approach, dtype=np.float64).reshape(3)
     if not np.linalg.norm(a) > 0 or not np.all(np.isfinite(a)):
@@ -108,6 +116,8 @@ def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str 
     centre = centre + long_axis * shift
     fingers = np.cross(long_axis, a)
     fingers /= np.linalg.norm(fingers)
+    if (fingers @ DOWN < -1e-9) != fingers_up:  # the principal axis' sign is arbitrary: choose it
+        fingers = -fingers
     palm, normal, rest_fingers = palm_frame(model, side, betas)
     rot = _frame(a, fingers) @ _frame(normal, rest_fingers).T  # the palm faces along the approach
     # the palm over material: the object's nearest face within a palm's radius of the centre line
@@ -165,35 +175,58 @@ def start_depth(model, index: MeshIndex, hand, pose, transl, betas=None) -> floa
 
 def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, side: str = "right", approach=None,
                rounds: int = 40, contact_m: float = CONTACT_M, wrist_range_rad: float = 0.15,
-               squeeze_m: float = 0.0003, correctives: bool = True) -> Grasp:
+               squeeze_m: float = 0.0003, correctives: bool = True, physics: bool = True) -> Grasp:
     """Close the ``side`` hand of the body posed by ``pose`` (J, 3), ``transl`` and ``betas`` onto
     the object ``(vertices, triangles)``. Without ``pose`` the hand is placed first
-    (``place_hand`` along ``approach``, default −Z: coming from in front of the object). A hand
-    that starts more than 1 cm inside the object is refused (ValueError)."""
+    (``place_hand`` along ``approach``, default −Z: coming from in front of the object), and the
+    placements are tried in turn until one grips and, with ``physics`` (and pybullet installed),
+    holds the object in the thesis' physics check. A hand that starts more than 1 cm inside the
+    object is refused (ValueError)."""
     index = _object_index(vertices, triangles)
     betas = np.zeros(0) if betas is None else np.asarray(betas, np.float64).ravel()
     solve = lambda p, t, n=rounds: _close(model, index, p, t, betas, side, n, contact_m, wrist_range_rad,  # noqa: E731
                                           squeeze_m, correctives)
     if pose is not None:
         return solve(pose, transl)
-    # No pose: placements in turn until one grips (fingers across the longest axis, across the
-    # next, the palm a third of the way to either end); the best one when none does.
+    # No pose: placements in turn until one grips (and holds in the physics check); the best one
+    # when none does.
+    from . import physics as bullet
+
+    judge = physics and bullet.available()
     started, best = time.perf_counter(), None
     a = approach if approach is not None else (0.0, 0.0, -1.0)
     half = 0.5 * float(np.ptp(np.asarray(vertices, np.float64), axis=0).max())
-    for k, (wrap, shift) in enumerate(PLACEMENTS):
+    score = lambda x: (x.info.get("stable", False), x.grips(), x.holds(contact_m), len(x.pressed()),  # noqa: E731
+                       len(x.touching(contact_m)), -x.penetration_depth_m)
+    # A candidate is judged once it holds (thumb plus two fingers within contact_m), taken once it
+    # grips (they press) or, judged, once it holds the object in the physics check.
+    for k, (wrap, shift, up) in enumerate(PLACEMENTS):
         p, t = place_hand(model, vertices, triangles, a, side, betas if len(betas) else None, index=index,
-                          wrap=wrap, shift=shift * half)
+                          wrap=wrap, shift=shift * half, fingers_up=up)
         g = solve(p, t, rounds if k == 0 else max(1, rounds // 2))  # the fallbacks get half the rounds
-        g.info["placement"] = {"candidate": k, "wrap": wrap, "shift_m": round(shift * half, 4)}
-        score = lambda x: (x.grips(), x.holds(contact_m), len(x.pressed()), len(x.touching(contact_m)),  # noqa: E731
-                           -x.penetration_depth_m)
+        g.info["placement"] = {"candidate": k, "wrap": wrap, "shift_m": round(shift * half, 4), "fingers_up": up}
+        if judge and g.holds(contact_m):
+            g.info["physics"] = _physics(model, g, vertices, triangles)
+            g.info["stable"] = g.info["physics"]["stable"]
         if best is None or score(g) > score(best):
             best = g
-        if g.grips():
+        if g.info.get("stable") if judge else g.grips():
             break
     best.seconds = time.perf_counter() - started
     return best
+
+
+def _physics(model, g: Grasp, vertices, triangles) -> dict:
+    """The thesis' check of one grasp (the body fixed, gravity on the object)."""
+    from . import physics as bullet
+
+    verts, _ = model.forward(g.pose[None], betas=g.betas if len(g.betas) else None,
+                             transl=np.asarray(g.transl, np.float32)[None])
+    try:
+        r = bullet.stability(verts[0], model.faces, np.asarray(vertices, np.float32), np.asarray(triangles))
+        return {"stable": bool(r.stable), "stable_ratio": float(r.stable), "object_displacement_mm": float(r.displacement_m) * 1e3}
+    except ValueError as err:  # e.g. the object deep inside the body: no simulation, no hold
+        return {"stable": False, "stable_ratio": 0.0, "object_displacement_mm": None, "physics_problem": str(err)}
 
 
 def _close(model, index, pose, transl, betas, side, rounds, contact_m, wrist_range_rad, squeeze_m, correctives) -> Grasp:
@@ -223,13 +256,8 @@ def report(model, grasp: Grasp, vertices, triangles, contact_m: float = CONTACT_
     if physics and not bullet.available():  # Blender's bundled wheel has no pybullet
         verdict = {"stable": None, "stable_ratio": None, "object_displacement_mm": None,
                    "physics_problem": f"pybullet is not installed (pip install {bullet.PYBULLET_REQUIREMENT})"}
-    elif physics:
-        try:
-            result = bullet.stability(verts[0], model.faces, *obj)
-            verdict = {"stable": bool(result.stable), "stable_ratio": float(result.stable),
-                       "object_displacement_mm": float(result.displacement_m) * 1e3}
-        except ValueError as err:  # e.g. the object deep inside the body: no simulation, no hold
-            verdict = {"stable": False, "stable_ratio": 0.0, "object_displacement_mm": None, "physics_problem": str(err)}
+    elif physics:  # the check auto_grasp ran on this very grasp, or a new one
+        verdict = grasp.info.get("physics") or _physics(model, grasp, vertices, triangles)
     return {**verdict, "side": grasp.side, "fingers_in_contact": grasp.touching(contact_m),
             "digit_distance_mm": [round(float(d) * 1e3, 3) for d in grasp.digit_distance_m],
             "holds": grasp.holds(contact_m), "contact_ratio": 1.0 if grasp.holds(contact_m) else 0.0,
