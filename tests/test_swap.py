@@ -194,3 +194,69 @@ def test_grip_method_makes_the_hands_with_grip(tmp_path):
     assert {"penetration_depth_mm", "contact_ratio", "targets_within_3mm"} <= set(rep)
     np.testing.assert_array_equal(r.poses[:, :16], src[:, :16])
     assert np.all(np.isfinite(r.poses)) and np.abs(r.poses[:, 25:] - src[:, 25:]).max() > 1e-3
+
+
+def write_as_grab(root, body, carry) -> "Path":
+    """The pick-and-carry take as a GRAB sequence: GRAB's Z-up world (x, y, z)_model → (x, −z, y),
+    the root turned and moved so that the posed body is the same one in that world, the object's
+    motion in GRAB's row-vector convention, its mesh a binary PLY, written with GRAB's layout
+    (tests/grab_format.py). The body's own template goes in as the subject's ``vtemp``."""
+    from grab_format import write_ply
+
+    from hoikit import rotations
+
+    to_z = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+    poses = np.asarray(carry["poses"], np.float64).copy()
+    turn = rotations.aa_to_matrix(poses[:, 0].astype(np.float32)).astype(np.float64)
+    poses[:, 0] = rotations.matrix_to_aa((to_z @ turn).astype(np.float32))
+    pelvis = body.joints_rest()[0].astype(np.float64)
+    transl = (np.asarray(carry["trans"], np.float64) + pelvis) @ to_z.T - pelvis
+    obj_r = to_z @ np.asarray(carry["object_rotations"], np.float64)
+    obj_t = np.asarray(carry["object_translations"], np.float64) @ to_z.T
+    rel = {"body": "tools/subject_meshes/male/s1.ply", "object": "tools/object_meshes/contact_meshes/box.ply",
+           "table": "tools/object_meshes/contact_meshes/table.ply"}
+    write_ply(root / rel["body"], body.v_template, np.zeros((0, 3), int))
+    write_ply(root / rel["object"], carry["object_vertices"], carry["object_faces"])
+    write_ply(root / rel["table"], *orient(*cylinder(0.5, 0.04)))
+    f = len(poses)
+    zeros = lambda n: np.zeros((f, n), np.float32)  # noqa: E731
+    params = {"transl": transl.astype(np.float32), "global_orient": poses[:, 0].astype(np.float32),
+              "body_pose": poses[:, 1:22].reshape(f, -1).astype(np.float32), "jaw_pose": zeros(3), "leye_pose": zeros(3),
+              "reye_pose": zeros(3), "left_hand_pose": zeros(24), "right_hand_pose": zeros(24), "expression": zeros(10),
+              "fullpose": poses.reshape(f, -1).astype(np.float32)}
+    hand = {"global_orient": zeros(3), "hand_pose": zeros(24), "transl": zeros(3), "fullpose": zeros(45)}
+    # GRAB's rows: v_world = v_mesh @ Rodrigues(global_orient) + transl, so Rodrigues(go) = Rᵀ
+    go = rotations.matrix_to_aa(np.swapaxes(obj_r, 1, 2).astype(np.float32))
+    data = {"gender": "male", "sbj_id": "s1", "obj_name": "box", "motion_intent": "lift",
+            "framerate": float(carry["framerate"]), "n_frames": f, "n_comps": 24,
+            "body": {"params": params, "vtemp": rel["body"]},
+            "lhand": {"params": hand, "vtemp": rel["body"]}, "rhand": {"params": hand, "vtemp": rel["body"]},
+            "object": {"params": {"transl": obj_t.astype(np.float32), "global_orient": go}, "object_mesh": rel["object"]},
+            "table": {"params": {"transl": zeros(3), "global_orient": zeros(3)}, "table_mesh": rel["table"]},
+            "contact": {"body": np.zeros((f, body.num_vertices), np.int8),
+                        "object": np.zeros((f, len(carry["object_vertices"])), np.int32)}}
+    path = root / "grab" / "s1" / "box_lift_1.npz"
+    path.parent.mkdir(parents=True)
+    np.savez(path, **data)
+    return path
+
+
+def test_a_grab_sequence_swaps_like_the_same_take(body, tmp_path):
+    """The same capture as a GRAB sequence (Z up, rows, a PLY object) and as a hoikit take (Y up):
+    the GRAB reader hands the swap the same motion, so the swap finds the same grasp frames and
+    gives the same numbers, with gravity along GRAB's −Z in the physics check (every 10th grasp
+    frame judged in both)."""
+    carry = synthetic.pick_and_carry(body, carry_s=1.0)
+    grab = write_as_grab(tmp_path / "GRAB", body, carry)
+    take = contact.write_take(tmp_path / "carry.npz", **carry)
+    assert contact.read_take(grab).up_axis == "z"
+    v, f = cylinder(0.04, 0.14)
+    a = swap.swap(take, v, f, align_how="principal", physics_every=10).report
+    b = swap.swap(grab, v, f, model="open", align_how="principal", physics_every=10).report
+    assert a["grasp_frames"] == b["grasp_frames"] > 10
+    for key in ("penetration_depth_mm", "contact_ratio", "targets_within_3mm"):
+        assert b[key] == pytest.approx(a[key], abs=0.02), key
+    # Gravity along the take's own down: the same frames judged, and at most one verdict flipped
+    # (on a marginal grasp Bullet's verdict turns on float rounding, here the rotated world's).
+    assert a["stable_frames"] == b["stable_frames"] and len(a["stable"]) >= 3
+    assert sum(x != y for x, y in zip(a["stable"], b["stable"])) <= 1
