@@ -179,17 +179,15 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
     """Close the ``side`` hand of the body posed by ``pose`` (J, 3), ``transl`` and ``betas`` onto
     the object ``(vertices, triangles)``. Without ``pose`` the hand is placed first
     (``place_hand`` along ``approach``, default −Z: coming from in front of the object), and the
-    placements are tried in turn until one grips and, with ``physics`` (and pybullet installed),
-    holds the object in the thesis' physics check. A hand that starts more than 1 cm inside the
-    object is refused (ValueError)."""
+    placements are tried in turn until one grips or, with ``physics`` (and pybullet installed),
+    until one holds the object in the thesis' physics check. A hand that starts more than 1 cm
+    inside the object is refused (ValueError)."""
     index = _object_index(vertices, triangles)
     betas = np.zeros(0) if betas is None else np.asarray(betas, np.float64).ravel()
     solve = lambda p, t, n=rounds: _close(model, index, p, t, betas, side, n, contact_m, wrist_range_rad,  # noqa: E731
                                           squeeze_m, correctives)
     if pose is not None:
         return solve(pose, transl)
-    # No pose: placements in turn until one grips (and holds in the physics check); the best one
-    # when none does.
     from . import physics as bullet
 
     judge = physics and bullet.available()
