@@ -62,6 +62,7 @@ class Skeletal:
     positions: np.ndarray  # (F, J, 3) metres
     globals: np.ndarray    # (F, J, 3, 3)
     locals: np.ndarray     # (F, J, 3, 3)
+    betas: np.ndarray | None = None  # the fit's shape (None: the model's template, or a reference)
 
     def index(self, name: str) -> int:
         return self.names.index(name)
@@ -111,14 +112,15 @@ def fit_skeletal(npz_path, model) -> tuple[Skeletal, dict]:
         raise CompareError(f"{npz_path}: {seq.full_pose.shape[1]} joints per frame, the {model.kind} body has "
                            f"{model.num_joints}")
     betas = np.asarray(seq.betas, np.float32).ravel()[:model.num_betas] if model.num_betas else None
-    rest = model.joints_rest(betas if betas is not None and len(betas) else None).astype(np.float64)
+    betas = betas if betas is not None and len(betas) else None
+    rest = model.joints_rest(betas).astype(np.float64)
     parents = np.asarray(model.parents)
     offsets = rest - np.where(parents[:, None] >= 0, rest[np.maximum(parents, 0)], 0.0)
     local = rotations.aa_to_matrix(seq.full_pose).astype(np.float64)
     positions, globals_ = forward_kinematics(parents, offsets, local, rest[0] + np.asarray(seq.trans, np.float64))
     with np.load(npz_path, allow_pickle=False) as npz:
         meta = {k: npz[k] for k in npz.files if k.startswith("hoikit_")}
-    return Skeletal(list(model.joint_names), parents, positions, globals_, local), meta
+    return Skeletal(list(model.joint_names), parents, positions, globals_, local, betas), meta
 
 
 def reference_skeletal(bvh, axes: np.ndarray, scale: float, frames: slice) -> Skeletal:
@@ -181,27 +183,24 @@ def orientation_entry(fit: Skeletal, ref: Skeletal, fit_joint: str, ref_joint: s
             "without_offset_deg": _stats(_angle_deg(left))}
 
 
-def _kabsch(a, b) -> np.ndarray:
-    """The rotation R (3×3) with R·(a − ā) ≈ b − b̄ for point sets (N, 3)."""
-    a, b = a - a.mean(axis=0), b - b.mean(axis=0)
-    u, _, vt = np.linalg.svd(b.T @ a)
-    return u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
-
-
 def marker_convention(fit: Skeletal, ref: Skeletal, fit_joint: str, ref_joint: str, captured: dict, placed: dict):
     """The turn between the two skeletons' frames for one segment that the markers alone give, or
     None: the captured landmark markers in the reference joint's frame (median over frames)
     against the fit's own markers on its shaped rest body in the fit joint's frame (Kabsch). The
     pose plays no part, so what it leaves of the orientation difference is the fit's error."""
+    from .rigid import fit_rigid
+
     for names in SEGMENT_MARKERS.get(fit_joint, ()):
         if not all(n in captured and n in placed for n in names):
             continue
         frame = ref.globals[:, ref.index(ref_joint)]  # the rotation alone: Kabsch centres both sets
         local = np.einsum("fba,fkb->fka", frame, np.stack([captured[n] for n in names], 1))
         seen = np.isfinite(local).all(axis=(1, 2))
-        if seen.sum() < 1:
+        if not seen.any():
             return None
-        turn = _kabsch(np.median(local[seen], axis=0), np.array([placed[n] for n in names]))
+        # one rigid fit (Kabsch): the placed markers ≈ turn · (the captured ones in the reference frame)
+        fit_once = fit_rigid(np.array([[placed[n] for n in names]]), reference=np.median(local[seen], axis=0))
+        turn = fit_once.rotations[0].astype(np.float64)
         relative = np.swapaxes(frame, -1, -2) @ fit.globals[:, fit.index(fit_joint)]
         vector = np.degrees(rotations.matrix_to_aa(turn.astype(np.float32)).astype(np.float64))
         return {"markers": list(names), "turn_deg": vector.round(2).tolist(), "angle_deg": float(np.linalg.norm(vector)),
@@ -359,7 +358,7 @@ def compare(fit_path, reference_path, skeleton: Skeleton, model, *, axes: str | 
     if markers is not None:
         labels, points = _capture_points(markers, meta, len(fit.positions))
         report["lines_deg"] = line_entries(fit, ref, skeleton.joints, labels, points)
-        placed = _placed_markers(fit_path, model, meta)
+        placed = _placed_markers(fit, model, meta)
         if placed:
             from .fit import normalise_label
 
@@ -371,7 +370,7 @@ def compare(fit_path, reference_path, skeleton: Skeleton, model, *, axes: str | 
     return report
 
 
-def _placed_markers(fit_path, model, meta) -> dict:
+def _placed_markers(fit: Skeletal, model, meta) -> dict:
     """Label (upper case) → the fit's marker place on its shaped rest body (model axes, which are
     every joint's rest frame). Empty when the fit records no placement."""
     from .layouts import from_placement
@@ -380,9 +379,7 @@ def _placed_markers(fit_path, model, meta) -> dict:
     if not all(f"hoikit_marker_{k}" in meta for k in keys):
         return {}
     labels, vertex, face, bary, offset = (meta[f"hoikit_marker_{k}"] for k in keys)
-    with np.load(fit_path, allow_pickle=False) as npz:
-        betas = np.asarray(npz["betas"], np.float32).ravel()[:model.num_betas] if model.num_betas else None
-    verts = np.asarray(model.shaped_vertices(betas) if betas is not None and len(betas) else model.v_template, np.float64)
+    verts = np.asarray(model.v_template if fit.betas is None else model.shaped_vertices(fit.betas), np.float64)
     layout = from_placement([str(n) for n in labels], vertex, face, bary, offset, model)
     points = layout.surface_points(verts, np.asarray(model.faces))
     return {str(n).upper(): p for n, p in zip(layout.labels, points)}
