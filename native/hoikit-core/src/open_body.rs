@@ -160,7 +160,8 @@ impl Rig {
 }
 
 /// Skin vertices over the pelvis landmarks (original mesh numbering): left and right ASIS, left
-/// and right PSIS. They are the skin points nearest the `cmu41`/Plug-in Gait waist markers.
+/// and right PSIS: the skin under the `cmu41` waist markers as first placed from MakeHuman's own
+/// hip joints. Fixed vertices, so the layouts (placed from the hips) cannot feed back into them.
 const ASIS: [usize; 2] = [10991, 4368];
 const PSIS: [usize; 2] = [11010, 4392];
 
