@@ -32,7 +32,6 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "scripts"))
-sys.path.insert(0, str(REPO / "addon"))
 
 import bpy  # noqa: E402
 
@@ -44,6 +43,7 @@ MUSTARD = DATA / "meshes" / "ycb_006_mustard_bottle.obj"
 CMU = DATA / "c3d" / "cmu_01_01.c3d"
 SIZE = (640, 400)
 MARKER = (0.85, 0.15, 0.15, 1.0)
+MUSTARD_COLOUR = (0.95, 0.78, 0.15, 1.0)
 MAX_BYTES = 200_000
 FRONT = (0.35, -1.0, 0.15)  # a camera in front of a body facing -Y, a little to its left and above
 
@@ -52,9 +52,7 @@ class Guide:
     def __init__(self, out: Path, work: Path, demo: Path | None = None):
         self.out, self.work, self.demo = out, work, demo
         self.addon = enable_source_addon("hoikit_guide", "guide_images")
-        from headless import add_material, mesh_bounds, setup_workbench  # the add-on's own (addon/headless.py)
-
-        self.add_material, self.mesh_bounds, self.setup_workbench = add_material, mesh_bounds, setup_workbench
+        self.headless = self.addon.headless  # the add-on's own render set-up (addon/headless.py)
         self.written = []
 
     # ------------------------------------------------------------------ scene helpers
@@ -62,24 +60,21 @@ class Guide:
     def new_scene(self):
         bpy.ops.wm.read_homefile(use_empty=True)
         scene = bpy.context.scene
-        self.setup_workbench(scene, *SIZE)
-        settings = scene.render.image_settings
-        settings.compression, settings.color_mode, settings.color_depth = 100, 'RGB', '8'
+        self.headless.setup_workbench(scene, *SIZE)
+        guide_panels.png_output(scene)
         scene.display.shading.show_cavity = False
         return scene
 
     def colour(self, obj, rgba, name):
         if obj.type == 'MESH' and not obj.data.materials:
-            self.add_material(obj, rgba, name)
+            self.headless.add_material(obj, rgba, name)
 
     def shot(self, name, objects, frame, direction=FRONT, margin=1.2, focus=None):
         """Render `objects` (framed on their bounds at `frame`, or on `focus` (lo, hi)) to NAME.png."""
-        from headless import add_camera
-
         scene = bpy.context.scene
         scene.frame_set(frame)
-        lo, hi = focus if focus is not None else self.mesh_bounds(objects, [frame])
-        camera = add_camera(np.asarray(lo), np.asarray(hi), SIZE[0] / SIZE[1], direction, margin=margin)
+        lo, hi = focus if focus is not None else self.headless.mesh_bounds(objects, [frame])
+        camera = self.headless.add_camera(np.asarray(lo), np.asarray(hi), SIZE[0] / SIZE[1], direction, margin=margin)
         path = self.out / f"{name}.png"
         scene.render.filepath = str(path)
         bpy.ops.render.render(write_still=True)
@@ -144,14 +139,14 @@ class Guide:
 
     def skin_bodies(self):
         for obj in self.body_meshes():
-            self.colour(obj, (0.80, 0.56, 0.45, 1.0), "skin")
+            self.colour(obj, self.headless.SKIN, "skin")
 
-    def import_obj(self, path, name):
+    def import_obj(self, path, name, rgba=None):
         bpy.ops.wm.obj_import(filepath=str(path))  # OBJ Y up → Blender Z up, as hoikit's model axes
         obj = bpy.context.selected_objects[0]
         obj.name = name
         obj.data.materials.clear()
-        self.colour(obj, (0.95, 0.78, 0.15, 1.0) if "mustard" in name else (0.35, 0.55, 0.80, 1.0), name)
+        self.colour(obj, rgba or self.headless.PROP, name)
         return obj
 
     # ------------------------------------------------------------------ the animator's page
@@ -212,7 +207,7 @@ class Guide:
     def autograsp(self):
         """A prop put in front of the rest body's right palm, then *Auto-grasp*."""
         import hoikit
-        from hoikit import grasp, mesh as meshes, rotations
+        from hoikit import grasp, layouts, mesh as meshes, rotations
 
         scene = self.new_scene()
         assert bpy.ops.hoikit.add_body(source='OPEN') == {'FINISHED'}
@@ -224,17 +219,15 @@ class Guide:
         turn = rotations.aa_to_matrix(pose[0].astype(np.float32)).astype(np.float64)
         pelvis = model.joints_rest()[0].astype(np.float64)
         placed = (np.asarray(v, np.float64) - pelvis - transl) @ turn + pelvis
-        obj = self.import_obj(MUSTARD, "mustard")
-        to_blender = np.array(((1, 0, 0), (0, 0, -1), (0, 1, 0)), dtype=np.float64)
-        co = (placed @ to_blender.T).astype(np.float32).ravel()
+        obj = self.import_obj(MUSTARD, "mustard", MUSTARD_COLOUR)
+        co = layouts.model_to_world(placed, up="z").ravel()  # Blender's world is Z up
         obj.data.vertices.foreach_set("co", co)  # the imported OBJ keeps its vertex order
         obj.data.update()
         obj.rotation_euler = (0.0, 0.0, 0.0)
         scene.hoikit_grasp.object, scene.hoikit_grasp.side = obj, 'RIGHT'
         armature = next(o for o in scene.objects if o.type == 'ARMATURE')
         bpy.context.view_layer.objects.active = armature
-        lo, hi = self.mesh_bounds([obj], [1])
-        focus = (lo - 0.06, hi + 0.06)
+        focus = self.focus_on(obj, 1, pad=0.06)
         self.shot("animator-4-placed", self.body_meshes() + [obj], 1, (0.9, -1.0, 0.3), margin=1.0, focus=focus)
         assert bpy.ops.hoikit.auto_grasp() == {'FINISHED'}
         self.shot("animator-4-grasped", self.body_meshes() + [obj], 1, (0.9, -1.0, 0.3), margin=1.0, focus=focus)
@@ -269,12 +262,12 @@ class Guide:
         bpy.context.view_layer.objects.active = body_armature
         assert bpy.ops.hoikit.compute_contacts() == {'FINISHED'}
         self.show_heatmap()
-        hand = self.hand_focus(box, carry)
+        hand = self.focus_on(box, carry)
         self.shot("fx-3-contacts", self.body_meshes(), carry, (0.8, -1.0, 0.25), margin=1.0, focus=hand)
         self.panel("panel-contacts", self.addon.contacts.HOIKIT_PT_contacts, width=360)
         scene.display.shading.color_type = 'MATERIAL'
         self.shot("fx-4-before", self.body_meshes() + [box], carry, (0.8, -1.0, 0.25), margin=1.0, focus=hand)
-        mustard = self.import_obj(MUSTARD, "mustard")
+        mustard = self.import_obj(MUSTARD, "mustard", MUSTARD_COLOUR)
         settings = scene.hoikit_swap
         settings.dummy, settings.replacement, settings.align = box, mustard, 'PRINCIPAL'
         settings.physics_every = 10
@@ -290,8 +283,9 @@ class Guide:
         scene.hoikit_contacts.display = 'HEATMAP'
         scene.display.shading.color_type = 'VERTEX'
 
-    def hand_focus(self, obj, frame, pad=0.09):
-        lo, hi = self.mesh_bounds([obj], [frame])
+    def focus_on(self, obj, frame, pad=0.09):
+        """The box of `obj` at `frame`, grown by `pad` metres: a close-up of a hand on it."""
+        lo, hi = self.headless.mesh_bounds([obj], [frame])
         return lo - pad, hi + pad
 
     def readme(self, markers, frame, prop):

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 ROW_H, PAD, FONT = 24, 10, 12
 COLOURS = {"back": "#303030", "header": "#3d3d3d", "field": "#545454", "button": "#585858", "text": "#e6e6e6",
-           "dim": "#9a9a9a", "box": "#2a2a2a", "alert": "#b43c3c", "check": "#4772b3", "edge": "#242424"}
+           "dim": "#9a9a9a", "box": "#2a2a2a", "alert": "#b43c3c", "check": "#4772b3"}
 
 
 class Recorder:
@@ -15,7 +15,7 @@ class Recorder:
 
     def __init__(self, kind="column"):
         self.kind, self.items = kind, []
-        self.alert, self.enabled, self.active = False, True, True
+        self.alert, self.enabled = False, True
 
     def _nest(self, kind):
         child = Recorder(kind)
@@ -56,32 +56,38 @@ class _Sink:
         pass
 
 
-def _operator_label(idname):
+def _operator_rna(idname):
     import bpy
 
     module, name = idname.split(".")
-    return getattr(getattr(bpy.ops, module), name).get_rna_type().name
+    return getattr(getattr(bpy.ops, module), name).get_rna_type()
 
 
-def _prop_row(data, name, text=None) -> dict:
-    """(kind, label, value) of one property as Blender shows it."""
-    prop = data.bl_rna.properties[name]
-    if prop.type == 'STRING' and getattr(prop, "subtype", "") in ('DIR_PATH', 'FILE_PATH'):
-        return {"kind": "value", "label": prop.name if text is None else text, "value": getattr(data, name) or "…"}
-    label = prop.name if text is None else text
-    value = getattr(data, name)
+def _operator_label(idname):
+    return _operator_rna(idname).name
+
+
+def _row(prop, value, label=None) -> dict:
+    """(kind, label, value) of one property holding ``value``, as Blender shows it."""
+    label = prop.name if label is None else label
+    if prop.type == 'STRING' and prop.subtype in ('DIR_PATH', 'FILE_PATH'):
+        return {"kind": "value", "label": label, "value": value or "…"}
     if prop.type == 'BOOLEAN':
         return {"kind": "bool", "label": label, "value": bool(value)}
     if prop.type == 'ENUM':
         names = {item.identifier: item.name for item in prop.enum_items}
         return {"kind": "enum", "label": label, "value": names.get(value, str(value))}
     if prop.type == 'POINTER':
-        return {"kind": "pointer", "label": label, "value": value.name if value is not None else ""}
+        return {"kind": "value", "label": label, "value": value.name if value is not None else ""}
     if prop.type in ('FLOAT', 'INT') and getattr(prop, "array_length", 0):
         return {"kind": "vector", "label": label, "value": [f"{v:g}" for v in value]}
     if prop.type == 'FLOAT':
         return {"kind": "value", "label": label, "value": f"{value:.3g}"}
     return {"kind": "value", "label": label, "value": str(value)}
+
+
+def _prop_row(data, name, text=None) -> dict:
+    return _row(data.bl_rna.properties[name], getattr(data, name), text)
 
 
 def draw_panel(panel_cls, context, max_rows=24) -> Recorder:
@@ -120,28 +126,16 @@ def _cut(rec: Recorder, budget: list) -> int:
 
 
 def operator_rows(idname, skip=("filepath", "filter_glob", "check_existing", "directory", "files")) -> Recorder:
-    """An operator's options with their defaults, as its dialog lists them."""
-    import bpy
-
-    module, name = idname.split(".")
-    rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
+    """An operator's options with their defaults, as its dialog lists them; each choice of an enum
+    with what it does (its tooltip)."""
     root = Recorder()
-    for prop in rna.properties:
+    for prop in _operator_rna(idname).properties:
         if prop.identifier in skip or prop.identifier == "rna_type" or prop.is_hidden:
             continue
-        default = getattr(prop, "default", "")
-        if prop.type == 'ENUM':
-            names = {item.identifier: item.name for item in prop.enum_items}
-            row = {"kind": "enum", "label": prop.name, "value": names.get(prop.default, prop.default)}
-            root.items.append(("prop", row, True))
-            for item in prop.enum_items:  # what each choice does, as its tooltip says
-                root.label(f"{item.name}: {item.description}")
-            continue
-        elif prop.type == 'BOOLEAN':
-            row = {"kind": "bool", "label": prop.name, "value": bool(default)}
-        else:
-            row = {"kind": "value", "label": prop.name, "value": f"{default:g}" if isinstance(default, float) else str(default)}
-        root.items.append(("prop", row, True))
+        default = prop.default_array if getattr(prop, "array_length", 0) else getattr(prop, "default", "")
+        root.items.append(("prop", _row(prop, default), True))
+        for item in prop.enum_items if prop.type == 'ENUM' else ():
+            root.label(f"{item.name}: {item.description}")
     return root
 
 
@@ -166,7 +160,7 @@ def _clip(s, width):
 
 
 def _item(item, x, y, w) -> tuple[list, int]:
-    """SVG parts of one recorded item at (x, y) in width w, and its height."""
+    """The picture's parts (rectangles, text) of one recorded item at (x, y) in width w, and its height."""
     if isinstance(item, Recorder):
         return _block(item, x, y, w)
     kind, data, flag = item
@@ -224,9 +218,14 @@ def panel_parts(title, rec: Recorder, width=320) -> tuple[list, int, int]:
     """A panel-like picture's parts: the title bar, then the recorded rows; and its size."""
     body, h = _block(rec, PAD, ROW_H + 2 * PAD, width - 2 * PAD)
     height = int(h + ROW_H + 3 * PAD)
-    head = [_rect(0, 0, width, height, "back"), _rect(0, 0, width, ROW_H + PAD, "header"),
-            _text(PAD, (ROW_H + PAD) / 2, "▾", "dim"), _text(PAD + 16, (ROW_H + PAD) / 2, title)]
-    return head + body, width, height
+    return _title_bar(title, width, height, chevron=True) + body, width, height
+
+
+def _title_bar(title, width, height, chevron=False) -> list:
+    """The background and the header with its title (and a panel's fold chevron)."""
+    mid = (ROW_H + PAD) / 2
+    parts = [_rect(0, 0, width, height, "back"), _rect(0, 0, width, ROW_H + PAD, "header")]
+    return parts + ([_text(PAD, mid, "▾", "dim"), _text(PAD + 16, mid, title)] if chevron else [_text(PAD, mid, title)])
 
 
 def tree_parts(title, entries, width=560) -> tuple[list, int, int]:
@@ -238,9 +237,7 @@ def tree_parts(title, entries, width=560) -> tuple[list, int, int]:
         if note:
             rows.append(_text(width - PAD, y, _clip(note, width * 0.6), "dim", "end"))
     height = int(ROW_H * (len(entries) + 1) + 2 * PAD)
-    head = [_rect(0, 0, width, height, "back"), _rect(0, 0, width, ROW_H + PAD, "header"),
-            _text(PAD, (ROW_H + PAD) / 2, title)]
-    return head + rows, width, height
+    return _title_bar(title, width, height) + rows, width, height
 
 
 # ------------------------------------------------------------------------------- rendering
@@ -251,6 +248,16 @@ PX = 0.001  # metres per pixel in the picture's scene
 def _rgb(colour):
     h = COLOURS[colour].lstrip("#")
     return tuple((int(h[k:k + 2], 16) / 255.0) ** 2.2 for k in (0, 2, 4)) + (1.0,)  # sRGB → linear
+
+
+def png_output(scene) -> None:
+    """Small, reproducible PNGs: 8-bit RGB, fully compressed, and none of the date, time and other
+    metadata Blender writes by default (a rerun then rewrites the same bytes)."""
+    settings = scene.render.image_settings
+    settings.file_format, settings.color_mode, settings.color_depth, settings.compression = 'PNG', 'RGB', '8', 100
+    for name in dir(scene.render):
+        if name.startswith("use_stamp_"):
+            setattr(scene.render, name, False)
 
 
 def render_png(parts, width, height, path, scale=1.25):
@@ -281,7 +288,7 @@ def render_png(parts, width, height, path, scale=1.25):
             link(bpy.data.objects.new("rect", mesh), colour, z)
         elif part[0] == "check":
             _, x, y = part
-            link(_text_object("✓", x, y, "center"), "text", z)
+            link(_text_object("✓", x, y, "middle"), "text", z)
         else:
             _, x, y, text, colour, anchor = part
             link(_text_object(text, x, y, anchor), colour, z)
@@ -293,8 +300,7 @@ def render_png(parts, width, height, path, scale=1.25):
     scene.render.engine = 'BLENDER_WORKBENCH'
     scene.render.resolution_x, scene.render.resolution_y = int(width * scale), int(height * scale)
     scene.render.resolution_percentage = 100
-    settings = scene.render.image_settings
-    settings.file_format, settings.color_mode, settings.compression = 'PNG', 'RGB', 100
+    png_output(scene)
     scene.view_settings.view_transform = 'Standard'
     scene.display.shading.light, scene.display.shading.color_type = 'FLAT', 'MATERIAL'
     scene.display.render_aa = '8'
@@ -316,7 +322,7 @@ def _text_object(text, x, y, anchor):
 
     curve = bpy.data.curves.new("text", 'FONT')
     curve.body, curve.size = text, FONT * PX * 1.05
-    curve.align_x = {"start": 'LEFT', "middle": 'CENTER', "center": 'CENTER', "end": 'RIGHT'}[anchor]
+    curve.align_x = {"start": 'LEFT', "middle": 'CENTER', "end": 'RIGHT'}[anchor]
     curve.align_y = 'CENTER'
     obj = bpy.data.objects.new("text", curve)
     obj.location = (x * PX, -y * PX, 0.0)
