@@ -26,7 +26,6 @@ from .operators import report_failure
 PROP_GOAL = "hoikit_goal_report"  # JSON of the last GOAL run (body mesh object)
 PROP_GRABNET = "hoikit_grabnet_report"  # JSON on the generated hand's armature
 ERRORS = (ValueError, OSError, models.BodyModelError)
-_cache = gripping._assets  # the add-on's one cache of loaded checkpoints
 
 
 def hoikit_modules():

@@ -50,7 +50,7 @@ def patch_official(monkeypatch, folder):
 @pytest.fixture
 def official(addon, goal_folder, monkeypatch):
     addon.gripping._status.clear()
-    addon.generating._cache.clear()
+    addon.gripping._assets.clear()  # the add-on's one cache of loaded checkpoints
     patch_official(monkeypatch, goal_folder[0])
 
 
@@ -193,7 +193,7 @@ def test_generate_grasp_puts_grabnet_samples_on_a_new_hand(addon, scene, prefere
 
     folder, mano_dir = grabnet_folder
     addon.gripping._status.clear()
-    addon.generating._cache.clear()
+    addon.gripping._assets.clear()  # the add-on's one cache of loaded checkpoints
     patch_official(monkeypatch, folder)
     preferences.checkpoints_dir, preferences.mano_dir = str(folder), str(mano_dir)
     box = box_mesh(addon, scene, np.array([0.3, 1.0, 0.2]))
