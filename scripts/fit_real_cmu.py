@@ -195,6 +195,8 @@ def issue10_rows(take: str, fit: dict, cmp: dict) -> list[dict]:
     for seg, s in cmp["segments_deg"].items():  # the rest (feet, neck→head): information
         if not any(seg == f"{side}_{a}->{side}_{b}" for _, (a, b), _ in SEGMENTS for side in ("left", "right")):
             row(f"direction {seg}", _median(s), note=s["reference"])
+    for joint, e in cmp.get("landmarks_mm", {}).items():  # where each skeleton puts its joint centres
+        row(f"{joint} to {'/'.join(e['markers'])}", _median(e["fit_mm"]), cmu=_median(e["reference_mm"]), unit=" mm")
     overall = fit["residual_mm"]["overall"]
     row("marker residual median", overall["median"], 5.0, unit=" mm", targeted=True)
     row("marker residual p95", overall["p95"], 12.0, unit=" mm")

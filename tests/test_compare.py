@@ -511,3 +511,24 @@ def test_neck_chain_is_the_total_turn_from_thorax_to_head():
     assert out["fit_deg"]["median"] == pytest.approx(30.0, abs=1e-6)
     expected = np.degrees(np.arccos((np.trace(axis_rotation("x", 30.0) @ axis_rotation("z", 4.0)) - 1) / 2))
     assert out["reference_deg"]["median"] == pytest.approx(expected, abs=1e-6)
+
+
+def test_landmark_distances_from_each_skeletons_joint_centre():
+    """Shoulder markers 6 cm above the fit's shoulder and 18 cm above the reference's; wrist bar
+    markers either side of the fit's wrist (centroid on it); a gap in one frame is left out;
+    joints without their landmarks in the capture are not listed."""
+    frames = 4
+    fit = _skeletal(["left_shoulder", "left_wrist", "left_knee"], np.broadcast_to(
+        np.array([[0.2, 1.4, 0.0], [0.25, 0.8, 0.1], [0.1, 0.5, 0.0]]), (frames, 3, 3)).copy())
+    ref = _skeletal(["LeftArm", "LeftHand", "LeftLeg"], fit.positions - [0.0, 0.12, 0.0])
+    labels = ["Sub:LSHO", "LWRA", "LWRB"]
+    points = np.broadcast_to(np.array([[0.2, 1.46, 0.0], [0.25, 0.8, 0.13], [0.25, 0.8, 0.07]]), (frames, 3, 3)).copy()
+    points[1, 1] = np.nan
+    joints = {"LeftArm": "left_shoulder", "LeftHand": "left_wrist", "LeftLeg": "left_knee"}
+    out = compare.landmark_entries(fit, ref, joints, labels, points)
+    assert set(out) == {"left_shoulder", "left_wrist"}
+    shoulder, wrist = out["left_shoulder"], out["left_wrist"]
+    assert shoulder["markers"] == ["LSHO"] and shoulder["reference"] == "LeftArm"
+    assert shoulder["fit_mm"]["median"] == pytest.approx(60.0) and shoulder["reference_mm"]["median"] == pytest.approx(180.0)
+    assert wrist["markers"] == ["LWRA", "LWRB"] and wrist["fit_mm"]["frames"] == frames - 1
+    assert wrist["fit_mm"]["max"] == pytest.approx(0.0, abs=1e-9) and wrist["reference_mm"]["median"] == pytest.approx(120.0)

@@ -48,6 +48,14 @@ SEGMENT_MARKERS = {"pelvis": (("LFWT", "RFWT", "LBWT", "RBWT"), ("LASI", "RASI",
                    "spine3": (("C7", "T10", "CLAV", "STRN"),), "head": (("LFHD", "RFHD", "LBHD", "RBHD"),)}
 # The chain between the thorax and the head: its total turn bounds what its joints carry.
 NECK_CHAIN = ("spine3", "head")
+# Skin landmarks beside a joint (Plug-in Gait / CMU names, side first): fit joint -> markers whose
+# centroid it sits near. How far each skeleton puts the joint from them shows where the two place
+# their joint centres, from the capture alone.
+JOINT_LANDMARKS = {f"{side}_{joint}": tuple(f"{side[0].upper()}{m}" for m in markers)
+                   for side in ("left", "right")
+                   for joint, markers in (("shoulder", ("SHO",)), ("elbow", ("ELB",)), ("wrist", ("WRA", "WRB")),
+                                          ("knee", ("KNE",)), ("ankle", ("ANK",)))}
+JOINT_LANDMARKS.update(neck=("C7", "CLAV"), head=("LFHD", "RFHD", "LBHD", "RBHD"))
 
 
 class CompareError(ValueError):
@@ -293,6 +301,25 @@ def line_entries(fit: Skeletal, ref: Skeletal, joints: dict, labels, points) -> 
     return out
 
 
+def landmark_entries(fit: Skeletal, ref: Skeletal, joints: dict, labels, points) -> dict:
+    """Per mapped joint with skin landmarks in the capture (``JOINT_LANDMARKS``): the distance,
+    mm, from each skeleton's joint centre to the landmarks' centroid (frames missing a landmark
+    left out)."""
+    from .fit import normalise_label
+
+    index = {normalise_label(n): i for i, n in enumerate(labels)}
+    out = {}
+    for ref_joint, fit_joint in joints.items():
+        names = JOINT_LANDMARKS.get(fit_joint)
+        if not names or not all(n.lower() in index for n in names):
+            continue
+        centre = points[:, [index[n.lower()] for n in names]].mean(axis=1)
+        distance = lambda s, j: np.linalg.norm(s.positions[:, s.index(j)] - centre, axis=-1) * 1e3  # noqa: E731
+        out[fit_joint] = {"reference": ref_joint, "markers": list(names), "fit_mm": _stats(distance(fit, fit_joint)),
+                          "reference_mm": _stats(distance(ref, ref_joint))}
+    return out
+
+
 def frame_window(meta: dict, fit_frames: int, ref_frames: int, offset: int | None) -> tuple[slice, int]:
     """Reference frames for the fit's frames, and the offset used. Without ``offset``: the
     reference has the fit's source frames (offset 0) or one more at the start (offset 1, as the
@@ -358,6 +385,7 @@ def compare(fit_path, reference_path, skeleton: Skeleton, model, *, axes: str | 
     if markers is not None:
         labels, points = _capture_points(markers, meta, len(fit.positions))
         report["lines_deg"] = line_entries(fit, ref, skeleton.joints, labels, points)
+        report["landmarks_mm"] = landmark_entries(fit, ref, skeleton.joints, labels, points)
         placed = _placed_markers(fit, model, meta)
         if placed:
             from .fit import normalise_label
@@ -405,6 +433,9 @@ def table(report: dict) -> str:
     def med(s):
         return "–" if s is None or s.get("median") is None else f"{s['median']:.1f}°"
 
+    def mm(s):
+        return "–" if s.get("median") is None else f"{s['median']:.0f} mm"
+
     rows = [("measure", "fit", "reference")]
     for fit_joint, o in report["orientation"].items():
         rows.append((f"{fit_joint} orientation vs {o['reference']}", med(o["angle_deg"]),
@@ -425,6 +456,8 @@ def table(report: dict) -> str:
     for seg, s in report["segments_deg"].items():
         rows.append((f"direction {seg}", med(s), f"{s['reference']}: constant part {s['constant_deg']:.1f}°, "
                      f"rest {med(s['without_constant_deg'])}"))
+    for joint, e in report.get("landmarks_mm", {}).items():
+        rows.append((f"{joint} to {'/'.join(e['markers'])}", mm(e["fit_mm"]), f"{e['reference']} {mm(e['reference_mm'])}"))
     distance = report["joint_distance_mm"]["median"]
     rows.append(("joint distance (mapped joints)", "–" if distance is None else f"{distance:.1f} mm", ""))
     width = [max(len(r[i]) for r in rows) for i in range(3)]
