@@ -56,6 +56,9 @@ class SwapSettings(bpy.types.PropertyGroup):
                           description="Judge with pybullet whether the hands hold the replacement")
     physics_every: IntProperty(name="Every", default=1, min=1,
                                description="Judge every k-th grasp frame (1: all; the physics is the slow part)")
+    grip_search: BoolProperty(name="Grip search", default=True,
+                              description="With the physics check: per grasp, try stronger grips until the "
+                                          "replacement holds in the check (a few seconds per grasp)")
 
 
 # ------------------------------------------------------------------------------ reading
@@ -73,6 +76,7 @@ class SwapCapture(contacts.Capture):
         self.replacement_vertices, self.replacement_faces, self.dummy_scale = in_dummy_frame(self.object, self.replacement)
         self.settings = {"align_how": settings.align.lower(), "offset": tuple(settings.offset),
                          "physics": settings.physics, "physics_every": settings.physics_every,
+                         "grip_search": settings.grip_search,
                          "method": settings.method.lower()}
         if settings.method == 'GRIP':
             from . import gripping
@@ -286,6 +290,7 @@ class HOIKIT_PT_swap(bpy.types.Panel):
         row = layout.row(align=True)
         row.prop(settings, "physics")
         row.prop(settings, "physics_every")
+        row.prop(settings, "grip_search")
         layout.operator("hoikit.swap_prop", icon='FILE_REFRESH')
         report = stored_report(context)
         if report is None:

@@ -7,7 +7,7 @@ per frame. The machine is shared and noisy, so the
 open body's forward pass is timed in the same run and the re-solve is also given in forward
 passes per frame.
 
-    .venv/bin/python scripts/bench_swap.py [--repeat 2]
+    .venv/bin/python scripts/bench_swap.py [--repeat 2] [--grip-search]
 """
 from __future__ import annotations
 
@@ -34,6 +34,7 @@ TARGET_FPS = 60.0
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=2, help="runs (the best is kept)")
+    parser.add_argument("--grip-search", action="store_true", help="also time one swap with the grip search (physics)")
     args = parser.parse_args(argv)
     model = hoikit.open_body()
     base = forward_seconds(model, args.repeat)
@@ -48,6 +49,11 @@ def main(argv=None):
             frames = best["solve_frames"]
             whole += best["seconds"]
             print(f"{side} hand: {best['solve_frames']} frames re-solved at {best['solve_frames_per_second']:.1f} frames/s")
+            if args.grip_search:  # the physics check judges one frame: the search's own cost shows
+                r = swap.swap(take, v, f, align_how="principal", physics_every=10_000).report
+                grips = ", ".join(f"{g['press_mm']:g}/{g['clean_mm']:g} mm" for g in r["grips"])
+                print(f"  with the grip search: grip {grips}, re-solves {r['solve_seconds']:.2f} s, "
+                      f"physics {r['grip_search_physics_seconds']:.2f} s")
     fps = frames / seconds
     print(f"prop: mustard bottle, {len(f)} triangles; {os.cpu_count()} cores")
     print(f"open body forward pass (same run): {base * 1e3:.2f} ms")

@@ -402,3 +402,26 @@ def test_without_pybullet_import_works_and_calls_say_how_to_install(monkeypatch)
         monkeypatch.undo()
         importlib.reload(physics)
     assert physics.available()
+
+
+def test_a_grasp_moved_rigidly_gets_the_same_verdict():
+    """One carried grasp of the open body (a box in its closed hand) judged at eight places and
+    turns of the whole scene, gravity turned with it: the same motion every time. (Judged in
+    world axes, the hand's patches were cut on a world grid and the same grasp moved 0.3-4.2 mm.)"""
+    from hoikit import open_body, rotations, synthetic
+
+    body = open_body()
+    take = synthetic.pick_and_carry(body, carry_s=1.0)
+    f = 50
+    verts, _ = body.forward(take["poses"][f:f + 1], transl=take["trans"][f:f + 1])
+    hand = verts[0].astype(np.float64)
+    obj = take["object_vertices"] @ take["object_rotations"][f].T + take["object_translations"][f]
+    rng = np.random.default_rng(5)
+    moves = [(np.eye(3), rng.uniform(0, 0.03, 3)) for _ in range(5)]
+    moves += [(rotations.aa_to_matrix(rng.normal(0, 1, (1, 3)).astype(np.float32))[0].astype(np.float64), np.zeros(3))
+              for _ in range(3)]
+    shown = [physics.stability(hand @ q.T + t, body.faces, obj @ q.T + t, take["object_faces"],
+                               gravity=q @ np.array([0.0, -G, 0.0])) for q, t in moves]
+    d = np.array([r.displacement_m for r in shown])
+    assert np.ptp(d) < 1e-4, d  # float noise in the turned scene: measured 48 µm (world axes: 0.3-4.2 mm)
+    assert len({r.stable for r in shown}) == 1

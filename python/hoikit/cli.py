@@ -289,7 +289,7 @@ def _swap(args) -> int:
         assets = grip.load_assets(args.checkpoints)
     result = swap.swap(args.take, vertices, triangles, model=args.model, align_how=args.align, offset=offset,
                        physics=not args.no_physics, physics_every=args.physics_every, name=Path(args.replacement).name,
-                       method=args.method, grip_assets=assets)
+                       method=args.method, grip_assets=assets, grip_search=not args.no_grip_search)
     result.write(args.out, Path(args.replacement).stem)
     r = result.report
     _write_report(args.report, {"take": str(args.take), **r})
@@ -315,6 +315,8 @@ def _add_swap_verb(verbs) -> None:
     g.add_argument("--checkpoints", metavar="DIR", help="the GRIP files, for --method grip")
     g.add_argument("--no-physics", action="store_true", help="skip the Bullet stability check")
     g.add_argument("--physics-every", type=int, default=1, help="judge every k-th grasp frame (default 1: all)")
+    g.add_argument("--no-grip-search", action="store_true",
+                   help="keep the first grip instead of trying stronger ones in the physics check (docs/swap.md)")
     g.add_argument("--out", required=True, metavar="NEW_TAKE.npz")
     g.add_argument("--report", metavar="REPORT.json")
     g.set_defaults(run=_swap)

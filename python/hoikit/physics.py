@@ -759,13 +759,24 @@ class _Session:
             raise PhysicsError(f"pybullet failed while {what}: {e}") from e
 
     def frame(self, d: Decomposition, R, t, hand_v, hand_f, p: _Params) -> StabilityResult:
+        # Simulated in the object's frame (hand and gravity turned into it): the verdict then
+        # depends on the grasp alone, not on where in the world it is (the hand's patches and
+        # the shell's cells are cut on a grid, and a world grid cut them differently as the
+        # actor walked: one carried grasp moved 0.3-4.2 mm in 5 steps at eight places).
+        # (A pose within float noise of none is left as is: a box resting flat on a floor has
+        # four coplanar contacts, and 1e-16 of turn changes which ones Bullet keeps.)
+        gravity = p.gravity
+        if not (np.allclose(R, np.eye(3), rtol=0.0, atol=1e-12) and np.allclose(t, 0.0, rtol=0.0, atol=1e-12)):
+            hand_v = (np.asarray(hand_v, np.float64) - t) @ R
+            gravity = tuple(float(x) for x in np.asarray(R, np.float64).T @ np.asarray(p.gravity, np.float64))
+            R, t = np.eye(3), np.zeros(3)
         pb, call = self.pb, self.call
         call("resetting the simulation", pb.resetSimulation)
         call("setting the engine parameters", pb.setPhysicsEngineParameter,
              fixedTimeStep=p.timestep, numSubSteps=0, numSolverIterations=p.solver_iterations,
              useSplitImpulse=0, contactERP=p.contact_erp, erp=p.contact_erp, frictionERP=p.contact_erp,
              enableConeFriction=1, deterministicOverlappingPairs=1, restitutionVelocityThreshold=0.0)
-        call("setting gravity", pb.setGravity, *p.gravity)
+        call("setting gravity", pb.setGravity, *gravity)
         hands = []
         for pv, pf in _patches(hand_v, hand_f, _start_box(d, R, t), PATCH_M, NEAR_M):
             shape = call("building the hand's triangle mesh", pb.createCollisionShape, pb.GEOM_MESH,

@@ -24,11 +24,20 @@ from .spatial import MeshIndex
 
 ALIGNMENTS = ("as_is", "principal", "bounds")
 METHODS = ("solve", "grip")  # the hands re-solved onto the transferred contacts, or made by GRIP
+PRESS_BAND_M = 0.0005  # a vertex this close to the dummy (or inside it) touched it: it may press
 TRANSFER_M = 0.004  # hand vertices this close to the dummy carry a contact over (GRAB's ε is 4.5 mm)
 CONTACT_M = grasp.CONTACT_M  # a digit within 2 mm of the prop touches it (the issue's report)
 REACHED_M = 0.003  # a transferred target counts as reached within 3 mm
 RAMP_FRAMES = 10  # frames over which the change fades in before a grasp and out after it
 KEY_ROUNDS = 40  # rounds for each grasp's key frame (the others start from it)
+SQUEEZE_M = 0.0003  # how far the solver lets the fingertips press in (hoikit_fit::grasp::SQUEEZE_M)
+# Grips a swap can take, the least change first: (how deep the vertices that touched the dummy
+# press into the replacement, how far inside the push-only rounds may leave any vertex), metres.
+# With the physics check on, each grasp takes the first whose probe frames all hold (docs/swap.md).
+EDGE_PROBE = 4  # frames into a grasp where its first and last probes sit (the smoothing's reach, 2σ)
+MARGIN_M = 0.0006  # a grip whose probes all move less than this is taken at once (else the best of all)
+PROBES = 7  # frames of each grasp judged per grip: its middle, and evenly to EDGE_PROBE in from its ends
+GRIPS = ((0.0, 0.0012), (0.0003, 0.0012), (0.0006, 0.0012), (0.001, 0.0012), (0.0003, 0.0002), (0.0006, 0.0002))
 PHYSICS_CHUNK = 8  # grasp frames per physics call (progress and cancel between calls)
 RAMP_SIGMA = 2.0  # frames: the Gaussian over the fingers' motion in the ramps (_smooth_ramps)
 SMOOTH_SIGMA = 2.0  # frames: the Gaussian over the change inside a grasp (no jitter)
@@ -155,8 +164,14 @@ def _outward(index: MeshIndex, points: np.ndarray, normals: np.ndarray, step: fl
 @dataclass
 class _Transfer:
     vertices: np.ndarray  # (N,) model vertices
-    points: np.ndarray  # (N, 3) targets in the object's frame
+    points: np.ndarray  # (N, 3) targets in the object's frame (pressed ones on the surface)
     dummy_points: np.ndarray  # (N, 3) where they touched the dummy
+    normals: np.ndarray  # (N, 3) the replacement's outward normal at each target's surface point
+    pressed: np.ndarray  # (N,) bool: the vertex touched or pressed into the dummy
+
+    def pressing(self, press_m: float) -> np.ndarray:
+        """The targets with the touching vertices ``press_m`` inside the replacement."""
+        return self.points - self.normals * (press_m * self.pressed)[:, None]
 
 
 def _transfer(local: np.ndarray, verts_ids: np.ndarray, dummy: MeshIndex, dummy_v, dummy_f,
@@ -167,15 +182,16 @@ def _transfer(local: np.ndarray, verts_ids: np.ndarray, dummy: MeshIndex, dummy_
     cp = dummy.closest_points(local.astype(np.float32), transfer_m)
     near = np.isfinite(cp.distances)
     if not near.any():
-        return _Transfer(np.zeros(0, np.uint32), np.zeros((0, 3)), np.zeros((0, 3)))
+        return _Transfer(np.zeros(0, np.uint32), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool))
     p, at = local[near], cp.points[near].astype(np.float64)
     n_d = _outward(dummy, at, _normals(dummy_v, dummy_f, cp.triangles[near]))
     # the vertex's offset from its touch point, outside only (a pressed vertex targets the surface)
-    off = (p - at) * (np.einsum("ij,ij->i", p - at, n_d) > 0)[:, None]
+    signed = np.einsum("ij,ij->i", p - at, n_d)
+    off = (p - at) * (signed > 0)[:, None]
     rc = rep.closest_points(at.astype(np.float32))
     on = rc.points.astype(np.float64)
     n_r = _outward(rep, on, _normals(rep_v, rep_f, rc.triangles))
-    return _Transfer(verts_ids[near].astype(np.uint32), on + _turn(n_d, n_r, off), at)
+    return _Transfer(verts_ids[near].astype(np.uint32), on + _turn(n_d, n_r, off), at, n_r, signed <= PRESS_BAND_M)
 
 
 def _turn(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -258,7 +274,7 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
          offset=(0.0, 0.0, 0.0), sides=("right", "left"), transfer_m: float = TRANSFER_M,
          rounds: int = 4, stay: float = 0.01, wrist_range_rad: float = 0.0, ramp_frames: int = RAMP_FRAMES, smooth_sigma: float = SMOOTH_SIGMA,
          physics: bool = True, physics_every: int = 1, progress=None, name: str = "replacement",
-         method: str = "solve", grip_assets=None) -> SwapResult:
+         method: str = "solve", grip_assets=None, grip_search: bool = True) -> SwapResult:
     """Swap the take's dummy prop for the replacement (``align_how``: see ``align``).
 
     ``method`` "solve" re-solves the hands onto the contacts transferred from the dummy (no
@@ -267,6 +283,8 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
     an SMPL-X body). The report is the same for both.
 
     ``wrist_range_rad``: how far the wrists may turn (0: the arms stay as captured).
+    ``grip_search`` (with ``physics``): each grasp tries the ``GRIPS`` in turn on three of its
+    frames in the physics check and takes the first that holds them all (else the best).
     ``progress(done, total) -> bool``: called between stages and chunks of frames; returning
     False cancels (``SwapError('cancelled')``, nothing written). ``physics_every``: judge every
     k-th grasp frame in the physics check (1 = all). Raises SwapError for bad input."""
@@ -322,8 +340,11 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
                                      lambda done, total: tick(frames + done * frames // max(total, 1), 3 * frames))
         solve_seconds, solve = time.perf_counter() - t0, np.arange(frames)
     else:
-        poses, solve_seconds = _solve(model, rep, src, trans, R, T, betas, sides, solve, targets, held, rounds, stay,
-                                      wrist_range_rad, ramp_frames, smooth_sigma, tick)
+        judge = _judge(model, take, betas, trans, rv, rf, R, T) if physics and grip_search else None
+        poses, solve_seconds, extra["grips"], judging = _solve(
+            model, rep, src, trans, R, T, betas, sides, solve, targets, held, rounds, stay, wrist_range_rad,
+            ramp_frames, smooth_sigma, tick, judge)
+        extra["grip_search_physics_seconds"] = round(judging, 3)
     result = SwapResult(take, poses.astype(np.float32), rv, rf, {s: np.flatnonzero(held[s]) for s in sides})
     tick(2 * frames, 3 * frames)
     result.report = _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, physics,
@@ -336,6 +357,25 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
                           "seconds": round(time.perf_counter() - started, 3)})
     tick(3 * frames, 3 * frames)
     return result
+
+
+def _judge(model, take, betas, trans, rv, rf, R, T):
+    """The physics verdicts of solved frames (rows, poses), or None when pybullet is missing."""
+    from . import physics as bullet
+    if not bullet.available():
+        return None
+    gravity = _gravity(take)
+
+    def judge(rows, poses):
+        verts, _ = model.forward(poses.astype(np.float32), betas=betas if len(betas) else None,
+                                 transl=trans[rows].astype(np.float32))
+        return bullet.stability_over_frames(verts, model.faces, rv, rf, rotations=R[rows], translations=T[rows],
+                                            gravity=gravity).results
+    return judge
+
+
+def _gravity(take) -> tuple:
+    return (0.0, -9.81, 0.0) if take.up_axis == "y" else (0.0, 0.0, -9.81)
 
 
 def _grip(model, src, trans, betas, rv, R, T, framerate, assets, tick):
@@ -353,35 +393,58 @@ def _grip(model, src, trans, betas, rv, R, T, framerate, assets, tick):
 
 
 def _solve(model, rep, src, trans, R, T, betas, sides, solve, targets, held, rounds, stay, wrist_range_rad,
-           ramp_frames, smooth_sigma, tick):
+           ramp_frames, smooth_sigma, tick, judge=None):
     """The hands re-solved onto the transferred targets in the grasp frames, faded around them.
-    Returns the poses and the solve's seconds."""
+    ``judge(rows, poses)``: the physics verdicts of solved frames, or None (no grip search).
+    Returns the poses, the solve's seconds and per grasp the grip it took."""
     frames = len(src)
-    per_frame_targets = [[(t.vertices, t.points) if (t := targets[s][f]) is not None else
-                          (np.zeros(0, np.uint32), np.zeros((0, 3))) for s in sides] for f in solve]
+    per_frame = [[targets[s][f] for s in sides] for f in solve]
     solved = np.asarray(src, np.float32).copy()
-    t0 = time.perf_counter()
-    # Each grasp's middle frame first, with many rounds (the replacement may need the fingers far
-    # from where they held the dummy); every frame of that grasp then starts from its solution.
-    windows = _windows(np.isin(np.arange(frames), solve))
-    keys = np.array([(a + b) // 2 for a, b in windows])
-    window_of = np.concatenate([np.full(b - a + 1, k) for k, (a, b) in enumerate(windows)])
+    t0, judging = time.perf_counter(), 0.0
+    empty = (np.zeros(0, np.uint32), np.zeros((0, 3)))
 
-    def run(rows, n_rounds, init=None):  # rows: frames, all in `solve`
+    def run(rows, n_rounds, grip, init=None):  # rows: frames, all in `solve`
+        press, clean = grip
+        wanted = [[(t.vertices.tolist(), t.pressing(press).tolist()) if t is not None else empty for t in per_frame[i]]
+                  for i in np.searchsorted(solve, rows)]
         return _native.grasp_resolve_frames(
             model._m, rep._native, betas.tolist(), np.ascontiguousarray(src[rows]), np.ascontiguousarray(trans[rows]),
-            np.ascontiguousarray(R[rows]), np.ascontiguousarray(T[rows]),
-            [[(v.tolist(), p.tolist()) for v, p in per_frame_targets[i]] for i in np.searchsorted(solve, rows)],
-            list(sides), rounds=n_rounds, stay=stay, init=init, wrist_range_rad=wrist_range_rad)
+            np.ascontiguousarray(R[rows]), np.ascontiguousarray(T[rows]), wanted, list(sides), rounds=n_rounds,
+            stay=stay, init=init, wrist_range_rad=wrist_range_rad, squeeze_m=max(SQUEEZE_M, press),
+            clean_m=clean).astype(np.float64)
 
-    key_pose = run(keys, KEY_ROUNDS).astype(np.float64)
-    start_of = key_pose[window_of]
-    for a in range(0, len(solve), 64):
-        sl = solve[a:a + 64]
-        tick(frames + a * frames // max(len(solve), 1), 3 * frames)
-        solved[sl] = run(sl, rounds, np.ascontiguousarray(start_of[a:a + 64]))
-    solve_seconds = time.perf_counter() - t0
-    return _blend(model, src, solved, held, sides, ramp_frames, smooth_sigma), solve_seconds
+    grips = []
+    for a, b in _windows(np.isin(np.arange(frames), solve)):
+        tick(frames + np.searchsorted(solve, a) * frames // max(len(solve), 1), 3 * frames)
+        # The middle frame first, with many rounds (the replacement may need the fingers far from
+        # where they held the dummy); every frame of the grasp then starts from its solution.
+        key = (a + b) // 2
+        half = PROBES // 2 + 1
+        probes = np.unique(np.r_[np.linspace(min(a + EDGE_PROBE, key), key, half), np.linspace(key, max(b - EDGE_PROBE, key), half)]
+                           .round().astype(int))
+        rows = np.arange(a, b + 1)
+        best = None
+        for grip in GRIPS if judge is not None else GRIPS[:1]:
+            trial = solved.copy()
+            start = np.repeat(run(np.array([key]), KEY_ROUNDS, grip), len(rows), axis=0)
+            for c in range(0, len(rows), 64):
+                trial[rows[c:c + 64]] = run(rows[c:c + 64], rounds, grip, np.ascontiguousarray(start[c:c + 64]))
+            t1 = time.perf_counter()
+            # judged as the take will have them: smoothed in time and faded around the grasp
+            verdicts = [] if judge is None else judge(probes, _blend(model, src, trial, held, sides, ramp_frames,
+                                                                     smooth_sigma)[probes])
+            judging += time.perf_counter() - t1
+            score = (sum(r.stable for r in verdicts), -max([r.displacement_m for r in verdicts] or [0.0]))
+            if best is None or score > best[2]:
+                best = (grip, trial, score, verdicts)
+            if score[0] == len(verdicts) and -score[1] < MARGIN_M:
+                break
+        grip, solved, _, verdicts = best
+        grips.append({"frames": [int(a), int(b)], "press_mm": grip[0] * 1e3, "clean_mm": grip[1] * 1e3,
+                      "probe_frames": [int(f) for f in probes] if verdicts else [],
+                      "probe_stable": [bool(r.stable) for r in verdicts]})
+    solve_seconds = time.perf_counter() - t0 - judging
+    return _blend(model, src, solved, held, sides, ramp_frames, smooth_sigma), solve_seconds, grips, judging
 
 
 def _blend(model, src, solved, held, sides, ramp, sigma) -> np.ndarray:
@@ -511,7 +574,7 @@ def _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, 
         stable["physics_problem"] = f"pybullet is not installed (pip install {bullet.PYBULLET_REQUIREMENT})"
     elif physics:
         judged = grasp_frames[::max(1, int(every))]
-        gravity = (0.0, -9.81, 0.0) if take.up_axis == "y" else (0.0, 0.0, -9.81)
+        gravity = _gravity(take)
         results = []
         for a in range(0, len(judged), PHYSICS_CHUNK):  # in chunks: progress and cancel between them
             tick(a, len(judged))

@@ -41,12 +41,14 @@ pub struct GraspOptions {
     /// How deep the pads press into the surface (m): a grip holds by it (with the hand fixed,
     /// as in the thesis' physics check, only pressure holds an object against gravity).
     pub squeeze_m: f64,
+    /// After the closing, push-only rounds bring every vertex to within this of the grip (m).
+    pub clean_m: f64,
     pub correctives: bool,
 }
 
 impl Default for GraspOptions {
     fn default() -> Self {
-        GraspOptions { side: "right".into(), rounds: 40, contact_m: 0.002, wrist_range_rad: 0.15, squeeze_m: SQUEEZE_M, correctives: true }
+        GraspOptions { side: "right".into(), rounds: 40, contact_m: 0.002, wrist_range_rad: 0.15, squeeze_m: SQUEEZE_M, clean_m: CLEAN_TOLERANCE_M, correctives: true }
     }
 }
 
@@ -75,10 +77,11 @@ pub const SQUEEZE_M: f64 = 0.0003;
 /// Vertices deeper than the grip by this much are pushed back to it (m).
 const PUSH_TOLERANCE_M: f64 = 0.0005;
 /// After the closing, push-only rounds bring every vertex to within this of the grip (m).
-const CLEAN_TOLERANCE_M: f64 = 0.0002;
+pub const CLEAN_TOLERANCE_M: f64 = 0.0002;
 const CLEAN_ROUNDS: usize = 16;
-const SWAP_CLEAN_TOLERANCE_M: f64 = 0.0012;
-const SWAP_CLEAN_ROUNDS: usize = 3;
+/// A swap's targets are where the captured contacts were: by default only deep vertices are trimmed.
+pub const SWAP_CLEAN_TOLERANCE_M: f64 = 0.0012;
+const SWAP_CLEAN_ROUNDS: usize = 8;
 /// Every how many hand vertices one is held in place while others are pushed out (the joints
 /// are held as well by a few hundred as by all, at a fraction of the cost).
 const HOLD_STRIDE: usize = 6;
@@ -364,8 +367,7 @@ impl HandSolver {
         // The pulls may leave a vertex up to PUSH_TOLERANCE_M + NEW_DEPTH_M deeper than the grip:
         // a few rounds that only push bring the whole hand to within CLEAN_TOLERANCE_M of it.
         // (A swap's targets are where the captured contacts were: only deep vertices are trimmed.)
-        let (clean, clean_rounds) =
-            if matches!(goal, Goal::Surface) { (CLEAN_TOLERANCE_M, CLEAN_ROUNDS) } else { (SWAP_CLEAN_TOLERANCE_M, SWAP_CLEAN_ROUNDS) };
+        let (clean, clean_rounds) = (opts.clean_m, if matches!(goal, Goal::Surface) { CLEAN_ROUNDS } else { SWAP_CLEAN_ROUNDS });
         for _ in 0..clean_rounds {
             if c.depth() <= opts.squeeze_m + clean {
                 break;
@@ -483,7 +485,7 @@ pub struct SwapOptions {
 
 impl Default for SwapOptions {
     fn default() -> Self {
-        SwapOptions { sides: vec!["right".into(), "left".into()], grasp: GraspOptions { rounds: 4, ..GraspOptions::default() }, stay: 0.01 }
+        SwapOptions { sides: vec!["right".into(), "left".into()], grasp: GraspOptions { rounds: 4, clean_m: SWAP_CLEAN_TOLERANCE_M, ..GraspOptions::default() }, stay: 0.01 }
     }
 }
 

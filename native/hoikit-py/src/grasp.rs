@@ -1,7 +1,7 @@
 //! Auto-grasp (`hoikit_fit::grasp`): argument conversion only.
 use super::{array, value_err, PyModel};
 use crate::spatial::PyMeshIndex;
-use hoikit_fit::grasp::{auto_grasp, resolve_frames, GraspOptions, SwapFrame, SwapOptions};
+use hoikit_fit::grasp::{auto_grasp, resolve_frames, GraspOptions, SwapFrame, SwapOptions, CLEAN_TOLERANCE_M, SQUEEZE_M, SWAP_CLEAN_TOLERANCE_M};
 use numpy::{PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -33,7 +33,7 @@ fn grasp_auto<'py>(
     }
     let pose: Vec<[f64; 3]> = pose.as_slice().map_err(|_| value_err("pose must be C-contiguous"))?
         .chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-    let opts = GraspOptions { side: side.to_string(), rounds, contact_m, wrist_range_rad, squeeze_m, correctives };
+    let opts = GraspOptions { side: side.to_string(), rounds, contact_m, wrist_range_rad, squeeze_m, clean_m: CLEAN_TOLERANCE_M, correctives };
     let (m, index) = (model.get().inner.clone(), object.get().inner.clone());
     let g = py.detach(|| auto_grasp(&m, &pose, &betas, transl, &index, &opts)).map_err(|e| value_err(e.to_string()))?;
     let d = PyDict::new(py);
@@ -60,7 +60,8 @@ fn rows_of<'a>(a: &'a PyReadonlyArrayDyn<'_, f64>, what: &str, tail: &[usize]) -
 /// Returns poses (F, J, 3) with only the hands changed.
 #[pyfunction]
 #[pyo3(signature = (model, object, betas, poses, transls, rotations, translations, targets, sides,
-                    rounds = 4, stay = 0.01, wrist_range_rad = 0.0, contact_m = 0.002, correctives = true, init = None))]
+                    rounds = 4, stay = 0.01, wrist_range_rad = 0.0, contact_m = 0.002, correctives = true, init = None,
+                    squeeze_m = SQUEEZE_M, clean_m = SWAP_CLEAN_TOLERANCE_M))]
 #[allow(clippy::too_many_arguments)]
 fn grasp_resolve_frames<'py>(
     py: Python<'py>,
@@ -79,7 +80,12 @@ fn grasp_resolve_frames<'py>(
     contact_m: f64,
     correctives: bool,
     init: Option<PyReadonlyArrayDyn<'_, f64>>,
+    squeeze_m: f64,
+    clean_m: f64,
 ) -> PyResult<Bound<'py, numpy::PyArrayDyn<f32>>> {
+    if !(squeeze_m.is_finite() && squeeze_m >= 0.0 && clean_m.is_finite() && clean_m >= 0.0) {
+        return Err(value_err(format!("squeeze_m {squeeze_m} and clean_m {clean_m} must be finite and ≥ 0")));
+    }
     let j = model.get().inner.num_joints();
     let (n, p) = rows_of(&poses, "poses", &[j, 3])?;
     let init = match &init {
@@ -117,7 +123,7 @@ fn grasp_resolve_frames<'py>(
             init: init.map(|x| x[3 * j * k..3 * j * (k + 1)].chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()),
         });
     }
-    let grasp = GraspOptions { rounds, contact_m, wrist_range_rad, correctives, ..GraspOptions::default() };
+    let grasp = GraspOptions { rounds, contact_m, wrist_range_rad, squeeze_m, clean_m, correctives, ..GraspOptions::default() };
     let opts = SwapOptions { sides, grasp, stay };
     let (m, index) = (model.get().inner.clone(), object.get().inner.clone());
     let out = py.detach(|| resolve_frames(&m, &betas, &index, &frames, &opts)).map_err(|e| value_err(e.to_string()))?;
