@@ -976,7 +976,6 @@ def stability_over_frames(hand_vertices, hand_faces, object_vertices, object_fac
     _pybullet()
     results = []
     decomposition = None
-    t0 = time.perf_counter()
     if not len(frames):
         if posed:
             decomposition = _decompose(rest, of, int(vhacd_resolution), VHACD_CONCAVITY, VHACD_MAX_HULL_VERTICES)[0]
