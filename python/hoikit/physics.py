@@ -739,16 +739,17 @@ class _Session:
             if self._dir is None:
                 self._dir = tempfile.TemporaryDirectory(prefix="hoikit-physics-")
             path = os.path.join(self._dir.name, f"hulls{len(self._files)}.obj")
+            parts, base = [], 1
+            for i, h in enumerate(local_hulls):
+                # pybullet builds each ``o`` group's hull from the vertices its faces use
+                fan = np.stack([np.zeros(len(h) - 2, np.int64), np.arange(1, len(h) - 1),
+                                np.arange(2, len(h))], axis=1) + base
+                # one %-format per group: a line-by-line f-string took a third of a shell's build
+                parts += [f"o hull_{i}\n", ("v %.12g %.12g %.12g\n" * len(h)) % tuple(np.asarray(h, float).ravel()),
+                          ("f %d %d %d\n" * len(fan)) % tuple(fan.ravel().tolist())]
+                base += len(h)
             with open(path, "w") as fh:
-                base = 1
-                for i, h in enumerate(local_hulls):
-                    # pybullet builds each ``o`` group's hull from the vertices its faces use
-                    fan = np.stack([np.zeros(len(h) - 2, np.int64), np.arange(1, len(h) - 1),
-                                    np.arange(2, len(h))], axis=1)
-                    fh.write(f"o hull_{i}\n")
-                    fh.write("".join(f"v {x:.12g} {y:.12g} {z:.12g}\n" for x, y, z in h))
-                    fh.write("".join(f"f {a} {b} {c}\n" for a, b, c in fan + base))
-                    base += len(h)
+                fh.write("".join(parts))
             self._files[key] = path
         return path
 
