@@ -18,6 +18,8 @@ from .operators import report_failure
 
 PROP_REPORT = "hoikit_grasp_report"  # JSON of the last grasp (body mesh object)
 SIDE_ITEMS = (('RIGHT', "Right", "The right hand"), ('LEFT', "Left", "The left hand"))
+KIND_ITEMS = (('POWER', "Power", "The whole hand closes on the object"),
+              ('PINCH', "Pinch", "Thumb, index and middle finger close; the others curl and stop short of it"))
 ERRORS = (ValueError, OSError, models.BodyModelError)
 
 
@@ -25,6 +27,7 @@ class GraspSettings(bpy.types.PropertyGroup):
     object: PointerProperty(name="Object", type=bpy.types.Object, poll=is_plain_mesh,
                             description="The mesh the hand closes on")
     side: EnumProperty(name="Hand", items=SIDE_ITEMS, default='RIGHT')
+    kind: EnumProperty(name="Grasp", items=KIND_ITEMS, default='POWER')
 
 
 def from_blender(points) -> np.ndarray:
@@ -83,7 +86,8 @@ class HOIKIT_OT_auto_grasp(bpy.types.Operator):
             transl = np.array(armature.pose.bones[names[0]].location[:], dtype=np.float64)
             betas = rig.shape_key_values(body, rig.SHAPE_PREFIX)
             vertices, faces = object_in_model(armature, settings.object)
-            g = grasp_module().auto_grasp(model, vertices, faces, pose=pose, transl=transl, betas=betas, side=side)
+            g = grasp_module().auto_grasp(model, vertices, faces, pose=pose, transl=transl, betas=betas, side=side,
+                                          kind=settings.kind.lower())
             report = grasp_module().report(model, g, vertices, faces)
         except ERRORS as err:
             self.report({'ERROR'}, f"Auto-grasp on {settings.object.name}: {err}")
@@ -113,6 +117,7 @@ class HOIKIT_PT_grasp(bpy.types.Panel):
         settings = context.scene.hoikit_grasp
         layout.prop(settings, "object")
         layout.prop(settings, "side")
+        layout.prop(settings, "kind")
         layout.operator("hoikit.auto_grasp", icon='HAND')
         _, body = rig.find_body(context.active_object)
         text = body.get(PROP_REPORT) if body is not None else None

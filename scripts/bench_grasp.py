@@ -42,6 +42,7 @@ def forward_seconds(model, repeat: int) -> float:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="runs of the whole set (the best is kept per grasp)")
+    parser.add_argument("--kind", choices=("power", "pinch"), default="power", help="grasp kind (hoikit.grasp.KINDS)")
     args = parser.parse_args(argv)
     model = hoikit.open_body()
     base = forward_seconds(model, args.repeat)
@@ -55,7 +56,8 @@ def main(argv=None):
         for name, v, f in meshes:
             row = []
             for approach in APPROACHES:
-                runs = [grasp.auto_grasp(model, v, f, approach=approach, physics=physics) for _ in range(args.repeat)]
+                runs = [grasp.auto_grasp(model, v, f, approach=approach, physics=physics, kind=args.kind)
+                        for _ in range(args.repeat)]
                 g = runs[-1]
                 r = grasp.report(model, g, v, f)
                 held, stable = held + g.holds(), stable + bool(r["stable"])

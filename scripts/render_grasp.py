@@ -2,7 +2,7 @@
 """Auto-grasp renders (issue 11, to look at): the open body's right hand closed on each shipped
 YCB mesh and the tea cup from an approach, the hand and the object seen from three sides.
 
-    .venv/bin/python scripts/render_grasp.py [--out out/grasp] [--approach 1,0,0]
+    .venv/bin/python scripts/render_grasp.py [--out out/grasp] [--approach 1,0,0] [--kind power|pinch]
 
 Writes one PNG per object (hand and object only, Workbench) and prints each grasp's report line.
 """
@@ -49,6 +49,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=REPO / "out" / "grasp")
     parser.add_argument("--approach", default="1,0,0", help="X,Y,Z from the hand to the object")
+    parser.add_argument("--kind", choices=tuple(grasp.KINDS), default="power", help="grasp kind (hoikit.grasp.KINDS)")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     approach = [float(x) for x in args.approach.split(",")]
@@ -56,10 +57,10 @@ def main(argv=None):
     for name, node in OBJECTS:
         v, f = mesh.load_mesh(MESHES / name, node)
         v = v - (v.min(axis=0) + v.max(axis=0)) / 2
-        g = grasp.auto_grasp(model, v, f, approach=approach)
+        g = grasp.auto_grasp(model, v, f, approach=approach, kind=args.kind)
         r = grasp.report(model, g, v, f)
         both = hand_and_object(model, g, v, f, "right")
-        png = args.out.resolve() / f"{Path(name).stem}{'_' + node if node else ''}.png"
+        png = args.out.resolve() / f"{Path(name).stem}{'_' + node if node else ''}{'' if args.kind == 'power' else '_' + args.kind}.png"
         render(png, [Panel(*both, np.zeros((0, 3)), view=a) for a in (0.0, np.pi / 2, np.pi)], resolution=(1500, 500))
         print(f"{png.name}: {', '.join(r['fingers_in_contact']) or 'no digit'} touch; holds {r['holds']}; "
               f"penetration {r['penetration_depth_mm']:.1f} mm / {r['penetration_volume_cm3']:.2f} cm³; stable {r['stable']}")

@@ -179,3 +179,32 @@ def test_auto_grasp_on_smplx_hands(smplx_body, side):
         r = grasp.report(smplx_body, g, v, f, physics=False)
         assert r["holds"], (approach, r["fingers_in_contact"])
         assert r["penetration_depth_mm"] <= 2.0 and r["penetration_volume_cm3"] <= 1.95
+
+
+@pytest.mark.parametrize("name, node, approach", [("tea_set_polyhaven/tea_set_01_1k.gltf", "cup_small_01", (1, 0, 0)),
+                                                  ("ycb_006_mustard_bottle.obj", None, (0, 0, -1))])
+def test_a_pinch_closes_thumb_index_and_middle_and_curls_the_others_short(body, data_dir, name, node, approach):
+    """kind="pinch": the palm is held off the object, the thumb, index and middle finger close onto
+    it, and the ring and little finger curl towards it but stop about 15 mm short (relaxed, not
+    straight); a power grasp of the same placement closes them all."""
+    v, f = mesh.load_mesh(data_dir / MESHES / name, node)
+    v = v - (v.min(axis=0) + v.max(axis=0)) / 2
+    g = grasp.auto_grasp(body, v, f, approach=approach, kind="pinch", physics=False)
+    r = grasp.report(body, g, v, f, physics=False)
+    assert r["kind"] == "pinch" and r["holds"]
+    assert {"thumb", "index", "middle"} <= set(r["fingers_in_contact"])
+    assert not {"ring", "pinky"} & set(r["fingers_in_contact"])
+    p = g.info["placement"]
+    start, transl = grasp.place_hand(body, v, f, approach, gap=grasp.PINCH_GAP_M, wrap=p["wrap"], shift=p["shift_m"],
+                                     fingers_up=p["fingers_up"])
+    index = grasp._object_index(v, f)
+
+    def gap(pose, digit):  # the digit's outer segments' distance to the object
+        verts, _ = body.forward(np.asarray(pose, np.float32)[None], transl=np.asarray(transl, np.float32)[None])
+        return float(index.closest_points(verts[0][digit_vertices(body, "right", digit)]).distances.min())
+
+    for digit in ("ring", "pinky"):  # nearer than they started, and not touching
+        assert 0.005 < gap(g.pose, digit) < gap(start, digit) - 0.005, digit
+    assert r["penetration_depth_mm"] <= 2.0 and r["penetration_volume_cm3"] <= 1.95
+    with pytest.raises(ValueError, match="unknown grasp kind"):
+        grasp.auto_grasp(body, v, f, kind="lateral")

@@ -29,6 +29,11 @@ PLACEMENTS = ((0, 0.0, False), (1, 0.0, False), (0, 0.33, False), (0, -0.33, Fal
 DOWN = np.array([0.0, -1.0, 0.0])  # gravity in model axes (Y up), as the physics check has it
 PALM_GAP_M = 0.012  # place_hand puts the palm this far in front of the object
 PALM_RADIUS_M = 0.03  # place_hand puts the palm over the object's material within this of its centre line
+PINCH_GAP_M = 0.03  # a pinch's palm is held this far off: only the fingertips reach
+# Grasp kinds: which digits close (DIGITS order) and how far the palm is placed from the object.
+# A power grasp closes the whole hand with the palm near the object; a pinch (precision) grasp
+# closes the thumb, index and middle finger with the palm held off, so only the fingertips reach.
+KINDS = {"power": ((True,) * 5, PALM_GAP_M), "pinch": ((True, True, True, False, False), PINCH_GAP_M)}
 
 
 @dataclass
@@ -175,19 +180,26 @@ def start_depth(model, index: MeshIndex, hand, pose, transl, betas=None) -> floa
 
 def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, side: str = "right", approach=None,
                rounds: int = 40, contact_m: float = CONTACT_M, wrist_range_rad: float = 0.15,
-               squeeze_m: float = 0.0003, correctives: bool = True, physics: bool = True) -> Grasp:
+               squeeze_m: float = 0.0003, correctives: bool = True, physics: bool = True,
+               kind: str = "power") -> Grasp:
     """Close the ``side`` hand of the body posed by ``pose`` (J, 3), ``transl`` and ``betas`` onto
     the object ``(vertices, triangles)``. Without ``pose`` the hand is placed first
     (``place_hand`` along ``approach``, default −Z: coming from in front of the object), and the
     placements are tried in turn until one grips or, with ``physics`` (and pybullet installed),
     until one holds the object in the thesis' physics check. A hand that starts more than 1 cm
-    inside the object is refused (ValueError)."""
+    inside the object is refused (ValueError). ``kind`` (``KINDS``): "power" closes the whole hand,
+    "pinch" the thumb, index and middle finger with the palm held off the object."""
+    if kind not in KINDS:
+        raise ValueError(f"unknown grasp kind {kind!r}; use one of {', '.join(KINDS)}")
+    digits, gap = KINDS[kind]
     index = _object_index(vertices, triangles)
     betas = np.zeros(0) if betas is None else np.asarray(betas, np.float64).ravel()
     solve = lambda p, t, n=rounds: _close(model, index, p, t, betas, side, n, contact_m, wrist_range_rad,  # noqa: E731
-                                          squeeze_m, correctives)
+                                          squeeze_m, correctives, digits)
     if pose is not None:
-        return solve(pose, transl)
+        g = solve(pose, transl)
+        g.info["kind"] = kind
+        return g
     from . import physics as bullet
 
     judge = physics and bullet.available()
@@ -199,10 +211,11 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
     # A candidate is judged once it holds (thumb plus two fingers within contact_m), taken once it
     # grips (they press) or, judged, once it holds the object in the physics check.
     for k, (wrap, shift, up) in enumerate(PLACEMENTS):
-        p, t = place_hand(model, vertices, triangles, a, side, betas if len(betas) else None, index=index,
+        p, t = place_hand(model, vertices, triangles, a, side, betas if len(betas) else None, gap=gap, index=index,
                           wrap=wrap, shift=shift * half, fingers_up=up)
         g = solve(p, t, rounds if k == 0 else max(1, rounds // 2))  # the fallbacks get half the rounds
         g.info["placement"] = {"candidate": k, "wrap": wrap, "shift_m": round(shift * half, 4), "fingers_up": up}
+        g.info["kind"] = kind
         if judge and g.holds(contact_m):
             g.info["physics"] = _physics(model, g, vertices, triangles)
             g.info["stable"] = g.info["physics"]["stable"]
@@ -227,13 +240,14 @@ def _physics(model, g: Grasp, vertices, triangles) -> dict:
         return {"stable": False, "stable_ratio": 0.0, "object_displacement_mm": None, "physics_problem": str(err)}
 
 
-def _close(model, index, pose, transl, betas, side, rounds, contact_m, wrist_range_rad, squeeze_m, correctives) -> Grasp:
+def _close(model, index, pose, transl, betas, side, rounds, contact_m, wrist_range_rad, squeeze_m, correctives,
+           digits=KINDS["power"][0]) -> Grasp:
     pose = np.ascontiguousarray(np.asarray(pose, np.float64).reshape(model.num_joints, 3))
     transl = np.zeros(3) if transl is None else np.asarray(transl, np.float64).reshape(3)
     started = time.perf_counter()
     d = _native.grasp_auto(model._m, index._native, pose, betas.tolist(), transl.tolist(), side=side, rounds=rounds,
                            contact_m=contact_m, wrist_range_rad=wrist_range_rad, squeeze_m=squeeze_m,
-                           correctives=correctives)
+                           correctives=correctives, digits=list(digits))
     return Grasp(np.asarray(d["pose"], np.float32), betas, transl, side, np.asarray(d["digit_distance_m"]),
                  float(d["penetration_depth_m"]), int(d["rounds"]), time.perf_counter() - started,
                  {"digit_signed_m": [float(x) for x in d["digit_signed_m"]], "squeeze_m": float(squeeze_m)})
@@ -256,7 +270,7 @@ def report(model, grasp: Grasp, vertices, triangles, contact_m: float = CONTACT_
                    "physics_problem": f"pybullet is not installed (pip install {bullet.PYBULLET_REQUIREMENT})"}
     elif physics:  # the check auto_grasp ran on this very grasp, or a new one
         verdict = grasp.info.get("physics") or _physics(model, grasp, vertices, triangles)
-    return {**verdict, "side": grasp.side, "fingers_in_contact": grasp.touching(contact_m),
+    return {**verdict, "side": grasp.side, "kind": grasp.info.get("kind", "power"), "fingers_in_contact": grasp.touching(contact_m),
             "digit_distance_mm": [round(float(d) * 1e3, 3) for d in grasp.digit_distance_m],
             "holds": grasp.holds(contact_m), "contact_ratio": 1.0 if grasp.holds(contact_m) else 0.0,
             "penetration_depth_mm": float(metrics.penetration(obj, verts[0])["max"]) * 1e3,

@@ -44,11 +44,14 @@ pub struct GraspOptions {
     /// After the closing, push-only rounds bring every vertex to within this of the grip (m).
     pub clean_m: f64,
     pub correctives: bool,
+    /// The digits that close onto the object (`DIGITS` order); the others keep their start pose
+    /// (a pinch closes the thumb, index and middle finger only).
+    pub digits: [bool; 5],
 }
 
 impl Default for GraspOptions {
     fn default() -> Self {
-        GraspOptions { side: "right".into(), rounds: 40, contact_m: 0.002, wrist_range_rad: 0.15, squeeze_m: SQUEEZE_M, clean_m: CLEAN_TOLERANCE_M, correctives: true }
+        GraspOptions { side: "right".into(), rounds: 40, contact_m: 0.002, wrist_range_rad: 0.15, squeeze_m: SQUEEZE_M, clean_m: CLEAN_TOLERANCE_M, correctives: true, digits: [true; 5] }
     }
 }
 
@@ -91,6 +94,8 @@ const SURFACE_RADIUS_M: f32 = 0.15;
 const POINTS_RADIUS_M: f32 = 0.012;
 const PUSH: f64 = 30.0;
 const PULL: f64 = 1.0;
+/// How far from the object a digit that is not in the grasp comes to rest (m).
+const IDLE_CLEARANCE_M: f64 = 0.015;
 /// Pad vertices pulled per digit: the ones nearest the object.
 const PULLED_PER_DIGIT: usize = 3;
 const ITERATIONS_PER_ROUND: usize = 6;
@@ -225,7 +230,7 @@ enum Goal<'a> {
 }
 
 /// The targets of one round: (observations, weights) per hand vertex (NaN = not a target).
-fn round_targets(hand: &Hand, c: &Contact, squeeze: f64, goal: Option<&Goal>, tolerance: f64) -> (Vec<f32>, Vec<f64>) {
+fn round_targets(hand: &Hand, c: &Contact, squeeze: f64, goal: Option<&Goal>, tolerance: f64, active: &[bool; 5]) -> (Vec<f32>, Vec<f64>) {
     let n = hand.vertices.len();
     let (mut obs, mut weight) = (vec![f32::NAN; 3 * n], vec![0.0; n]);
     let mut set = |i: usize, x: DVec3, w: f64| {
@@ -266,8 +271,11 @@ fn round_targets(hand: &Hand, c: &Contact, squeeze: f64, goal: Option<&Goal>, to
     for digit in 0..DIGITS.len() {
         let mut pads: Vec<usize> = (0..n).filter(|&i| hand.part[i] == Some((digit, 3)) && c.sd[i] >= -squeeze).collect();
         pads.sort_by(|&a, &b| c.sd[a].total_cmp(&c.sd[b]));
+        // A digit left out of the grasp curls towards the object too, but stops short of it (a
+        // relaxed finger beside a pinch, not a straight one)
+        let depth = if active[digit] { squeeze } else { -IDLE_CLEARANCE_M };
         for &i in pads.iter().take(PULLED_PER_DIGIT) {
-            set(i, grip(i, squeeze), PULL);
+            set(i, grip(i, depth), PULL);
         }
     }
     (obs, weight)
@@ -278,8 +286,9 @@ fn round_targets(hand: &Hand, c: &Contact, squeeze: f64, goal: Option<&Goal>, to
 /// `SETTLE_ROUNDS`, the thumb and two fingers suffice (the others may not reach).
 fn seated(signed: &[f64; 5], opts: &GraspOptions, rounds: usize) -> bool {
     let limit = if opts.squeeze_m > 0.0 { -0.5 * opts.squeeze_m } else { opts.contact_m };
-    let pressed = signed.iter().filter(|&&d| d <= limit).count();
-    pressed == DIGITS.len() || (rounds >= SETTLE_ROUNDS && signed[0] <= limit && pressed >= 3)
+    let pressed = signed.iter().zip(&opts.digits).filter(|&(&d, &on)| on && d <= limit).count();
+    let active = opts.digits.iter().filter(|&&on| on).count();
+    pressed == active || (rounds >= SETTLE_ROUNDS && signed[0] <= limit && pressed >= 3.min(active))
 }
 
 /// The pose halfway between two states (per joint along the shortest rotation; same translation).
@@ -384,7 +393,7 @@ impl HandSolver {
     fn round(&self, object: &MeshIndex, anchor: &State, s: &mut State, work: &mut Work, c: &Contact, goal: Option<&Goal>,
              (tolerance, radius): (f64, f32), w: Weights, opts: &GraspOptions) -> Contact {
         let (hand, rig) = (&self.hand, &self.rig);
-        let (obs, weight) = round_targets(hand, c, opts.squeeze_m, goal, tolerance);
+        let (obs, weight) = round_targets(hand, c, opts.squeeze_m, goal, tolerance, &opts.digits);
         let problem = Problem { rig, limits: &self.limits, obs: &obs, target_weight: Some(&weight), anchor: Some(anchor), w };
         let before = s.clone();
         solve(&problem, s, work, ITERATIONS_PER_ROUND);
