@@ -199,7 +199,7 @@ def test_concave_object_is_a_shell_of_pieces_on_its_surface(capfd):
     # a "hand" plate in the L's inner corner: the pieces there lie within the L (its notch, x and
     # z above 2 cm, stays empty), reach at most 4 mm in, and cover the surface near the plate
     plate = quad([0.03, 0.02, 0.03], [0.02, 0, 0], [0, 0, 0.02])
-    pieces = physics._shell(ell[0].astype(float), ell[1], *plate, 0.006, 0.004, 0.02)
+    pieces = physics._shell(ell[0].astype(float), ell[1], *plate, 0.006, physics._inward(ell[0].astype(float), ell[1], 0.004), 0.02)
     pts = np.vstack(pieces)
     assert (pts >= -1e-9).all() and (pts <= 0.04 + 1e-9).all()
     assert not ((pts[:, 0] > 0.02 + 1e-9) & (pts[:, 2] > 0.02 + 1e-9)).any()

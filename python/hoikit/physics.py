@@ -403,11 +403,13 @@ def _kabsch(ref: np.ndarray, x: np.ndarray):
 
 _CACHE: "OrderedDict[str, list[Decomposition]]" = OrderedDict()
 _CACHE_SIZE = 16
+_INNER: dict = {}  # id(decomposition) -> (it, its shell's inner corners)
 
 
 def clear_cache() -> None:
     """Forget every cached decomposition."""
     _CACHE.clear()
+    _INNER.clear()
 
 
 def _read_obj_parts(path: str) -> list:
@@ -634,9 +636,26 @@ def _vertex_normals(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.divide(out, length, out=np.zeros_like(out), where=length > 0)
 
 
-def _shell(x, faces, hand_v, hand_f, cell_m: float, thick_m: float, near_m: float) -> list:
+def _inward(x, faces, thick_m: float) -> np.ndarray:
+    """Every vertex of a closed mesh moved up to ``thick_m`` inwards along its normal, halved down
+    to ``thick_m`` / 8 where the object is thinner (the step must stay inside), NaN where even
+    that leaves it: the inner corners of the shell's pieces."""
+    from .spatial import MeshIndex
+    origin = x.mean(axis=0)
+    solid = MeshIndex((x - origin).astype(np.float32), faces)
+    p, n = x - origin, _vertex_normals(x, faces)
+    inner, step = np.full_like(p, np.nan), np.zeros(len(p))
+    for t in (thick_m, thick_m / 2, thick_m / 4, thick_m / 8):
+        for sign in (1.0, -1.0):  # the winding may be either way; the inside is where sd < 0
+            q = p - sign * t * n
+            ok = (step == 0) & (solid.signed_distances(q.astype(np.float32), 2 * t) <= -0.5 * t)
+            inner[ok], step[ok] = q[ok], t
+    return inner + origin
+
+
+def _shell(x, faces, hand_v, hand_f, cell_m: float, inner: np.ndarray, near_m: float) -> list:
     """A closed object's surface near the hand as convex pieces: per ``cell_m`` cell, the hull of
-    its triangles and of their corners moved up to ``thick_m`` inwards.
+    its triangles and of their corners moved inwards (``inner``, from ``_inward``).
 
     A convex decomposition of the whole object (V-HACD) bridges its concavities and stood up to
     9 mm proud of a power drill's handle, right where the fingers wrap. A shell of small pieces
@@ -652,27 +671,26 @@ def _shell(x, faces, hand_v, hand_f, cell_m: float, thick_m: float, near_m: floa
     near = np.isfinite(hand.closest_points(centres.astype(np.float32), near_m).distances)
     if not near.any():
         return []
-    solid = MeshIndex((x - origin).astype(np.float32), faces)
-    normals = _vertex_normals(x, faces)
     patch = faces[near]
-    used = np.unique(patch)
-    p, n = x[used] - origin, normals[used]
-    inner, step = p.copy(), np.zeros(len(used))
-    for t in (thick_m, thick_m / 2, thick_m / 4, thick_m / 8):
-        for sign in (1.0, -1.0):  # the winding may be either way; the inside is where sd < 0
-            q = p - sign * t * n
-            ok = (step == 0) & (solid.signed_distances(q.astype(np.float32), 2 * t) <= -0.5 * t)
-            inner[ok], step[ok] = q[ok], t
-    where = np.full(len(x), -1)
-    where[used] = np.arange(len(used))
     cells = np.floor(centres[near] / cell_m).astype(np.int64)
     _, label = np.unique(cells, axis=0, return_inverse=True)
     label = label.reshape(-1)
     pieces = []
     for k in range(int(label.max()) + 1):
-        ids = where[np.unique(patch[label == k])]
-        pieces.append(np.concatenate([p[ids], inner[ids][step[ids] > 0]]) + origin)
+        ids = np.unique(patch[label == k])
+        inside = inner[ids]
+        pieces.append(np.concatenate([x[ids], inside[np.isfinite(inside).all(axis=1)]]))
     return pieces
+
+
+def _inner_corners(d: Decomposition) -> np.ndarray:
+    """``_inward`` of a decomposition's vertices, computed once per decomposition."""
+    hit = _INNER.get(id(d))
+    if hit is None or hit[0] is not d:
+        hit = _INNER[id(d)] = (d, _inward(d.vertices, d.faces, SHELL_THICKNESS_M))  # d kept: its id stays its own
+        while len(_INNER) > _CACHE_SIZE:
+            _INNER.pop(next(iter(_INNER)))
+    return hit[1]
 
 
 def _start_box(d: Decomposition, R, t) -> tuple:
@@ -795,7 +813,8 @@ class _Session:
         rot0 = R @ d.axes
         pos0 = R @ d.centre + t
         if d.method == "shell":
-            world = _shell(d.vertices @ R.T + t, d.faces, hand_v, hand_f, SHELL_CELL_M, SHELL_THICKNESS_M, NEAR_M)
+            world = _shell(d.vertices @ R.T + t, d.faces, hand_v, hand_f, SHELL_CELL_M, _inner_corners(d) @ R.T + t,
+                           NEAR_M)
             local, key = [(h - pos0) @ rot0 for h in world], f"shell{len(self._files)}"
         else:
             local, key = [(h - d.centre) @ d.axes for h in d.hulls], d.key + str(id(d))
