@@ -72,9 +72,9 @@ APPROACHES = [(0, 0, -1), (1, 0, 0), (-1, 0, 0), (0, -1, 0), (0.7, 0, -0.7)]
 
 
 # Stable grasps per object in the physics check, of the five approaches (measured: 5 each, the
-# scissors 4; one below that here, as a verdict on a marginal grasp can flip with sub-millimetre
-# differences between machines).
-STABLE_AT_LEAST = {"ycb_037_scissors.obj": 3}
+# power placements and then the pinch ones searched; one below that here, as a verdict on a
+# marginal grasp can flip with sub-millimetre differences between machines).
+STABLE_AT_LEAST = {}
 
 
 @pytest.mark.parametrize("name, node", OBJECTS)
@@ -93,7 +93,7 @@ def test_auto_grasp_on_real_meshes(body, data_dir, name, node):
         held += r["holds"]
         stable += r["stable"]
         assert r["stable"] == (r["object_displacement_mm"] < 1.0)
-        assert g.info["placement"]["candidate"] < len(grasp.PLACEMENTS)
+        assert g.info["placement"]["candidate"] < len(grasp.PLACEMENTS) and r["kind"] in grasp.KINDS
     assert held == 5, f"{held} of 5 approaches hold"
     assert stable >= STABLE_AT_LEAST.get(name, 4), f"{stable} of 5 approaches stable"
 

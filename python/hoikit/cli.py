@@ -266,8 +266,9 @@ def _add_grasp_verb(verbs) -> None:
     g.add_argument("--node", default=None, help="glTF node to grasp (default: the whole scene)")
     g.add_argument("--body", default="open", help="'open' or an SMPL-X .npz")
     g.add_argument("--hand", choices=("right", "left"), default="right")
-    g.add_argument("--kind", choices=("power", "pinch"), default="power",
-                   help="power: the whole hand closes; pinch: thumb, index and middle finger (docs/grasp.md)")
+    g.add_argument("--kind", choices=("auto", "power", "pinch"), default="auto",
+                   help="power: the whole hand closes; pinch: thumb, index and middle finger; auto (default): "
+                        "the power placements, then the pinch ones (docs/grasp.md)")
     g.add_argument("--approach", default="0,0,-1", help="direction from the hand to the object, X,Y,Z (default 0,0,-1)")
     g.add_argument("--out", required=True, metavar="GRASP.npz")
     g.add_argument("--report", metavar="REPORT.json")

@@ -181,24 +181,25 @@ def start_depth(model, index: MeshIndex, hand, pose, transl, betas=None) -> floa
 def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, side: str = "right", approach=None,
                rounds: int = 40, contact_m: float = CONTACT_M, wrist_range_rad: float = 0.15,
                squeeze_m: float = 0.0003, correctives: bool = True, physics: bool = True,
-               kind: str = "power") -> Grasp:
+               kind: str = "auto") -> Grasp:
     """Close the ``side`` hand of the body posed by ``pose`` (J, 3), ``transl`` and ``betas`` onto
     the object ``(vertices, triangles)``. Without ``pose`` the hand is placed first
     (``place_hand`` along ``approach``, default −Z: coming from in front of the object), and the
     placements are tried in turn until one grips or, with ``physics`` (and pybullet installed),
     until one holds the object in the thesis' physics check. A hand that starts more than 1 cm
     inside the object is refused (ValueError). ``kind`` (``KINDS``): "power" closes the whole hand,
-    "pinch" the thumb, index and middle finger with the palm held off the object."""
-    if kind not in KINDS:
-        raise ValueError(f"unknown grasp kind {kind!r}; use one of {', '.join(KINDS)}")
-    digits, gap = KINDS[kind]
+    "pinch" the thumb, index and middle finger with the palm held off the object; "auto" tries
+    the power placements, then the pinch ones (a given ``pose``: power)."""
+    if kind not in KINDS and kind != "auto":
+        raise ValueError(f"unknown grasp kind {kind!r}; use one of auto, {', '.join(KINDS)}")
+    kinds = tuple(KINDS) if kind == "auto" else (kind,)
     index = _object_index(vertices, triangles)
     betas = np.zeros(0) if betas is None else np.asarray(betas, np.float64).ravel()
-    solve = lambda p, t, n=rounds: _close(model, index, p, t, betas, side, n, contact_m, wrist_range_rad,  # noqa: E731
-                                          squeeze_m, correctives, digits)
+    solve = lambda p, t, n, k: _close(model, index, p, t, betas, side, n, contact_m, wrist_range_rad,  # noqa: E731
+                                      squeeze_m, correctives, KINDS[k][0])
     if pose is not None:
-        g = solve(pose, transl)
-        g.info["kind"] = kind
+        g = solve(pose, transl, rounds, kinds[0])
+        g.info["kind"] = kinds[0]
         return g
     from . import physics as bullet
 
@@ -210,12 +211,12 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
                        len(x.touching(contact_m)), -x.penetration_depth_m)
     # A candidate is judged once it holds (thumb plus two fingers within contact_m), taken once it
     # grips (they press) or, judged, once it holds the object in the physics check.
-    for k, (wrap, shift, up) in enumerate(PLACEMENTS):
-        p, t = place_hand(model, vertices, triangles, a, side, betas if len(betas) else None, gap=gap, index=index,
-                          wrap=wrap, shift=shift * half, fingers_up=up)
-        g = solve(p, t, rounds if k == 0 else max(1, rounds // 2))  # the fallbacks get half the rounds
+    for name, (k, (wrap, shift, up)) in ((n, c) for n in kinds for c in enumerate(PLACEMENTS)):
+        p, t = place_hand(model, vertices, triangles, a, side, betas if len(betas) else None, gap=KINDS[name][1],
+                          index=index, wrap=wrap, shift=shift * half, fingers_up=up)
+        g = solve(p, t, rounds if k == 0 else max(1, rounds // 2), name)  # the fallbacks get half the rounds
         g.info["placement"] = {"candidate": k, "wrap": wrap, "shift_m": round(shift * half, 4), "fingers_up": up}
-        g.info["kind"] = kind
+        g.info["kind"] = name
         if judge and g.holds(contact_m):
             g.info["physics"] = _physics(model, g, vertices, triangles)
             g.info["stable"] = g.info["physics"]["stable"]
