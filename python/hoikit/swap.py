@@ -185,9 +185,12 @@ def _transfer(local: np.ndarray, verts_ids: np.ndarray, dummy: MeshIndex, dummy_
         return _Transfer(np.zeros(0, np.uint32), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool))
     p, at = local[near], cp.points[near].astype(np.float64)
     n_d = _outward(dummy, at, _normals(dummy_v, dummy_f, cp.triangles[near]))
-    # the vertex's offset from its touch point, outside only (a pressed vertex targets the surface)
+    # The vertex's offset from its touch point, outside only (a pressed vertex targets the
+    # surface), shrunk quadratically towards it (d² / transfer_m: 4 mm stays 4, the 2 mm of
+    # "touching" becomes 1): a digit that touched the dummy keeps touching the replacement, with
+    # room for the solver's residual.
     signed = np.einsum("ij,ij->i", p - at, n_d)
-    off = (p - at) * (signed > 0)[:, None]
+    off = (p - at) * (np.clip(signed, 0.0, None) / transfer_m)[:, None]
     rc = rep.closest_points(at.astype(np.float32))
     on = rc.points.astype(np.float64)
     n_r = _outward(rep, on, _normals(rep_v, rep_f, rc.triangles))
