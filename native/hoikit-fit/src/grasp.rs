@@ -84,7 +84,9 @@ pub const CLEAN_TOLERANCE_M: f64 = 0.0002;
 const CLEAN_ROUNDS: usize = 16;
 /// A swap's targets are where the captured contacts were: by default only deep vertices are trimmed.
 pub const SWAP_CLEAN_TOLERANCE_M: f64 = 0.0012;
-const SWAP_CLEAN_ROUNDS: usize = 8;
+const SWAP_CLEAN_ROUNDS: usize = 3;
+/// A swap's tighter trims (below `SWAP_CLEAN_TOLERANCE_M`) take this many push-only rounds.
+const SWAP_TIGHT_CLEAN_ROUNDS: usize = 8;
 /// Every how many hand vertices one is held in place while others are pushed out (the joints
 /// are held as well by a few hundred as by all, at a fraction of the cost).
 const HOLD_STRIDE: usize = 6;
@@ -376,7 +378,12 @@ impl HandSolver {
         // The pulls may leave a vertex up to PUSH_TOLERANCE_M + NEW_DEPTH_M deeper than the grip:
         // a few rounds that only push bring the whole hand to within CLEAN_TOLERANCE_M of it.
         // (A swap's targets are where the captured contacts were: only deep vertices are trimmed.)
-        let (clean, clean_rounds) = (opts.clean_m, if matches!(goal, Goal::Surface) { CLEAN_ROUNDS } else { SWAP_CLEAN_ROUNDS });
+        let clean_rounds = match goal {
+            Goal::Surface => CLEAN_ROUNDS,
+            Goal::Points(_) if opts.clean_m < SWAP_CLEAN_TOLERANCE_M => SWAP_TIGHT_CLEAN_ROUNDS,
+            Goal::Points(_) => SWAP_CLEAN_ROUNDS,
+        };
+        let clean = opts.clean_m;
         for _ in 0..clean_rounds {
             if c.depth() <= opts.squeeze_m + clean {
                 break;
