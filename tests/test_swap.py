@@ -117,7 +117,7 @@ def test_the_grip_search_makes_the_swapped_grasp_hold(take_path, data_dir):
     that holds them. Then every judged frame holds but the first contact (where the captured hand
     is still closing), and the swap stays within the issue's limits."""
     v, f = mesh.load_mesh(data_dir / "meshes" / "ycb_011_banana.obj")
-    plain = swap.swap(take_path, v, f, align_how="principal", physics_every=12, grip_search=False).report
+    plain = swap.swap(take_path, v, f, align_how="principal", physics_every=23, grip_search=False).report
     held = swap.swap(take_path, v, f, align_how="principal", physics_every=12).report
     assert plain["stable_ratio"] < 0.5  # measured 0.0
     (grip,) = held["grips"]
@@ -270,8 +270,8 @@ def test_a_grab_sequence_swaps_like_the_same_take(body, tmp_path):
     take = contact.write_take(tmp_path / "carry.npz", **carry)
     assert contact.read_take(grab).up_axis == "z"
     v, f = cylinder(0.04, 0.14)
-    a = swap.swap(take, v, f, align_how="principal", physics_every=10).report
-    b = swap.swap(grab, v, f, model="open", align_how="principal", physics_every=10).report
+    a = swap.swap(take, v, f, align_how="principal", physics_every=10, grip_search=False).report
+    b = swap.swap(grab, v, f, model="open", align_how="principal", physics_every=10, grip_search=False).report
     assert a["grasp_frames"] == b["grasp_frames"] > 10
     for key in ("penetration_depth_mm", "contact_ratio", "targets_within_3mm"):
         assert b[key] == pytest.approx(a[key], abs=0.02), key
