@@ -12,6 +12,9 @@ for v in "${versions[@]}"; do
   "$venv/bin/python" -m pip install -q "bpy==$v" numpy==1.26.4 pytest
   echo "== Blender $("$venv/bin/python" -c 'import bpy; print(bpy.app.version_string)')"
   # The native module built into python/hoikit by dev_build.sh is abi3: it loads in any 3.11.
+  # The generators' panels (GrabNet/GOAL, GRIP) run on 5.0 only: they key through the same
+  # keyframes code that the import, grasp and swap tests cover here, and they are the slowest
+  # Blender tests (about 55 s a version; CI must stay under 30 minutes).
   PYTHONPATH=python "$venv/bin/python" -m pytest -q -p no:cacheprovider \
-    tests/test_blender_*.py
+    $(ls tests/test_blender_*.py | grep -v -e test_blender_generate.py -e test_blender_grip.py)
 done
