@@ -144,6 +144,7 @@ class Decomposition:
     inertia_m5: np.ndarray  # (3,) principal moments per unit density (× density → kg m²)
     seconds: float  # time the decomposition took
     key: str = field(repr=False, default="")
+    inner: np.ndarray | None = field(repr=False, default=None)  # "shell": each vertex moved inwards (_inward)
 
     @property
     def num_hulls(self) -> int:
@@ -403,13 +404,11 @@ def _kabsch(ref: np.ndarray, x: np.ndarray):
 
 _CACHE: "OrderedDict[str, list[Decomposition]]" = OrderedDict()
 _CACHE_SIZE = 16
-_INNER: dict = {}  # id(decomposition) -> (it, its shell's inner corners)
 
 
 def clear_cache() -> None:
     """Forget every cached decomposition."""
     _CACHE.clear()
-    _INNER.clear()
 
 
 def _read_obj_parts(path: str) -> list:
@@ -558,7 +557,7 @@ def _hull_vertices(pb, hulls) -> tuple:
 
 
 def _build_decomposition(v, f, resolution, concavity, max_hull_vertices, key) -> Decomposition:
-    t0 = time.perf_counter()
+    t0, inner = time.perf_counter(), None
     used = np.unique(f)
     spread = v[used] - v[used].mean(axis=0)
     size = float(np.ptp(v[used], axis=0).max())
@@ -580,6 +579,7 @@ def _build_decomposition(v, f, resolution, concavity, max_hull_vertices, key) ->
     elif closed:  # its collision shell is built per frame, where the hand is (_shell)
         hulls = ()
         method = "shell"
+        inner = _inward(v, f, SHELL_THICKNESS_M)
     else:
         pb = _pybullet()
         with _quiet():
@@ -605,7 +605,7 @@ def _build_decomposition(v, f, resolution, concavity, max_hull_vertices, key) ->
     return Decomposition(vertices=v.copy(), faces=f.copy(), method=method, hulls=hulls,
                          closed=closed,
                          volume_m3=float(volume), centre=np.asarray(centre, dtype=np.float64),
-                         axes=axes, inertia_m5=moments, seconds=time.perf_counter() - t0, key=key)
+                         axes=axes, inertia_m5=moments, seconds=time.perf_counter() - t0, key=key, inner=inner)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -681,16 +681,6 @@ def _shell(x, faces, hand_v, hand_f, cell_m: float, inner: np.ndarray, near_m: f
         inside = inner[ids]
         pieces.append(np.concatenate([x[ids], inside[np.isfinite(inside).all(axis=1)]]))
     return pieces
-
-
-def _inner_corners(d: Decomposition) -> np.ndarray:
-    """``_inward`` of a decomposition's vertices, computed once per decomposition."""
-    hit = _INNER.get(id(d))
-    if hit is None or hit[0] is not d:
-        hit = _INNER[id(d)] = (d, _inward(d.vertices, d.faces, SHELL_THICKNESS_M))  # d kept: its id stays its own
-        while len(_INNER) > _CACHE_SIZE:
-            _INNER.pop(next(iter(_INNER)))
-    return hit[1]
 
 
 def _start_box(d: Decomposition, R, t) -> tuple:
@@ -813,8 +803,7 @@ class _Session:
         rot0 = R @ d.axes
         pos0 = R @ d.centre + t
         if d.method == "shell":
-            world = _shell(d.vertices @ R.T + t, d.faces, hand_v, hand_f, SHELL_CELL_M, _inner_corners(d) @ R.T + t,
-                           NEAR_M)
+            world = _shell(d.vertices @ R.T + t, d.faces, hand_v, hand_f, SHELL_CELL_M, d.inner @ R.T + t, NEAR_M)
             local, key = [(h - pos0) @ rot0 for h in world], f"shell{len(self._files)}"
         else:
             local, key = [(h - d.centre) @ d.axes for h in d.hulls], d.key + str(id(d))
