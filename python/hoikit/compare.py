@@ -270,12 +270,17 @@ def segment_entries(fit: Skeletal, ref: Skeletal, joints: dict) -> dict:
     return out
 
 
+def _label_index(labels) -> dict:
+    """Capture label (subject prefix and case dropped) → its column."""
+    from .fit import normalise_label
+
+    return {normalise_label(n): i for i, n in enumerate(labels)}
+
+
 def marker_axis(labels, points, line: str):
     """(F, 3) left − right axis of the capture's markers for ``line`` (None when the capture has
     none of the marker sets in ``MARKER_LINES``)."""
-    from .fit import normalise_label
-
-    index = {normalise_label(n): i for i, n in enumerate(labels)}
+    index = _label_index(labels)
     for left, right in MARKER_LINES[line]:
         if all(n.lower() in index for n in left + right):
             # Every marker of the set in a frame, or NaN there: a left-front marker against the
@@ -305,9 +310,7 @@ def landmark_entries(fit: Skeletal, ref: Skeletal, joints: dict, labels, points)
     """Per mapped joint with skin landmarks in the capture (``JOINT_LANDMARKS``): the distance,
     mm, from each skeleton's joint centre to the landmarks' centroid (frames missing a landmark
     left out)."""
-    from .fit import normalise_label
-
-    index = {normalise_label(n): i for i, n in enumerate(labels)}
+    index = _label_index(labels)
     out = {}
     for ref_joint, fit_joint in joints.items():
         names = JOINT_LANDMARKS.get(fit_joint)
@@ -388,9 +391,7 @@ def compare(fit_path, reference_path, skeleton: Skeleton, model, *, axes: str | 
         report["landmarks_mm"] = landmark_entries(fit, ref, skeleton.joints, labels, points)
         placed = _placed_markers(fit, model, meta)
         if placed:
-            from .fit import normalise_label
-
-            captured = {normalise_label(n).upper(): points[:, i] for i, n in enumerate(labels)}
+            captured = {n.upper(): points[:, i] for n, i in _label_index(labels).items()}
             for ref_joint, fit_joint in skeleton.orientations.items():
                 entry = marker_convention(fit, ref, fit_joint, ref_joint, captured, placed)
                 if entry:

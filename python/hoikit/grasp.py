@@ -29,6 +29,7 @@ PLACEMENTS = ((0, 0.0, False), (1, 0.0, False), (0, 0.33, False), (0, -0.33, Fal
 DOWN = np.array([0.0, -1.0, 0.0])  # gravity in model axes (Y up), as the physics check has it
 PALM_GAP_M = 0.012  # place_hand puts the palm this far in front of the object
 PALM_RADIUS_M = 0.03  # place_hand puts the palm over the object's material within this of its centre line
+SQUEEZE_M = 0.0003  # how deep the fingertips press in (hoikit_fit::grasp::SQUEEZE_M)
 PINCH_GAP_M = 0.03  # a pinch's palm is held this far off: only the fingertips reach
 # Grasp kinds: which digits close (DIGITS order) and how far the palm is placed from the object.
 # A power grasp closes the whole hand with the palm near the object; a pinch (precision) grasp
@@ -180,7 +181,7 @@ def start_depth(model, index: MeshIndex, hand, pose, transl, betas=None) -> floa
 
 def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, side: str = "right", approach=None,
                rounds: int = 40, contact_m: float = CONTACT_M, wrist_range_rad: float = 0.15,
-               squeeze_m: float = 0.0003, correctives: bool = True, physics: bool = True,
+               squeeze_m: float = SQUEEZE_M, correctives: bool = True, physics: bool = True,
                kind: str = "auto") -> Grasp:
     """Close the ``side`` hand of the body posed by ``pose`` (J, 3), ``transl`` and ``betas`` onto
     the object ``(vertices, triangles)``. Without ``pose`` the hand is placed first

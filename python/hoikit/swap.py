@@ -30,13 +30,12 @@ CONTACT_M = grasp.CONTACT_M  # a digit within 2 mm of the prop touches it (the i
 REACHED_M = 0.003  # a transferred target counts as reached within 3 mm
 RAMP_FRAMES = 10  # frames over which the change fades in before a grasp and out after it
 KEY_ROUNDS = 40  # rounds for each grasp's key frame (the others start from it)
-SQUEEZE_M = 0.0003  # how far the solver lets the fingertips press in (hoikit_fit::grasp::SQUEEZE_M)
-# Grips a swap can take, the least change first: (how deep the vertices that touched the dummy
-# press into the replacement, how far inside the push-only rounds may leave any vertex), metres.
-# With the physics check on, each grasp takes the first whose probe frames all hold (docs/swap.md).
 EDGE_PROBE = 4  # frames into a grasp where its first and last probes sit (the smoothing's reach, 2σ)
 MARGIN_M = 0.0006  # a grip whose probes all move less than this is taken at once (else the best of all)
 PROBES = 7  # frames of each grasp judged per grip: its middle, and evenly to EDGE_PROBE in from its ends
+# Grips a swap can take, the least change first: (how deep the vertices that touched the dummy
+# press into the replacement, how far inside the push-only rounds may leave any vertex), metres.
+# With the physics check on, each grasp takes the first whose probe frames all hold (docs/swap.md).
 GRIPS = ((0.0, 0.0012), (0.0003, 0.0012), (0.0006, 0.0012), (0.001, 0.0012), (0.0003, 0.0002), (0.0006, 0.0002))
 PHYSICS_CHUNK = 8  # grasp frames per physics call (progress and cancel between calls)
 RAMP_SIGMA = 2.0  # frames: the Gaussian over the fingers' motion in the ramps (_smooth_ramps)
@@ -286,8 +285,8 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
     an SMPL-X body). The report is the same for both.
 
     ``wrist_range_rad``: how far the wrists may turn (0: the arms stay as captured).
-    ``grip_search`` (with ``physics``): each grasp tries the ``GRIPS`` in turn on three of its
-    frames in the physics check and takes the first that holds them all (else the best).
+    ``grip_search`` (with ``physics``): each grasp tries the ``GRIPS`` in turn on ``PROBES`` of
+    its frames in the physics check and takes the first that holds them all (else the best).
     ``progress(done, total) -> bool``: called between stages and chunks of frames; returning
     False cancels (``SwapError('cancelled')``, nothing written). ``physics_every``: judge every
     k-th grasp frame in the physics check (1 = all). Raises SwapError for bad input."""
@@ -413,7 +412,7 @@ def _solve(model, rep, src, trans, R, T, betas, sides, solve, targets, held, rou
         return _native.grasp_resolve_frames(
             model._m, rep._native, betas.tolist(), np.ascontiguousarray(src[rows]), np.ascontiguousarray(trans[rows]),
             np.ascontiguousarray(R[rows]), np.ascontiguousarray(T[rows]), wanted, list(sides), rounds=n_rounds,
-            stay=stay, init=init, wrist_range_rad=wrist_range_rad, squeeze_m=max(SQUEEZE_M, press),
+            stay=stay, init=init, wrist_range_rad=wrist_range_rad, squeeze_m=max(grasp.SQUEEZE_M, press),
             clean_m=clean).astype(np.float64)
 
     grips = []
