@@ -94,10 +94,10 @@ def test_swap_to_other_props(body, take_path, data_dir, name):
     assert max(per["penetration_depth_mm"]) <= 2.0 and max(per["penetration_volume_cm3"]) <= 1.95
     assert rep["contact_ratio"] >= 0.95  # thumb and a finger within 2 mm
     assert rep["away_frames_change_mm"] <= 0.1
-    # no jitter: the fingers accelerate as the captured closing does, scaled by how much further
-    # they must travel in the same frames (measured 1.02× on the cylinder, 1.05× mustard, 1.09×
-    # banana, 1.18× sphere with the ramps smoothed; the issue asks ≤ 1.0×)
-    assert rep["finger_acceleration"] <= 1.25 * rep["finger_acceleration_source"]
+    # no jitter, no pop: the fingers accelerate no more than the captured ones (measured 0.99× on
+    # the cylinder, 0.98× mustard and banana, 0.99× sphere: the transitions take as much of the
+    # least-acceleration path as that needs)
+    assert rep["finger_acceleration"] <= rep["finger_acceleration_source"]
     if name == "cylinder":
         assert rep["targets_within_3mm"] >= 0.8
         # before: the captured hands against the (thicker) cylinder sink into it
@@ -109,6 +109,23 @@ def test_swap_to_other_props(body, take_path, data_dir, name):
     back = contact.read_take(out)
     np.testing.assert_allclose(back.object_rotations, contact.read_take(take_path).object_rotations, atol=1e-6)
     np.testing.assert_allclose(back.poses, r.poses, atol=1e-6)
+
+
+def test_a_transition_is_the_path_of_least_acceleration():
+    """Between fixed frames sampled from a cubic (any velocity and acceleration at the joins), the
+    path of least squared second differences is that cubic (its fourth differences vanish), so
+    the transition meets both sides with no jump in velocity; frames outside it stay as they are."""
+    t = np.arange(30, dtype=np.float64)
+    cubic = np.stack([0.3 - 0.02 * t + 0.004 * t ** 2 - 1e-4 * t ** 3, 0.01 * t ** 2 - 2e-4 * t ** 3], axis=1)
+    free = (t >= 8) & (t <= 21)
+    noisy = cubic.copy()
+    noisy[free] += np.random.default_rng(0).normal(0.0, 0.5, (free.sum(), 2))
+    out = swap._transitions(noisy[:, None, :], free)[:, 0]
+    np.testing.assert_allclose(out, cubic, atol=1e-9)
+    # at the take's end the free frames carry on the last velocity (no acceleration)
+    tail = t >= 24
+    line = swap._transitions(np.where(tail[:, None], 9.0, cubic), tail)
+    np.testing.assert_allclose(np.diff(line[22:], 2, axis=0), 0.0, atol=1e-9)
 
 
 def test_the_grip_search_makes_the_swapped_grasp_hold(take_path, data_dir, monkeypatch):

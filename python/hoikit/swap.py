@@ -28,7 +28,7 @@ PRESS_BAND_M = 0.0005  # a vertex this close to the dummy (or inside it) touched
 TRANSFER_M = 0.004  # hand vertices this close to the dummy carry a contact over (GRAB's ε is 4.5 mm)
 CONTACT_M = grasp.CONTACT_M  # a digit within 2 mm of the prop touches it (the issue's report)
 REACHED_M = 0.003  # a transferred target counts as reached within 3 mm
-RAMP_FRAMES = 10  # frames over which the change fades in before a grasp and out after it
+RAMP_FRAMES = 10  # frames of transition from the captured hand to the solved one before a grasp, and back after it
 KEY_ROUNDS = 40  # rounds for each grasp's key frame (the others start from it)
 EDGE_PROBE = 4  # frames into a grasp where its first and last probes sit (the smoothing's reach, 2σ)
 MARGIN_M = 0.0006  # a grip whose probes all move less than this is taken at once (else the best of all)
@@ -38,7 +38,6 @@ PROBES = 7  # frames of each grasp judged per grip: its middle, and evenly to ED
 # With the physics check on, each grasp takes the first whose probe frames all hold (docs/swap.md).
 GRIPS = ((0.0, 0.0012), (0.0003, 0.0012), (0.0006, 0.0012), (0.001, 0.0012), (0.0003, 0.0002), (0.0006, 0.0002))
 PHYSICS_CHUNK = 8  # grasp frames per physics call (progress and cancel between calls)
-RAMP_SIGMA = 2.0  # frames: the Gaussian over the fingers' motion in the ramps (_smooth_ramps)
 SMOOTH_SIGMA = 2.0  # frames: the Gaussian over the change inside a grasp (no jitter)
 
 
@@ -222,33 +221,29 @@ def _windows(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1))
 
 
-def _ramp_weights(mask: np.ndarray, ramp: int, hand_pose: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Per frame, how much of the change applies (1 in a grasp, fading out over ``ramp`` frames
-    around it) and which grasp frame's change it takes (the nearest).
+def _near(mask: np.ndarray, ramp: int) -> np.ndarray:
+    """The grasp frames and the ``ramp`` frames on each side of every grasp."""
+    near = mask.copy()
+    for a, b in _windows(mask):
+        near[max(0, a - ramp):b + ramp + 1] = True
+    return near
 
-    Where the captured hand moves in the ramp (closing on the dummy, opening after it), the fade
-    follows that motion, so the change rides on the captured closing instead of adding a second
-    acceleration to it; a still hand fades by time (smoothstep)."""
-    frames = len(mask)
-    grasp_idx = np.flatnonzero(mask)
-    weight, source = np.zeros(frames), np.full(frames, -1)
-    if not len(grasp_idx):
-        return weight, source
-    for f in range(frames):
-        k = int(grasp_idx[np.abs(grasp_idx - f).argmin()])
-        dist = abs(k - f)
-        if dist <= ramp:
-            x = 1.0 - dist / (ramp + 1)
-            weight[f], source[f] = x * x * (3 - 2 * x), k
-    if hand_pose is not None:
-        flat = hand_pose.reshape(frames, -1)
-        for f in np.flatnonzero((weight > 0) & ~mask):
-            k = source[f]
-            end = int(np.clip(k + (ramp + 1) * np.sign(f - k), 0, frames - 1))
-            span = np.linalg.norm(flat[end] - flat[k])
-            if span > 0.05:  # rad: the captured hand moves here
-                weight[f] = float(np.clip(1.0 - np.linalg.norm(flat[f] - flat[k]) / span, 0.0, 1.0))
-    return weight, source
+
+def _transitions(x: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """(F, ...) with each run of ``free`` frames replaced by the path of least acceleration (the
+    sum of squared second differences) between the fixed frames around it: the hand leaves the
+    captured motion and meets the solved grasp with no jump in velocity, whatever the change."""
+    out = x.reshape(len(x), -1).copy()
+    for a, b in _windows(free):
+        lo, hi = max(0, a - 2), min(len(x) - 1, b + 2)
+        span = np.arange(lo, hi + 1)
+        d2 = np.zeros((len(span) - 2, len(span)))
+        for i in range(len(span) - 2):
+            d2[i, i:i + 3] = (1.0, -2.0, 1.0)
+        unknown = (span >= a) & (span <= b)
+        rhs = -d2[:, ~unknown] @ out[span[~unknown]]
+        out[a:b + 1] = np.linalg.lstsq(d2[:, unknown], rhs, rcond=None)[0]
+    return out.reshape(x.shape)
 
 
 def _gaussian_smooth(x: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
@@ -449,8 +444,36 @@ def _solve(model, rep, src, trans, R, T, betas, sides, solve, targets, held, rou
     return _blend(model, src, solved, held, sides, ramp_frames, smooth_sigma), solve_seconds, grips, judging
 
 
+def _acceleration(x: np.ndarray) -> np.ndarray:
+    """(F − 2, J): each joint's |second difference| of its axis-angle, per inner frame."""
+    return np.linalg.norm(x[2:] - 2 * x[1:-1] + x[:-2], axis=-1)
+
+
+def _eased(src: np.ndarray, x: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """The change x − src eased along the least-acceleration path in the ``free`` frames, with
+    the least share of the captured motion there replaced by its own least-acceleration path that
+    keeps the motion's acceleration over the take at the captured one's (none when nothing
+    changed, all when even that does not).
+
+    A replacement the fingers must close further on makes them travel further in the same
+    frames; the share taken spreads the closing over the whole transition."""
+    change = src + _transitions(x - src, free)
+    detail = np.where(free.reshape((-1,) + (1,) * (x.ndim - 1)), src - _transitions(src, free), 0.0)
+    limit = _acceleration(src).sum()
+    for share in np.linspace(0.0, 1.0, 11):
+        out = change - share * detail
+        if _acceleration(out).sum() <= limit:
+            break
+    return out
+
+
 def _blend(model, src, solved, held, sides, ramp, sigma) -> np.ndarray:
-    """The captured poses with each hand's change smoothed inside its grasps and ramped around."""
+    """The captured poses with each hand's change smoothed inside its grasps, and the fingers in
+    the ``ramp`` frames around them a transition of least acceleration from the captured motion
+    to it (their captured motion there is replaced; the wrist's is kept).
+
+    The fingers may have to close further on the replacement than on the dummy; following the
+    captured closing in the same frames would make them accelerate more than the actor's did."""
     out = src.copy()
     names = model.joint_names
     for s in sides:
@@ -459,43 +482,24 @@ def _blend(model, src, solved, held, sides, ramp, sigma) -> np.ndarray:
         new = rotations.aa_to_matrix(solved[:, joints].astype(np.float32)).astype(np.float64)
         delta = rotations.matrix_to_aa(np.einsum("fjki,fjkl->fjil", cap, new).astype(np.float32)).astype(np.float64)
         delta = _gaussian_smooth(delta, held[s], sigma)
-        weight, source = _ramp_weights(held[s], ramp, src[:, joints])
-        for f in np.flatnonzero(weight > 0):
-            d = delta[source[f]] * weight[f]
-            turn = rotations.aa_to_matrix(d.astype(np.float32)).astype(np.float64)
-            out[f, joints] = rotations.matrix_to_aa(np.einsum("jik,jkl->jil", cap[f], turn).astype(np.float32))
+        rows = np.flatnonzero(held[s])
+        if not len(rows):
+            continue
+        turn = rotations.aa_to_matrix(delta[rows].astype(np.float32)).astype(np.float64)
+        out[rows[:, None], joints] = rotations.matrix_to_aa(np.einsum("fjik,fjkl->fjil", cap[rows], turn).astype(np.float32))
+        free = _near(held[s], ramp) & ~held[s]
         fingers = [j for j in joints if not names[j].endswith("wrist")]
-        out[:, fingers] = _smooth_ramps(out[:, fingers], weight > 0, held[s], RAMP_SIGMA)
+        out[:, fingers] = _eased(src[:, fingers], out[:, fingers], free)
+        # the wrist keeps its captured path (the arm's motion): only its change is eased in and out
+        wrist = [j for j in joints if j not in fingers]
+        out[:, wrist] = src[:, wrist] + _transitions(out[:, wrist] - src[:, wrist], free)
     return out
-
-
-def _smooth_ramps(x: np.ndarray, changed: np.ndarray, held: np.ndarray, sigma: float) -> np.ndarray:
-    """(F, ...) smoothed along frames in the ramps (changed, not held), fading to none at both
-    ends of each ramp: the grasp frames and the frames away from the prop stay as they are.
-
-    A replacement that the fingers must close further on makes the same captured closing
-    travel further in the same frames; spreading it over the ramp keeps the finger
-    acceleration at the source's."""
-    ramp = changed & ~held
-    if sigma <= 0 or not ramp.any():
-        return x
-    smooth = _gaussian_smooth(x, np.ones(len(x), bool), sigma)
-    taper = np.zeros(len(x))
-    for a, b in _windows(ramp):
-        k = np.arange(a, b + 1)
-        t = np.clip(np.minimum(k - a + 1, b + 1 - k) / (0.5 * (b - a + 2)), 0.0, 1.0)
-        taper[a:b + 1] = t * t * (3 - 2 * t)
-    shape = (-1,) + (1,) * (x.ndim - 1)
-    return x * (1 - taper.reshape(shape)) + smooth * taper.reshape(shape)
 
 
 def _finger_acceleration(model, poses, sides) -> float:
     names = model.joint_names
     joints = [names.index(n) for s in sides for n in grasp.hand_joint_names(names, s) if not n.endswith("wrist")]
-    p = poses[:, joints]
-    if len(p) < 3:
-        return 0.0
-    return float(np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=2).mean())
+    return float(_acceleration(poses[:, joints]).mean()) if len(poses) >= 3 else 0.0
 
 
 def _frame_metrics(model, take, poses, frames, rep, held, targets, sides, digits) -> tuple[dict, np.ndarray, dict]:
@@ -566,9 +570,7 @@ def _report(model, take, src, poses, rv, rf, rep, held, targets, sides, digits, 
     frames = len(poses)
     R, T = np.asarray(take.object_rotations, np.float64), np.asarray(take.object_translations, np.float64)
     grasp_frames = np.flatnonzero(np.logical_or.reduce([held[s] for s in sides]))
-    near = np.zeros(frames, bool)
-    for s in sides:
-        near |= _ramp_weights(held[s], ramp)[0] > 0
+    near = np.logical_or.reduce([_near(held[s], ramp) for s in sides])
     per, reached, posed = _frame_metrics(model, take, poses, grasp_frames, rep, held, targets, sides, digits)
     before, reached0, _ = _frame_metrics(model, take, src, grasp_frames, rep, held, targets, sides, digits)
     stable = {"stable": None, "stable_ratio": None}
