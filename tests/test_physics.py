@@ -407,7 +407,10 @@ def test_without_pybullet_import_works_and_calls_say_how_to_install(monkeypatch)
 def test_a_grasp_moved_rigidly_gets_the_same_verdict():
     """One carried grasp of the open body (a box in its closed hand) judged at eight places and
     turns of the whole scene, gravity turned with it: the same motion every time. (Judged in
-    world axes, the hand's patches were cut on a world grid and the same grasp moved 0.3-4.2 mm.)"""
+    world axes, the hand's patches were cut on a world grid and the same grasp moved 0.3-4.2 mm.)
+    The object's frame is its first placement here (the decomposition is cached and the later
+    ones fitted to it); each placement judged alone in a fresh process differs (docs/physics.md,
+    Limits)."""
     from hoikit import open_body, rotations, synthetic
 
     body = open_body()
