@@ -122,10 +122,12 @@ def test_a_transition_is_the_path_of_least_acceleration():
     noisy[free] += np.random.default_rng(0).normal(0.0, 0.5, (free.sum(), 2))
     out = swap._transitions(noisy[:, None, :], free)[:, 0]
     np.testing.assert_allclose(out, cubic, atol=1e-9)
-    # at the take's end the free frames carry on the last velocity (no acceleration)
+    # a transition cut by the take's end: kept as it is, or (a change) held at its last fixed value
     tail = t >= 24
-    line = swap._transitions(np.where(tail[:, None], 9.0, cubic), tail)
-    np.testing.assert_allclose(np.diff(line[22:], 2, axis=0), 0.0, atol=1e-9)
+    cut = np.where(tail[:, None], 9.0, cubic)
+    np.testing.assert_array_equal(swap._transitions(cut, tail), cut)
+    held = swap._transitions(cut, tail, hold_ends=True)
+    np.testing.assert_array_equal(held, np.where(tail[:, None], cubic[23], cubic))
 
 
 def test_the_grip_search_makes_the_swapped_grasp_hold(take_path, data_dir, monkeypatch):

@@ -229,14 +229,19 @@ def _near(mask: np.ndarray, ramp: int) -> np.ndarray:
     return near
 
 
-def _transitions(x: np.ndarray, free: np.ndarray) -> np.ndarray:
+def _transitions(x: np.ndarray, free: np.ndarray, hold_ends: bool = False) -> np.ndarray:
     """(F, ...) with each run of ``free`` frames replaced by the path of least acceleration (the
     sum of squared second differences) between the fixed frames around it: the hand leaves the
-    captured motion and meets the solved grasp with no jump in velocity, whatever the change."""
+    captured motion and meets the solved grasp with no jump in velocity, whatever the change.
+    A run at the take's start or end has fixed frames on one side only: it stays as it is, or
+    with ``hold_ends`` it holds the value of the fixed frame next to it (no room to ease)."""
     out = x.reshape(len(x), -1).copy()
     for a, b in _windows(free):
-        lo, hi = max(0, a - 2), min(len(x) - 1, b + 2)
-        span = np.arange(lo, hi + 1)
+        if a == 0 or b == len(x) - 1:
+            if hold_ends and not (a == 0 and b == len(x) - 1):
+                out[a:b + 1] = out[b + 1] if a == 0 else out[a - 1]
+            continue
+        span = np.arange(max(0, a - 2), min(len(x) - 1, b + 2) + 1)
         d2 = np.zeros((len(span) - 2, len(span)))
         for i in range(len(span) - 2):
             d2[i, i:i + 3] = (1.0, -2.0, 1.0)
@@ -453,11 +458,12 @@ def _eased(src: np.ndarray, x: np.ndarray, free: np.ndarray) -> np.ndarray:
     """The change x − src eased along the least-acceleration path in the ``free`` frames, with
     the least share of the captured motion there replaced by its own least-acceleration path that
     keeps the motion's acceleration over the take at the captured one's (none when nothing
-    changed, all when even that does not).
+    changed, all when even that does not). A transition cut by the take's start or end keeps the
+    captured motion and holds the grasp's change.
 
     A replacement the fingers must close further on makes them travel further in the same
     frames; the share taken spreads the closing over the whole transition."""
-    change = src + _transitions(x - src, free)
+    change = src + _transitions(x - src, free, hold_ends=True)
     detail = np.where(free.reshape((-1,) + (1,) * (x.ndim - 1)), src - _transitions(src, free), 0.0)
     limit = _acceleration(src).sum()
     for share in np.linspace(0.0, 1.0, 11):
@@ -492,7 +498,7 @@ def _blend(model, src, solved, held, sides, ramp, sigma) -> np.ndarray:
         out[:, fingers] = _eased(src[:, fingers], out[:, fingers], free)
         # the wrist keeps its captured path (the arm's motion): only its change is eased in and out
         wrist = [j for j in joints if j not in fingers]
-        out[:, wrist] = src[:, wrist] + _transitions(out[:, wrist] - src[:, wrist], free)
+        out[:, wrist] = src[:, wrist] + _transitions(out[:, wrist] - src[:, wrist], free, hold_ends=True)
     return out
 
 
