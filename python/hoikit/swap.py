@@ -396,7 +396,7 @@ def _grip(model, src, trans, betas, rv, R, T, framerate, assets, tick):
 
 def _solve(model, rep, src, trans, R, T, betas, sides, solve, targets, held, rounds, stay, wrist_range_rad,
            ramp_frames, smooth_sigma, tick, judge=None):
-    """The hands re-solved onto the transferred targets in the grasp frames, faded around them.
+    """The hands re-solved onto the transferred targets in the grasp frames, with transitions around them.
     ``judge(rows, poses)``: the physics verdicts of solved frames, or None (no grip search).
     Returns the poses, the solve's seconds and per grasp the grip it took."""
     frames = len(src)
@@ -432,7 +432,7 @@ def _solve(model, rep, src, trans, R, T, betas, sides, solve, targets, held, rou
             for c in range(0, len(rows), 64):
                 trial[rows[c:c + 64]] = run(rows[c:c + 64], rounds, grip, np.ascontiguousarray(start[c:c + 64]))
             t1 = time.perf_counter()
-            # judged as the take will have them: smoothed in time and faded around the grasp
+            # judged as the take will have them: smoothed in time, with the transitions around the grasp
             verdicts = [] if judge is None else judge(probes, _blend(model, src, trial, held, sides, ramp_frames,
                                                                      smooth_sigma)[probes])
             judging += time.perf_counter() - t1
@@ -555,7 +555,7 @@ def _summary(per: dict, reached: np.ndarray) -> dict:
 
 
 def _away_change(model, take, src, poses, near, sides) -> float:
-    """The largest hand-vertex change (m) in the frames outside the grasps and their fades."""
+    """The largest hand-vertex change (m) in the frames outside the grasps and their transitions."""
     far = np.flatnonzero(~near)
     hand_all = np.concatenate([grasp.hand_vertices(model, s) for s in sides])
     betas = np.asarray(take.betas, np.float32)
