@@ -474,12 +474,9 @@ def _eased(src: np.ndarray, x: np.ndarray, free: np.ndarray) -> np.ndarray:
 
 
 def _blend(model, src, solved, held, sides, ramp, sigma) -> np.ndarray:
-    """The captured poses with each hand's change smoothed inside its grasps, and the fingers in
-    the ``ramp`` frames around them a transition of least acceleration from the captured motion
-    to it (their captured motion there is replaced; the wrist's is kept).
-
-    The fingers may have to close further on the replacement than on the dummy; following the
-    captured closing in the same frames would make them accelerate more than the actor's did."""
+    """The captured poses with each hand's change smoothed inside its grasps, and in the ``ramp``
+    frames around them a transition from the captured motion to it and back (``_eased`` for the
+    fingers; the wrist keeps its captured path and only its change is eased in)."""
     out = src.copy()
     names = model.joint_names
     for s in sides:
