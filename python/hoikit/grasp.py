@@ -29,7 +29,7 @@ PLACEMENTS = ((0, 0.0, False), (1, 0.0, False), (0, 0.33, False), (0, -0.33, Fal
 DOWN = np.array([0.0, -1.0, 0.0])  # gravity in model axes (Y up), as the physics check has it
 PALM_GAP_M = 0.012  # place_hand puts the palm this far in front of the object
 PALM_RADIUS_M = 0.03  # place_hand puts the palm over the object's material within this of its centre line
-SQUEEZE_M = 0.0003  # how deep the fingertips press in (hoikit_fit::grasp::SQUEEZE_M)
+SQUEEZE_M: float = _native.GRASP_SQUEEZE_M  # how deep the fingertips press in (the solver's default)
 PINCH_GAP_M = 0.03  # a pinch's palm is held this far off: only the fingertips reach
 # Grasp kinds: which digits close (DIGITS order) and how far the palm is placed from the object.
 # A power grasp closes the whole hand with the palm near the object; a pinch (precision) grasp

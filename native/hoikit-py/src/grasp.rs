@@ -133,6 +133,7 @@ fn grasp_resolve_frames<'py>(
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("GRASP_SQUEEZE_M", SQUEEZE_M)?;
     m.add_function(wrap_pyfunction!(grasp_auto, m)?)?;
     m.add_function(wrap_pyfunction!(grasp_resolve_frames, m)?)
 }
