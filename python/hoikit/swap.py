@@ -242,9 +242,7 @@ def _transitions(x: np.ndarray, free: np.ndarray, hold_ends: bool = False) -> np
                 out[a:b + 1] = out[b + 1] if a == 0 else out[a - 1]
             continue
         span = np.arange(max(0, a - 2), min(len(x) - 1, b + 2) + 1)
-        d2 = np.zeros((len(span) - 2, len(span)))
-        for i in range(len(span) - 2):
-            d2[i, i:i + 3] = (1.0, -2.0, 1.0)
+        d2 = np.diff(np.eye(len(span)), 2, axis=0)  # rows (1, −2, 1): the second differences
         unknown = (span >= a) & (span <= b)
         rhs = -d2[:, ~unknown] @ out[span[~unknown]]
         out[a:b + 1] = np.linalg.lstsq(d2[:, unknown], rhs, rcond=None)[0]
