@@ -195,7 +195,9 @@ def test_concave_object_is_a_shell_of_pieces_on_its_surface(capfd):
     assert d.volume_m3 == pytest.approx(3 * 0.02 * 0.02 * 0.04, rel=1e-12)  # 48 cm³, from the mesh
     assert physics.decompose(*ell) is d  # cached
     turned = moved(ell, BLENDER.T, (0.3, 0.1, -0.2))
-    assert physics.decompose(*turned) is d  # the same mesh moved rigidly
+    # the same mesh moved is decomposed anew: the simulation runs in the frame the object is given
+    # in, so a verdict never depends on where the same mesh was met before
+    assert physics.decompose(*turned) is not d and physics.decompose(*turned).volume_m3 == pytest.approx(d.volume_m3)
     # a "hand" plate in the L's inner corner: the pieces there lie within the L (its notch, x and
     # z above 2 cm, stays empty), reach at most 4 mm in, and cover the surface near the plate
     plate = quad([0.03, 0.02, 0.03], [0.02, 0, 0], [0, 0, 0.02])
@@ -270,10 +272,12 @@ def test_sequence_mixed_verdicts_and_ratio():
                                           translations=trans)
     assert posed.frames.tolist() == [0, 2] and posed.stable_ratio == 1.0
     np.testing.assert_allclose(posed.displacement_m, seq.displacement_m[[0, 2]], atol=2e-5)
-    # each frame alone gives exactly the batch's numbers (same decomposition, fresh world per frame)
-    for i in (0, 2):
-        alone = physics.stability(hands[i], hand_f, verts[i], faces)
-        assert alone.displacement_m == seq.results[i].displacement_m
+    # each frame alone gives exactly the batch's numbers (same reference mesh and pose, fresh world
+    # per frame)
+    assert physics.stability(hands[0], hand_f, verts[0], faces).displacement_m == seq.results[0].displacement_m
+    for k, i in enumerate((0, 2)):
+        alone = physics.stability(hands[i], hand_f, rest, faces, rotation=rots[i], translation=trans[i])
+        assert alone.displacement_m == posed.results[k].displacement_m
     # deterministic
     again = physics.stability_over_frames(hands, hand_f, verts, faces)
     assert [r.displacement_m for r in again.results[:4]] == [r.displacement_m for r in seq.results[:4]]
@@ -291,9 +295,11 @@ def test_sequence_decomposes_once(monkeypatch):
     hands, hand_f, rots, trans = _sequence()
     verts = np.einsum("fij,vj->fvi", rots, CUBE[0]) + trans[:, None, :]
     physics.stability_over_frames(hands, hand_f, verts, CUBE[1])
-    physics.stability_over_frames(hands, hand_f, verts, CUBE[1], frames=[2])
-    physics.stability(hands[2], hand_f, verts[2], CUBE[1])
+    physics.stability_over_frames(hands, hand_f, verts, CUBE[1], frames=[2])  # frame 0 is the reference
+    physics.stability(hands[2], hand_f, CUBE[0], CUBE[1], rotation=rots[2], translation=trans[2])
     assert len(calls) == 1
+    physics.stability(hands[2], hand_f, verts[2], CUBE[1])  # the cube given where it is: its own frame
+    assert len(calls) == 2
 
 
 # --- bad input ----------------------------------------------------------------------------------
@@ -406,11 +412,10 @@ def test_without_pybullet_import_works_and_calls_say_how_to_install(monkeypatch)
 
 def test_a_grasp_moved_rigidly_gets_the_same_verdict():
     """One carried grasp of the open body (a box in its closed hand) judged at eight places and
-    turns of the whole scene, gravity turned with it: the same motion every time. (Judged in
-    world axes, the hand's patches were cut on a world grid and the same grasp moved 0.3-4.2 mm.)
-    The object's frame is its first placement here (the decomposition is cached and the later
-    ones fitted to it); each placement judged alone in a fresh process differs (docs/physics.md,
-    Limits)."""
+    turns of the whole scene, gravity turned with it, the box given as the swap and the take paths
+    give it (its rest mesh and pose): judged in its own frame, the same motion every time. (Judged
+    in world axes, the hand's patches were cut on a world grid and the same grasp moved 0.3-4.2 mm.
+    An object given already placed is judged in that placement's frame: docs/physics.md, Limits.)"""
     from hoikit import open_body, rotations, synthetic
 
     body = open_body()
@@ -418,13 +423,14 @@ def test_a_grasp_moved_rigidly_gets_the_same_verdict():
     f = 50
     verts, _ = body.forward(take["poses"][f:f + 1], transl=take["trans"][f:f + 1])
     hand = verts[0].astype(np.float64)
-    obj = take["object_vertices"] @ take["object_rotations"][f].T + take["object_translations"][f]
+    R, T = take["object_rotations"][f], take["object_translations"][f]
     rng = np.random.default_rng(5)
     moves = [(np.eye(3), rng.uniform(0, 0.03, 3)) for _ in range(5)]
     moves += [(rotations.aa_to_matrix(rng.normal(0, 1, (1, 3)).astype(np.float32))[0].astype(np.float64), np.zeros(3))
               for _ in range(3)]
-    shown = [physics.stability(hand @ q.T + t, body.faces, obj @ q.T + t, take["object_faces"],
-                               gravity=q @ np.array([0.0, -G, 0.0])) for q, t in moves]
+    shown = [physics.stability(hand @ q.T + t, body.faces, take["object_vertices"], take["object_faces"],
+                               rotation=q @ R, translation=q @ T + t, gravity=q @ np.array([0.0, -G, 0.0]))
+             for q, t in moves]
     d = np.array([r.displacement_m for r in shown])
     assert np.ptp(d) < 1e-4, d  # float noise in the turned scene: measured 48 µm (world axes: 0.3-4.2 mm)
     assert len({r.stable for r in shown}) == 1

@@ -402,7 +402,7 @@ def _kabsch(ref: np.ndarray, x: np.ndarray):
 # ----------------------------------------------------------------------------------------------
 # decomposition (cached)
 
-_CACHE: "OrderedDict[str, list[Decomposition]]" = OrderedDict()
+_CACHE: "OrderedDict[str, Decomposition]" = OrderedDict()
 _CACHE_SIZE = 16
 
 
@@ -464,32 +464,30 @@ def _run_vhacd(pb, v, f, resolution, concavity, max_hull_vertices) -> list:
 def decompose(object_vertices, object_faces, *, resolution: int = VHACD_RESOLUTION,
               concavity: float = VHACD_CONCAVITY, max_hull_vertices: int = VHACD_MAX_HULL_VERTICES
               ) -> Decomposition:
-    """The object's collision hulls and mass properties, cached per mesh (faces, and vertices up to a
-    rigid motion): a convex mesh is its own hull; otherwise pybullet's ``vhacd`` decomposes it.
-    Raises ValueError for bad or zero-volume meshes, PhysicsError when vhacd fails."""
+    """The object's collision hulls and mass properties, in the frame its vertices are given in,
+    cached per mesh (faces and exact vertices): a convex mesh is its own hull; otherwise pybullet's
+    ``vhacd`` decomposes it. Raises ValueError for bad or zero-volume meshes, PhysicsError when
+    vhacd fails."""
     v = _vertices(object_vertices, "object_vertices")
     f = _faces(object_faces, len(v), "object_faces", "object_vertices")
-    return _decompose(v, f, int(resolution), float(concavity), int(max_hull_vertices))[0]
+    return _decompose(v, f, int(resolution), float(concavity), int(max_hull_vertices))
 
 
-def _decompose(v, f, resolution, concavity, max_hull_vertices):
-    """(decomposition, R, t) with v ≈ R decomposition.vertices + t."""
+def _decompose(v, f, resolution, concavity, max_hull_vertices) -> Decomposition:
+    """The decomposition of exactly these vertices. The same mesh moved is decomposed anew: the
+    simulation runs in the decomposition's frame, and a verdict must depend on its own input alone,
+    not on where the same mesh was met earlier in the process."""
     h = hashlib.sha1(f.tobytes())
+    h.update(np.ascontiguousarray(v).tobytes())
     h.update(f"{len(v)} {resolution} {concavity} {max_hull_vertices}".encode())
     key = h.hexdigest()
-    for d in _CACHE.get(key, ()):
-        R, t, resid = _kabsch(d.vertices, v)
-        if resid <= 1e-6 + 1e-6 * float(np.ptp(v, axis=0).max()):
-            _CACHE.move_to_end(key)
-            return d, R, t
-    d = _build_decomposition(v, f, resolution, concavity, max_hull_vertices, key)
-    _CACHE.setdefault(key, []).append(d)
+    d = _CACHE.get(key)
+    if d is None:
+        d = _CACHE[key] = _build_decomposition(v, f, resolution, concavity, max_hull_vertices, key)
+        while len(_CACHE) > _CACHE_SIZE:
+            _CACHE.popitem(last=False)
     _CACHE.move_to_end(key)
-    while len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
-    # the same computation as a cache hit, so a frame's result does not depend on the cache
-    R, t, _ = _kabsch(d.vertices, v)
-    return d, R, t
+    return d
 
 
 def _refit(hull_v: np.ndarray, hull_f: np.ndarray, points: np.ndarray, index, origin: np.ndarray,
@@ -862,14 +860,27 @@ def stability(hand_vertices, hand_faces, object_vertices, object_faces, *, steps
               friction: float = FRICTION, timestep: float = TIMESTEP, restitution: float = RESTITUTION,
               margin_m: float = MARGIN_M, solver_iterations: int = SOLVER_ITERATIONS,
               contact_erp: float = CONTACT_ERP, max_penetration_m: float = MAX_PENETRATION_M,
-              vhacd_resolution: int = VHACD_RESOLUTION) -> StabilityResult:
+              vhacd_resolution: int = VHACD_RESOLUTION, rotation=None, translation=None) -> StabilityResult:
     """One frame: is the object held by the fixed hand under gravity? (docs/physics.md)
 
     hand_vertices (V, 3), hand_faces (F, 3): the hand or whole body, world metres, fixed.
-    object_vertices (O, 3), object_faces (T, 3): the object where it is in this frame.
+    object_vertices (O, 3), object_faces (T, 3): the object where it is in this frame, or with
+    ``rotation`` (3, 3) and ``translation`` (3,) its rest mesh, placed ``R @ v_rest + t``. The
+    simulation runs in the frame the object's vertices are given in.
     Raises ValueError for bad input or an object starting deeper than ``max_penetration_m`` inside
     the hand; PhysicsError when pybullet fails; ImportError without pybullet.
     """
+    if rotation is not None or translation is not None:
+        seq = stability_over_frames(hand_vertices, hand_faces, object_vertices, object_faces, [0],
+                                    rotations=rotation, translations=translation, steps=steps,
+                                    threshold_m=threshold_m, gravity=gravity, density=density,
+                                    friction=friction, timestep=timestep, restitution=restitution,
+                                    margin_m=margin_m, solver_iterations=solver_iterations,
+                                    contact_erp=contact_erp, max_penetration_m=max_penetration_m,
+                                    vhacd_resolution=vhacd_resolution)
+        if seq.results[0].problem:
+            raise ValueError(seq.results[0].problem)
+        return seq.results[0]
     p = _params(steps, threshold_m, gravity, density, friction, timestep, restitution, margin_m,
                 solver_iterations, contact_erp, max_penetration_m)
     hv = _vertices(hand_vertices, "hand_vertices")
@@ -877,7 +888,8 @@ def stability(hand_vertices, hand_faces, object_vertices, object_faces, *, steps
     ov = _vertices(object_vertices, "object_vertices")
     of = _faces(object_faces, len(ov), "object_faces", "object_vertices")
     _pybullet()
-    d, R, t = _decompose(ov, of, int(vhacd_resolution), VHACD_CONCAVITY, VHACD_MAX_HULL_VERTICES)
+    d = _decompose(ov, of, int(vhacd_resolution), VHACD_CONCAVITY, VHACD_MAX_HULL_VERTICES)
+    R, t, _ = _kabsch(d.vertices, ov)  # the computation every frame of a sequence goes through
     with _quiet(), _Session() as s:
         r = s.frame(d, R, t, hv, hf, p)
     if r.problem:
@@ -897,7 +909,7 @@ def stability_over_frames(hand_vertices, hand_faces, object_vertices, object_fac
     """Per-frame verdicts over a sequence with one decomposition and one connection.
 
     hand_vertices: (F, V, 3) per frame, or (V, 3) for a hand that does not move.
-    object_vertices: (F, O, 3) per frame (one rigid motion of the first judged frame, within
+    object_vertices: (F, O, 3) per frame (each one rigid motion of frame 0, within
     ``rigid_tolerance_m``), or the rest mesh (O, 3) with ``rotations`` (F, 3, 3) and
     ``translations`` (F, 3): ``v_world = R @ v_rest + t`` (hoikit.rigid's convention).
     frames: the frame indices to judge (e.g. the grasp frames); default all.
@@ -983,40 +995,32 @@ def stability_over_frames(hand_vertices, hand_faces, object_vertices, object_fac
         of = _faces(object_faces, n_obj, "object_faces", "object_vertices")
 
     _pybullet()
-    results = []
-    decomposition = None
+    # The simulation runs in one frame for the whole sequence: the rest mesh's, or the first frame's.
+    reference = rest if posed else _vertices(obj if obj.ndim == 2 else obj[0], "object_vertices" if obj.ndim == 2
+                                             else "object_vertices[0]")
+    decomposition = _decompose(reference, of, int(vhacd_resolution), VHACD_CONCAVITY, VHACD_MAX_HULL_VERTICES)
+    # Every pose goes through the rigid fit of the vertices to the reference, frame 0's too: a flat
+    # box on a flat floor keeps different contacts under 1e-16 of turn (docs/physics.md, Limits),
+    # so equal inputs must take the same computation.
+    R0, t0 = _kabsch(decomposition.vertices, reference)[:2]
     if not len(frames):
-        if posed:
-            decomposition = _decompose(rest, of, int(vhacd_resolution), VHACD_CONCAVITY, VHACD_MAX_HULL_VERTICES)[0]
-        else:
-            first = obj if obj.ndim == 2 else obj[0]
-            decomposition = _decompose(_vertices(first, "object_vertices"), of, int(vhacd_resolution),
-                                       VHACD_CONCAVITY, VHACD_MAX_HULL_VERTICES)[0]
         return SequenceStability(frames, (), decomposition, 0.0)
-    t_sim = 0.0
+    results, t_sim = [], 0.0
     with _quiet(), _Session() as s:
         for fi in frames:
             fi = int(fi)
             hv = hv_fixed if hv_fixed is not None else _vertices(hand[fi], f"hand_vertices[{fi}]")
             if posed:
-                if decomposition is None:
-                    decomposition, R0, t0_ = _decompose(rest, of, int(vhacd_resolution), VHACD_CONCAVITY,
-                                                        VHACD_MAX_HULL_VERTICES)
-                Rf = rot[fi if rot.shape[0] > 1 else 0]
-                tf = tr[fi if tr.shape[0] > 1 else 0]
-                R, t = Rf @ R0, Rf @ t0_ + tf
+                Rf, tf = rot[fi if rot.shape[0] > 1 else 0], tr[fi if tr.shape[0] > 1 else 0]
+                R, t = Rf @ R0, Rf @ t0 + tf
+            elif obj.ndim == 2:
+                R, t = R0, t0
             else:
-                ov = _vertices(obj if obj.ndim == 2 else obj[fi], f"object_vertices[{fi}]"
-                               if obj.ndim == 3 else "object_vertices")
-                if decomposition is None:
-                    decomposition, R, t = _decompose(ov, of, int(vhacd_resolution), VHACD_CONCAVITY,
-                                                     VHACD_MAX_HULL_VERTICES)
-                else:
-                    R, t, resid = _kabsch(decomposition.vertices, ov)
-                    if resid > rigid_tolerance_m:
-                        raise ValueError(f"object_vertices[{fi}] are not a rigid motion of the first judged "
-                                         f"frame's (they deviate by {resid * 1e3:.3g} mm, more than "
-                                         f"rigid_tolerance_m = {rigid_tolerance_m * 1e3:g} mm)")
+                R, t, resid = _kabsch(reference, _vertices(obj[fi], f"object_vertices[{fi}]"))
+                if resid > rigid_tolerance_m:
+                    raise ValueError(f"object_vertices[{fi}] are not a rigid motion of frame 0's (they deviate "
+                                     f"by {resid * 1e3:.3g} mm, more than rigid_tolerance_m = "
+                                     f"{rigid_tolerance_m * 1e3:g} mm)")
             ts = time.perf_counter()
             results.append(s.frame(decomposition, R, t, hv, hand_f, p))
             t_sim += time.perf_counter() - ts
