@@ -213,7 +213,9 @@ def report_lines(report):
                      f"{100 * report['contact_ratio']:.0f}% of grasp frames")
     if report["targets_within_3mm"] is not None:
         lines.append(f"Contacts within 3 mm: {arrow('targets_within_3mm', '{:.0f}%', 100)}"
-                     f"{100 * report['targets_within_3mm']:.0f}%")
+                     f"{100 * report['targets_within_3mm']:.0f}%"
+                     + (f" (the prop's shape allows about {100 * report['targets_segment_bound']:.0f}%)"
+                        if report.get("targets_segment_bound") is not None else ""))
     if report.get("stable_ratio") is not None:
         lines.append(f"Physics: stable in {100 * report['stable_ratio']:.0f}% of judged frames")
     else:

@@ -3,8 +3,9 @@
 (open body, right hand; and the SMPL-X test body's left hand) swapped with principal alignment
 onto the dummy itself, the tests' 8 cm cylinder and 9 cm sphere, the YCB mustard bottle and
 banana, the physics check on every grasp frame, the grip search on. Prints per replacement the
-penetration, contact ratio, targets reached, finger acceleration against the source, the stable
-share, the unstable frames and the grip taken.
+penetration, contact ratio, targets reached (and the most a rigid motion of each hand segment
+reaches), finger acceleration against the source, the stable share, the unstable frames and the
+grip taken.
 
     .venv/bin/python scripts/swap_table.py [--every 1] [--no-smplx]
 """
@@ -33,7 +34,7 @@ def row(name, take, v, f, every):
     bad = [fr for fr, ok in zip(r["stable_frames"], r["stable"]) if not ok]
     grips = ", ".join(f"{g['press_mm']:g}/{g['clean_mm']:g}" for g in r["grips"])
     print(f"{name:32s} depth {r['penetration_depth_mm']:.2f} mm  vol {r['penetration_volume_cm3']:.3f} cm³  "
-          f"contact {r['contact_ratio']:.2f}  targets {r['targets_within_3mm']:.2f}  "
+          f"contact {r['contact_ratio']:.2f}  targets {r['targets_within_3mm']:.2f} (segment bound {r['targets_segment_bound']:.2f})  "
           f"accel {r['finger_acceleration'] / r['finger_acceleration_source']:.2f}×  stable {r['stable_ratio']:.3f} "
           f"(unstable {bad})  grip {grips} mm  ({r['seconds']:.0f} s)", flush=True)
 

@@ -88,7 +88,8 @@ def test_swap_to_other_props(body, take_path, data_dir, name):
     r = swap.swap(take_path, v, f, align_how="principal", physics=False)
     rep = r.report
     print(name, json.dumps({k: rep[k] for k in ("penetration_depth_mm", "penetration_volume_cm3", "contact_ratio",
-                                                  "targets_within_3mm", "finger_acceleration", "finger_acceleration_source",
+                                                  "targets_within_3mm", "targets_segment_bound", "finger_acceleration",
+                                                  "finger_acceleration_source",
                                                   "solve_frames_per_second")}))
     per = rep["per_frame"]
     assert max(per["penetration_depth_mm"]) <= 2.0 and max(per["penetration_volume_cm3"]) <= 1.95
@@ -98,6 +99,9 @@ def test_swap_to_other_props(body, take_path, data_dir, name):
     # the cylinder, 0.98× mustard and banana, 0.99× sphere: the transitions take as much of the
     # least-acceleration path as that needs)
     assert rep["finger_acceleration"] <= rep["finger_acceleration_source"]
+    # no pose reaches more targets than each hand segment moved rigidly on its own (measured: the
+    # cylinder 0.84 of 0.98, mustard 0.75 of 0.96, banana 0.55 of 0.85, sphere 0.46 of 0.82)
+    assert rep["targets_within_3mm"] <= rep["targets_segment_bound"] <= 1.0
     if name == "cylinder":
         assert rep["targets_within_3mm"] >= 0.8
         # before: the captured hands against the (thicker) cylinder sink into it
@@ -109,6 +113,26 @@ def test_swap_to_other_props(body, take_path, data_dir, name):
     back = contact.read_take(out)
     np.testing.assert_allclose(back.object_rotations, contact.read_take(take_path).object_rotations, atol=1e-6)
     np.testing.assert_allclose(back.poses, r.poses, atol=1e-6)
+
+
+def test_the_segment_bound_is_what_a_rigid_segment_can_reach():
+    """Per hand segment, the best rigid motion of its target vertices onto their targets: a
+    segment whose targets are a rigid motion of it reaches them all; one whose two targets lie
+    20 mm apart for vertices 10 mm apart is left 5 mm off at each end (out of reach), 14 mm apart
+    2 mm off (within the 3 mm)."""
+    rng = np.random.default_rng(3)
+    local = np.zeros((9, 3))
+    local[:5] = rng.normal(0, 0.01, (5, 3))
+    local[5:7] = [[0, 0, 0], [0.01, 0, 0]]
+    local[7:9] = [[0, 0.1, 0], [0.01, 0.1, 0]]
+    from hoikit import rotations
+    turn = rotations.aa_to_matrix(np.array([[0.3, -0.5, 0.2]], np.float32))[0].astype(np.float64)
+    points = np.concatenate([local[:5] @ turn.T + [0.02, 0, 0.01],
+                             [[0.2, 0, -0.005], [0.2, 0, 0.015]],  # 20 mm apart
+                             [[0.3, 0, -0.002], [0.3, 0, 0.012]]])  # 14 mm apart
+    dominant = np.array([4] * 5 + [7, 7, 9, 9])
+    tr = swap._Transfer(np.arange(9, dtype=np.uint32), points, points, np.zeros((9, 3)), np.zeros(9, bool))
+    assert swap._segment_bound(local, tr, dominant).tolist() == [True] * 5 + [False, False, True, True]
 
 
 def test_a_transition_is_the_path_of_least_acceleration():

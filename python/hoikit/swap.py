@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _native, contact, grasp, metrics, rotations
+from .physics import _kabsch
 from .spatial import MeshIndex
 
 ALIGNMENTS = ("as_is", "principal", "bounds")
@@ -505,13 +506,14 @@ def _finger_acceleration(model, poses, sides) -> float:
 
 def _frame_metrics(model, take, poses, frames, rep, held, targets, sides, digits) -> tuple[dict, np.ndarray, dict]:
     """Per grasp frame of ``poses``: penetration into the replacement, digits in contact, whether
-    each holding hand holds, the share of its targets reached. Returns (per-frame lists, every
-    target's reached flag, the posed vertices by frame)."""
+    each holding hand holds, the share of its targets reached. Returns (per-frame lists, per
+    target its flags "reached" and "bound" (``_segment_bound``), the posed vertices by frame)."""
     betas = np.asarray(take.betas, np.float32)
     R, T = np.asarray(take.object_rotations, np.float64), np.asarray(take.object_translations, np.float64)
     per = {k: [] for k in ("frame", "penetration_depth_mm", "penetration_volume_cm3", "fingers_in_contact",
                            "holds", "targets_reached")}
-    reached, posed = [], {}
+    reached, bound, posed = [], [], {}
+    dominant = np.asarray(model.weights).argmax(axis=1)
     for a in range(0, len(frames), 32):
         rows = frames[a:a + 32]
         verts, _ = model.forward(poses[rows].astype(np.float32), betas=betas if len(betas) else None,
@@ -531,6 +533,7 @@ def _frame_metrics(model, take, poses, frames, rep, held, targets, sides, digits
                 tr = targets[s][f]
                 if tr is not None and len(tr.vertices):
                     ratio.append(np.linalg.norm(local[tr.vertices.astype(np.int64)] - tr.points, axis=1) <= REACHED_M)
+                    bound.append(_segment_bound(local, tr, dominant))
             reached += ratio
             per["frame"].append(int(f))
             per["penetration_depth_mm"].append(round(float(pen["max"]) * 1e3, 3))
@@ -538,15 +541,31 @@ def _frame_metrics(model, take, poses, frames, rep, held, targets, sides, digits
             per["fingers_in_contact"].append(touching)
             per["holds"].append(bool(ok_all))
             per["targets_reached"].append(round(float(np.concatenate(ratio).mean()) if ratio else float("nan"), 4))
-    return per, (np.concatenate(reached) if reached else np.zeros(0, bool)), posed
+    flags = {k: np.concatenate(x) if x else np.zeros(0, bool) for k, x in (("reached", reached), ("bound", bound))}
+    return per, flags, posed
 
 
-def _summary(per: dict, reached: np.ndarray) -> dict:
+def _segment_bound(local: np.ndarray, tr: _Transfer, dominant: np.ndarray) -> np.ndarray:
+    """Per target, whether the best rigid motion of its hand segment (the target vertices whose
+    dominant joint is the same), each segment free of the others, brings it within REACHED_M:
+    about the most any pose can reach. Targets whose shape on the replacement no rigid segment can
+    match (a flat pad's contacts spread over a curved prop) are out of every pose's reach."""
+    ids = tr.vertices.astype(np.int64)
+    out = np.zeros(len(ids), bool)
+    for j in np.unique(dominant[ids]):
+        m = dominant[ids] == j
+        R, t, _ = _kabsch(local[ids[m]], tr.points[m])
+        out[m] = np.linalg.norm(local[ids[m]] @ R.T + t - tr.points[m], axis=1) <= REACHED_M
+    return out
+
+
+def _summary(per: dict, flags: dict) -> dict:
     holds = np.array(per["holds"], bool)
     return {"penetration_depth_mm": max(per["penetration_depth_mm"], default=0.0),
             "penetration_volume_cm3": max(per["penetration_volume_cm3"], default=0.0),
             "contact_ratio": float(holds.mean()) if len(holds) else None,
-            "targets_within_3mm": float(reached.mean()) if len(reached) else None}
+            "targets_within_3mm": float(flags["reached"].mean()) if len(flags["reached"]) else None,
+            "targets_segment_bound": float(flags["bound"].mean()) if len(flags["bound"]) else None}
 
 
 def _away_change(model, take, src, poses, near, sides) -> float:
