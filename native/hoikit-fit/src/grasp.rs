@@ -116,6 +116,9 @@ const NEW_DEPTH_M: f64 = 0.001; // beyond the grip
 const MAX_START_DEPTH_M: f64 = 0.01;
 /// While the hand is deeper than this in the object (a start inside it), it is only pushed out.
 const PULL_DEPTH_M: f64 = 0.002;
+/// A vertex keeps its side of a closed surface when it moved this much less than its distance to
+/// it (m): the f32 positions' and distances' rounding is far below.
+const SIDE_MARGIN_M: f64 = 1e-5;
 
 /// The hand of one side: its joints and its vertices with the digit segment each belongs to.
 struct Hand {
@@ -176,28 +179,72 @@ fn positions(rig: &Rig, s: &State) -> Vec<[f32; 3]> {
 }
 
 /// The hand's vertices and what the object says about them: per vertex its signed distance
-/// (negative inside: winding number > ½, as `MeshIndex::signed_distance`) and closest surface point.
+/// (negative inside: winding number > ½, as `MeshIndex::signed_distance`) and closest surface point,
+/// searched within `radius`.
 struct Contact {
     p: Vec<[f32; 3]>,
     sd: Vec<f64>,
     closest: Vec<DVec3>,
+    radius: f32,
 }
 
 /// Closest points are searched within `radius` (m): farther vertices get ±∞ and themselves as
 /// their closest point (the search is most of a round's time, and a swap's targets are given).
 fn contact(object: &MeshIndex, p: Vec<[f32; 3]>, radius: f32) -> Contact {
-    let inside = object.winding_numbers(&p);
+    let inside: Vec<bool> = object.winding_numbers(&p).into_iter().map(|w| w > 0.5).collect();
+    signed(object, p, inside, radius)
+}
+
+/// `contact` at `p`, vertex for vertex a small move from `before`'s, with the same numbers:
+/// - on a closed mesh a vertex that moved less than its distance to the surface cannot have
+///   crossed it, so it keeps its side and only the others need a winding number (an open mesh's
+///   winding number varies off the surface too: every vertex is counted there);
+/// - a vertex's old closest point lies on the surface, so the new closest one is at most as far:
+///   the search starts from that bound (a round moves most vertices far less than the radius).
+///
+/// With `outside_bounds`, a vertex known to stay outside gets only a lower bound on its distance
+/// (and no closest point): a swap's rounds ask of an outside vertex only that it is outside
+/// (`round_targets`, `depth`, `entered`), and most of the hand is.
+fn contact_after(object: &MeshIndex, before: &Contact, p: Vec<[f32; 3]>, radius: f32, outside_bounds: bool) -> Contact {
+    use rayon::prelude::*;
+    let closed = object.is_closed();
+    let (sd, closest): (Vec<f64>, Vec<DVec3>) = p
+        .par_iter()
+        .with_min_len(256)
+        .zip(&before.p)
+        .zip(&before.sd)
+        .zip(&before.closest)
+        .map(|(((&q, &q0), &sd0), &c0)| {
+            let x = DVec3::from_array(q.map(f64::from));
+            let moved = x.distance(DVec3::from_array(q0.map(f64::from)));
+            let clear = if sd0.is_finite() { sd0.abs() } else { f64::from(before.radius) };
+            let kept = closed && moved + SIDE_MARGIN_M < clear;
+            if kept && outside_bounds && sd0 > 0.0 {
+                return (clear - moved, x);
+            }
+            let inside = if kept { sd0 < 0.0 } else { object.winding_number(q) > 0.5 };
+            let known = sd0.is_finite() && !(outside_bounds && sd0 > 0.0);
+            let limit = if known { radius.min((x.distance(c0) + SIDE_MARGIN_M) as f32) } else { radius };
+            let c = object.closest_within(q, limit);
+            let d = c.map_or(f64::INFINITY, |c| f64::from(c.distance));
+            (if inside { -d } else { d }, c.map_or(x, |c| DVec3::from_array(c.point.map(f64::from))))
+        })
+        .unzip();
+    Contact { p, sd, closest, radius }
+}
+
+fn signed(object: &MeshIndex, p: Vec<[f32; 3]>, inside: Vec<bool>, radius: f32) -> Contact {
     let (sd, closest) = object
         .closest_points(&p, radius)
         .into_iter()
         .zip(&p)
         .zip(inside)
-        .map(|((c, q), w)| {
+        .map(|((c, q), inside)| {
             let d = c.map_or(f64::INFINITY, |c| f64::from(c.distance));
-            (if w > 0.5 { -d } else { d }, DVec3::from_array(c.map_or(*q, |c| c.point).map(f64::from)))
+            (if inside { -d } else { d }, DVec3::from_array(c.map_or(*q, |c| c.point).map(f64::from)))
         })
         .unzip();
-    Contact { p, sd, closest }
+    Contact { p, sd, closest, radius }
 }
 
 impl Contact {
@@ -350,6 +397,8 @@ impl HandSolver {
             Goal::Points(_) => POINTS_RADIUS_M,
         };
         let mut c = contact(object, positions(rig, &s), radius);
+        // a swap's rounds need no distances of the vertices outside (the result is the pose alone)
+        let outside_bounds = matches!(goal, Goal::Points(_));
         let mut rounds = 0;
         let (mut best_gap, mut improved) = (f64::INFINITY, 0);
         while rounds < opts.rounds {
@@ -359,7 +408,7 @@ impl HandSolver {
                 let far = c.digit_signed(hand).iter().fold(0.0f64, |m, &d| m.max(d));
                 radius = (2.0 * far + 0.01).clamp(f64::from(POINTS_RADIUS_M), f64::from(SURFACE_RADIUS_M)) as f32;
             }
-            c = self.round(object, anchor, &mut s, &mut work, &c, Some(goal), (PUSH_TOLERANCE_M, radius), w, opts);
+            c = self.round(object, anchor, &mut s, &mut work, &c, Some(goal), (PUSH_TOLERANCE_M, radius, outside_bounds), w, opts);
             if !matches!(goal, Goal::Surface) {
                 continue;
             }
@@ -389,16 +438,17 @@ impl HandSolver {
                 break;
             }
             rounds += 1;
-            c = self.round(object, anchor, &mut s, &mut work, &c, None, (clean, radius), w, opts);
+            c = self.round(object, anchor, &mut s, &mut work, &c, None, (clean, radius, outside_bounds), w, opts);
         }
         (s, c, rounds)
     }
 
     /// One ICP round from `s` (whose contact is `c`): targets, a few solver iterations, the
-    /// translation and wrist held, halved back while it drives outside vertices in. Returns the new contact.
+    /// translation and wrist held, halved back while it drives outside vertices in. Returns the
+    /// new contact (`outside_bounds`: see `contact_after`).
     #[allow(clippy::too_many_arguments)]
     fn round(&self, object: &MeshIndex, anchor: &State, s: &mut State, work: &mut Work, c: &Contact, goal: Option<&Goal>,
-             (tolerance, radius): (f64, f32), w: Weights, opts: &GraspOptions) -> Contact {
+             (tolerance, radius, outside_bounds): (f64, f32, bool), w: Weights, opts: &GraspOptions) -> Contact {
         let (hand, rig) = (&self.hand, &self.rig);
         let (obs, weight) = round_targets(hand, c, opts.squeeze_m, goal, tolerance, &opts.digits);
         let problem = Problem { rig, limits: &self.limits, obs: &obs, target_weight: Some(&weight), anchor: Some(anchor), w };
@@ -408,13 +458,13 @@ impl HandSolver {
         s.rot[hand.wrist] = within(anchor.rot[hand.wrist], s.rot[hand.wrist], opts.wrist_range_rad);
         // A round's targets only see the vertices inside at its start: a step that drives
         // vertices that were outside into the object is taken back by halves.
-        let mut next = contact(object, positions(rig, s), radius);
+        let mut next = contact_after(object, c, positions(rig, s), radius, outside_bounds);
         for _ in 0..MAX_HALVINGS {
             if c.entered(&next) <= opts.squeeze_m + NEW_DEPTH_M {
                 break;
             }
             *s = halfway(&before, s);
-            next = contact(object, positions(rig, s), radius);
+            next = contact_after(object, c, positions(rig, s), radius, outside_bounds);
         }
         next
     }
@@ -586,3 +636,93 @@ pub fn resolve_frames(
         .collect())
 }
 
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A closed, outward-facing latitude–longitude sphere of radius `r` (m).
+    fn sphere(r: f32, rings: u32, segments: u32) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+        let mut v = vec![[0.0, 0.0, r]];
+        for i in 1..rings {
+            let theta = std::f32::consts::PI * i as f32 / rings as f32;
+            for j in 0..segments {
+                let phi = std::f32::consts::TAU * j as f32 / segments as f32;
+                v.push([r * theta.sin() * phi.cos(), r * theta.sin() * phi.sin(), r * theta.cos()]);
+            }
+        }
+        v.push([0.0, 0.0, -r]);
+        let (ring, south) = (|i: u32, j: u32| 1 + (i - 1) * segments + j % segments, v.len() as u32 - 1);
+        let mut f = Vec::new();
+        for j in 0..segments {
+            f.push([0, ring(1, j), ring(1, j + 1)]);
+            f.push([south, ring(rings - 1, j + 1), ring(rings - 1, j)]);
+            for i in 1..rings - 1 {
+                f.push([ring(i, j), ring(i + 1, j), ring(i + 1, j + 1)]);
+                f.push([ring(i, j), ring(i + 1, j + 1), ring(i, j + 1)]);
+            }
+        }
+        (v, f)
+    }
+
+    /// Points around the sphere's surface (up to 15 mm in or out) and the same moved up to 2 mm.
+    fn points(r: f32) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+        let mut seed = 7u64;
+        let mut next = move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for _ in 0..2000 {
+            let d = glam::Vec3::new(next(), next(), next()).normalize();
+            let p = d * (r + 0.03 * next());
+            a.push(p.to_array());
+            b.push((p + glam::Vec3::new(next(), next(), next()) * 0.004).to_array());
+        }
+        (a, b)
+    }
+
+    #[test]
+    fn a_contact_after_a_move_has_the_numbers_of_a_fresh_one() {
+        let (v, f) = sphere(0.04, 24, 32);
+        let object = MeshIndex::new(&v, &f);
+        assert!(object.is_closed());
+        let (p0, p1) = points(0.04);
+        let before = contact(&object, p0, POINTS_RADIUS_M);
+        let fresh = contact(&object, p1.clone(), POINTS_RADIUS_M);
+        let after = contact_after(&object, &before, p1.clone(), POINTS_RADIUS_M, false);
+        assert_eq!(after.sd, fresh.sd);
+        assert_eq!(after.closest, fresh.closest);
+        assert!(fresh.sd.iter().any(|&d| d < 0.0) && fresh.sd.iter().any(|&d| d > 0.0) && fresh.sd.iter().any(|d| d.is_infinite()));
+        // bounds only for the vertices outside: their side, and a distance no larger than theirs
+        let lazy = contact_after(&object, &before, p1, POINTS_RADIUS_M, true);
+        let mut bounded = 0;
+        for (k, (&l, &x)) in lazy.sd.iter().zip(&fresh.sd).enumerate() {
+            assert_eq!(l < 0.0, x < 0.0, "vertex {k}");
+            if x < 0.0 || l == x {
+                assert_eq!(l, x, "vertex {k}");
+                assert!(x >= 0.0 || lazy.closest[k] == fresh.closest[k]);
+            } else {
+                assert!(l > 0.0 && l <= x, "vertex {k}: {l} > {x}");
+                bounded += 1;
+            }
+        }
+        assert!(bounded > 500, "{bounded}");
+        assert_eq!(lazy.depth(), fresh.depth());
+        assert_eq!(before.entered(&lazy), before.entered(&fresh));
+    }
+
+    #[test]
+    fn on_an_open_mesh_every_vertex_is_counted_afresh() {
+        let (v, f) = sphere(0.04, 24, 32);
+        let open: Vec<[u32; 3]> = f.iter().copied().filter(|t| t.iter().all(|&i| v[i as usize][2] > -0.03)).collect();
+        let object = MeshIndex::new(&v, &open);
+        assert!(!object.is_closed());
+        let (p0, p1) = points(0.04);
+        let before = contact(&object, p0, POINTS_RADIUS_M);
+        let fresh = contact(&object, p1.clone(), POINTS_RADIUS_M);
+        let after = contact_after(&object, &before, p1, POINTS_RADIUS_M, true);
+        assert_eq!(after.sd, fresh.sd);
+        assert_eq!(after.closest, fresh.closest);
+    }
+}
