@@ -202,10 +202,10 @@ fn contact(object: &MeshIndex, p: Vec<[f32; 3]>, radius: f32) -> Contact {
 /// - a vertex's old closest point lies on the surface, so the new closest one is at most as far:
 ///   the search starts from that bound (a round moves most vertices far less than the radius).
 ///
-/// With `outside_bounds`, a vertex known to stay outside gets only a lower bound on its distance
-/// (and no closest point): a swap's rounds ask of an outside vertex only that it is outside
+/// A vertex marked in `bounds` that is known to stay outside gets only a lower bound on its
+/// distance (and no closest point): the rounds ask of such a vertex only that it is outside
 /// (`round_targets`, `depth`, `entered`), and most of the hand is.
-fn contact_after(object: &MeshIndex, before: &Contact, p: Vec<[f32; 3]>, radius: f32, outside_bounds: bool) -> Contact {
+fn contact_after(object: &MeshIndex, before: &Contact, p: Vec<[f32; 3]>, radius: f32, bounds: &[bool]) -> Contact {
     use rayon::prelude::*;
     let closed = object.is_closed();
     let (sd, closest): (Vec<f64>, Vec<DVec3>) = p
@@ -214,16 +214,17 @@ fn contact_after(object: &MeshIndex, before: &Contact, p: Vec<[f32; 3]>, radius:
         .zip(&before.p)
         .zip(&before.sd)
         .zip(&before.closest)
-        .map(|(((&q, &q0), &sd0), &c0)| {
+        .zip(bounds)
+        .map(|((((&q, &q0), &sd0), &c0), &bound)| {
             let x = DVec3::from_array(q.map(f64::from));
             let moved = x.distance(DVec3::from_array(q0.map(f64::from)));
             let clear = if sd0.is_finite() { sd0.abs() } else { f64::from(before.radius) };
             let kept = closed && moved + SIDE_MARGIN_M < clear;
-            if kept && outside_bounds && sd0 > 0.0 {
+            if kept && bound && sd0 > 0.0 {
                 return (clear - moved, x);
             }
             let inside = if kept { sd0 < 0.0 } else { object.winding_number(q) > 0.5 };
-            let known = sd0.is_finite() && !(outside_bounds && sd0 > 0.0);
+            let known = sd0.is_finite() && !(bound && sd0 > 0.0);
             let limit = if known { radius.min((x.distance(c0) + SIDE_MARGIN_M) as f32) } else { radius };
             let c = object.closest_within(q, limit);
             let d = c.map_or(f64::INFINITY, |c| f64::from(c.distance));
@@ -397,8 +398,13 @@ impl HandSolver {
             Goal::Points(_) => POINTS_RADIUS_M,
         };
         let mut c = contact(object, positions(rig, &s), radius);
-        // a swap's rounds need no distances of the vertices outside (the result is the pose alone)
-        let outside_bounds = matches!(goal, Goal::Points(_));
+        // The vertices whose distance outside matters: none in a swap (its result is the pose
+        // alone); on a surface the digits' two outer segments (their pads are pulled in, and
+        // their distances tell when the grasp is seated and what the result reports).
+        let bounds: Vec<bool> = match goal {
+            Goal::Points(_) => vec![true; hand.vertices.len()],
+            Goal::Surface => hand.part.iter().map(|p| !matches!(p, Some((_, k)) if *k >= 2)).collect(),
+        };
         let mut rounds = 0;
         let (mut best_gap, mut improved) = (f64::INFINITY, 0);
         while rounds < opts.rounds {
@@ -408,7 +414,7 @@ impl HandSolver {
                 let far = c.digit_signed(hand).iter().fold(0.0f64, |m, &d| m.max(d));
                 radius = (2.0 * far + 0.01).clamp(f64::from(POINTS_RADIUS_M), f64::from(SURFACE_RADIUS_M)) as f32;
             }
-            c = self.round(object, anchor, &mut s, &mut work, &c, Some(goal), (PUSH_TOLERANCE_M, radius, outside_bounds), w, opts);
+            c = self.round(object, anchor, &mut s, &mut work, &c, Some(goal), (PUSH_TOLERANCE_M, radius, &bounds), w, opts);
             if !matches!(goal, Goal::Surface) {
                 continue;
             }
@@ -438,17 +444,17 @@ impl HandSolver {
                 break;
             }
             rounds += 1;
-            c = self.round(object, anchor, &mut s, &mut work, &c, None, (clean, radius, outside_bounds), w, opts);
+            c = self.round(object, anchor, &mut s, &mut work, &c, None, (clean, radius, &bounds), w, opts);
         }
         (s, c, rounds)
     }
 
     /// One ICP round from `s` (whose contact is `c`): targets, a few solver iterations, the
     /// translation and wrist held, halved back while it drives outside vertices in. Returns the
-    /// new contact (`outside_bounds`: see `contact_after`).
+    /// new contact (`bounds`: see `contact_after`).
     #[allow(clippy::too_many_arguments)]
     fn round(&self, object: &MeshIndex, anchor: &State, s: &mut State, work: &mut Work, c: &Contact, goal: Option<&Goal>,
-             (tolerance, radius, outside_bounds): (f64, f32, bool), w: Weights, opts: &GraspOptions) -> Contact {
+             (tolerance, radius, bounds): (f64, f32, &[bool]), w: Weights, opts: &GraspOptions) -> Contact {
         let (hand, rig) = (&self.hand, &self.rig);
         let (obs, weight) = round_targets(hand, c, opts.squeeze_m, goal, tolerance, &opts.digits);
         let problem = Problem { rig, limits: &self.limits, obs: &obs, target_weight: Some(&weight), anchor: Some(anchor), w };
@@ -458,13 +464,13 @@ impl HandSolver {
         s.rot[hand.wrist] = within(anchor.rot[hand.wrist], s.rot[hand.wrist], opts.wrist_range_rad);
         // A round's targets only see the vertices inside at its start: a step that drives
         // vertices that were outside into the object is taken back by halves.
-        let mut next = contact_after(object, c, positions(rig, s), radius, outside_bounds);
+        let mut next = contact_after(object, c, positions(rig, s), radius, bounds);
         for _ in 0..MAX_HALVINGS {
             if c.entered(&next) <= opts.squeeze_m + NEW_DEPTH_M {
                 break;
             }
             *s = halfway(&before, s);
-            next = contact_after(object, c, positions(rig, s), radius, outside_bounds);
+            next = contact_after(object, c, positions(rig, s), radius, bounds);
         }
         next
     }
@@ -690,12 +696,13 @@ mod tests {
         let (p0, p1) = points(0.04);
         let before = contact(&object, p0, POINTS_RADIUS_M);
         let fresh = contact(&object, p1.clone(), POINTS_RADIUS_M);
-        let after = contact_after(&object, &before, p1.clone(), POINTS_RADIUS_M, false);
+        let n = p1.len();
+        let after = contact_after(&object, &before, p1.clone(), POINTS_RADIUS_M, &vec![false; n]);
         assert_eq!(after.sd, fresh.sd);
         assert_eq!(after.closest, fresh.closest);
         assert!(fresh.sd.iter().any(|&d| d < 0.0) && fresh.sd.iter().any(|&d| d > 0.0) && fresh.sd.iter().any(|d| d.is_infinite()));
         // bounds only for the vertices outside: their side, and a distance no larger than theirs
-        let lazy = contact_after(&object, &before, p1, POINTS_RADIUS_M, true);
+        let lazy = contact_after(&object, &before, p1, POINTS_RADIUS_M, &vec![true; n]);
         let mut bounded = 0;
         for (k, (&l, &x)) in lazy.sd.iter().zip(&fresh.sd).enumerate() {
             assert_eq!(l < 0.0, x < 0.0, "vertex {k}");
@@ -721,7 +728,7 @@ mod tests {
         let (p0, p1) = points(0.04);
         let before = contact(&object, p0, POINTS_RADIUS_M);
         let fresh = contact(&object, p1.clone(), POINTS_RADIUS_M);
-        let after = contact_after(&object, &before, p1, POINTS_RADIUS_M, true);
+        let after = contact_after(&object, &before, p1.clone(), POINTS_RADIUS_M, &vec![true; p1.len()]);
         assert_eq!(after.sd, fresh.sd);
         assert_eq!(after.closest, fresh.closest);
     }
