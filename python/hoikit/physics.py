@@ -669,16 +669,21 @@ def _shell(x, faces, hand_v, hand_f, cell_m: float, inner: np.ndarray, near_m: f
     near = np.isfinite(hand.closest_points(centres.astype(np.float32), near_m).distances)
     if not near.any():
         return []
-    patch = faces[near]
-    cells = np.floor(centres[near] / cell_m).astype(np.int64)
-    _, label = np.unique(cells, axis=0, return_inverse=True)
-    label = label.reshape(-1)
     pieces = []
-    for k in range(int(label.max()) + 1):
-        ids = np.unique(patch[label == k])
+    for pf in _by_cell(faces[near], centres[near], cell_m):
+        ids = np.unique(pf)
         inside = inner[ids]
         pieces.append(np.concatenate([x[ids], inside[np.isfinite(inside).all(axis=1)]]))
     return pieces
+
+
+def _by_cell(faces, centres, cell_m: float) -> list:
+    """``faces`` grouped by the ``cell_m`` cell of their ``centres``: cells in lexicographic
+    order, each cell's faces in their given order."""
+    _, label = np.unique(np.floor(centres / cell_m).astype(np.int64), axis=0, return_inverse=True)
+    label = label.reshape(-1)
+    order = np.argsort(label, kind="stable")
+    return np.split(faces[order], np.flatnonzero(np.diff(label[order])) + 1)
 
 
 def _start_box(d: Decomposition, R, t) -> tuple:
@@ -701,10 +706,7 @@ def _patches(hand_v, hand_f, box, size_m: float, near_m: float):
     faces = hand_f[near]
     if not len(faces):
         return
-    cells = np.floor(hand_v[faces].mean(axis=1) / size_m).astype(np.int64)
-    _, label = np.unique(cells, axis=0, return_inverse=True)
-    for k in range(int(label.max()) + 1):
-        pf = faces[label.reshape(-1) == k]
+    for pf in _by_cell(faces, hand_v[faces].mean(axis=1), size_m):
         used, local = np.unique(pf, return_inverse=True)
         yield hand_v[used], local.reshape(-1, 3)
 

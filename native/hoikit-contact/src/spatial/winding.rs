@@ -11,7 +11,7 @@ use super::bvh::Node;
 use super::ray::{self, Crossing};
 use super::triangle::solid_angle;
 use glam::DVec3;
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
 
 pub struct Closure {
     /// −C: the cap's triangles reversed, so that they close the mesh with its own orientation.
@@ -80,7 +80,7 @@ impl Closure {
 
 /// Directed edges minus their reversals, as a multiset (a→b and b→a cancel), sorted.
 fn net_edges(edges: impl Iterator<Item = [u32; 2]>) -> Vec<[u32; 2]> {
-    let mut count: HashMap<(u32, u32), i32> = HashMap::new();
+    let mut count: HashMap<(u32, u32), i32> = HashMap::default();
     for [a, b] in edges {
         let (key, s) = if a < b { ((a, b), 1) } else { ((b, a), -1) };
         *count.entry(key).or_default() += s;
@@ -96,7 +96,7 @@ fn net_edges(edges: impl Iterator<Item = [u32; 2]>) -> Vec<[u32; 2]> {
 
 /// One vertex per distinct position (−0 equals +0), so edges split along seams still cancel.
 fn weld(tris: &[[DVec3; 3]]) -> (Vec<DVec3>, Vec<[u32; 3]>) {
-    let mut ids: HashMap<[u64; 3], u32> = HashMap::new();
+    let mut ids: HashMap<[u64; 3], u32> = HashMap::default();
     let mut points = Vec::new();
     let mut id = |p: DVec3| {
         let key = (p + DVec3::ZERO).to_array().map(f64::to_bits);
