@@ -238,6 +238,21 @@ def test_density_scales_out_with_a_static_hand():
     assert light.displacement_m == pytest.approx(heavy.displacement_m, rel=1e-6)
 
 
+def test_faces_grouped_by_cell_as_unique_per_cell():
+    """The one-pass grouping of the hand's patches and the shell's pieces gives per cell exactly
+    what np.unique of that cell's faces (in their order) gives."""
+    rng = np.random.default_rng(2)
+    faces = rng.integers(0, 500, (3000, 3))
+    centres = rng.uniform(0, 0.1, (3000, 3))
+    groups = physics._by_cell(faces, centres, 0.015)
+    _, label = np.unique(np.floor(centres / 0.015).astype(np.int64), axis=0, return_inverse=True)
+    assert len(groups) == label.max() + 1
+    for k, (used, local) in enumerate(groups):
+        want_used, want_local = np.unique(faces[label.reshape(-1) == k], return_inverse=True)
+        np.testing.assert_array_equal(used, want_used)
+        np.testing.assert_array_equal(local, want_local.reshape(-1, 3))
+
+
 # --- sequences ----------------------------------------------------------------------------------
 
 def _sequence():

@@ -670,20 +670,26 @@ def _shell(x, faces, hand_v, hand_f, cell_m: float, inner: np.ndarray, near_m: f
     if not near.any():
         return []
     pieces = []
-    for pf in _by_cell(faces[near], centres[near], cell_m):
-        ids = np.unique(pf)
+    for ids, _ in _by_cell(faces[near], centres[near], cell_m):
         inside = inner[ids]
         pieces.append(np.concatenate([x[ids], inside[np.isfinite(inside).all(axis=1)]]))
     return pieces
 
 
 def _by_cell(faces, centres, cell_m: float) -> list:
-    """``faces`` grouped by the ``cell_m`` cell of their ``centres``: cells in lexicographic
-    order, each cell's faces in their given order."""
+    """``faces`` grouped by the ``cell_m`` cell of their ``centres``, cells in lexicographic order:
+    per cell (its vertices, sorted; its faces in their given order, as indices into those), what
+    ``np.unique(cell_faces, return_inverse=True)`` gives, for all cells in one pass."""
     _, label = np.unique(np.floor(centres / cell_m).astype(np.int64), axis=0, return_inverse=True)
     label = label.reshape(-1)
     order = np.argsort(label, kind="stable")
-    return np.split(faces[order], np.flatnonzero(np.diff(label[order])) + 1)
+    faces, label = faces[order].astype(np.int64), label[order]
+    n = int(faces.max()) + 1
+    corner_label = np.repeat(label, 3)
+    used, inverse = np.unique(corner_label * n + faces.reshape(-1), return_inverse=True)
+    starts = np.searchsorted(used // n, np.arange(int(label[-1]) + 1))
+    local = (inverse.reshape(-1) - starts[corner_label]).reshape(-1, 3)
+    return list(zip(np.split(used % n, starts[1:]), np.split(local, np.flatnonzero(np.diff(label)) + 1)))
 
 
 def _start_box(d: Decomposition, R, t) -> tuple:
@@ -706,9 +712,8 @@ def _patches(hand_v, hand_f, box, size_m: float, near_m: float):
     faces = hand_f[near]
     if not len(faces):
         return
-    for pf in _by_cell(faces, hand_v[faces].mean(axis=1), size_m):
-        used, local = np.unique(pf, return_inverse=True)
-        yield hand_v[used], local.reshape(-1, 3)
+    for used, local in _by_cell(faces, hand_v[faces].mean(axis=1), size_m):
+        yield hand_v[used], local
 
 
 class _Session:
