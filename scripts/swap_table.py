@@ -2,10 +2,10 @@
 """The prop-swap table of docs/swap.md (issue 11), measured: the synthetic pick-and-carry take
 (open body, right hand; and the SMPL-X test body's left hand) swapped with principal alignment
 onto the dummy itself, the tests' 8 cm cylinder and 9 cm sphere, the YCB mustard bottle and
-banana, the physics check on every grasp frame, the grip search on. Prints per replacement the
-penetration, contact ratio, targets reached (and the most a rigid motion of each hand segment
-reaches), finger acceleration against the source, the stable share, the unstable frames and the
-grip taken.
+banana, and the two-handed take (a handle box in each hand) onto 8 cm cylinder handles; the
+physics check on every grasp frame, the grip search on. Prints per replacement the penetration,
+contact ratio, targets reached (and the most a rigid motion of each hand segment reaches), finger
+acceleration against the source, the stable share, the unstable frames and the grip taken.
 
     .venv/bin/python scripts/swap_table.py [--every 1] [--no-smplx]
 """
@@ -24,7 +24,7 @@ import hoikit  # noqa: E402
 from hoikit import contact, mesh, swap, synthetic  # noqa: E402
 from hoikit.testbody import write_test_body  # noqa: E402
 from test_spatial import icosphere  # noqa: E402
-from test_swap import cylinder  # noqa: E402
+from test_swap import cylinder, handles_as  # noqa: E402
 
 MESHES = REPO / "tests" / "data" / "meshes"
 
@@ -52,6 +52,9 @@ def main(argv=None):
         row("sphere 9 cm", take, *icosphere(3, 0.045), args.every)
         for name in ("ycb_006_mustard_bottle.obj", "ycb_011_banana.obj"):
             row(name, take, *mesh.load_mesh(MESHES / name), args.every)
+        both = synthetic.carry_with_both_hands(hoikit.open_body())
+        row("both hands, 8 cm cylinder handles", contact.write_take(Path(d) / "both.npz", **both),
+            *handles_as(both, *cylinder(0.04, 0.14)), args.every)
         if not args.no_smplx:
             path = write_test_body(Path(d) / "SMPLX_FULL.npz", size="full")
             t = synthetic.pick_and_carry(hoikit.load_model(path), side="left")

@@ -217,6 +217,36 @@ def test_cli_swap(take_path, tmp_path, capsys):
     assert "cnet.pt (missing)" in capsys.readouterr().err
 
 
+def handles_as(take, v, f):
+    """The two-handed take's prop (a handle box in front of each palm) with each box replaced by
+    the mesh (v, f), placed and turned as the box (its y axis along the box's long side)."""
+    from hoikit.physics import _kabsch
+    box_v, _ = synthetic.box_mesh((0.06, 0.14, 0.06))
+    parts = []
+    for k in range(2):
+        R, T, _ = _kabsch(box_v, np.asarray(take["object_vertices"][k * len(box_v):(k + 1) * len(box_v)], np.float64))
+        parts.append((v @ R.T + T, f + k * len(v)))
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
+def test_both_hands_swap_together(body, tmp_path):
+    """Both hands hold one prop (a handle in each, carried while walking): swapped onto 8 cm
+    cylinder handles, both are re-solved in the same frames, each holds its handle in every
+    grasp frame, and the issue's limits hold (measured: 62 grasp frames, 1.29 mm / 0.17 cm³,
+    targets 0.84 of a 0.98 bound, every judged frame stable)."""
+    t = synthetic.carry_with_both_hands(body)
+    take = contact.write_take(tmp_path / "both.npz", **t)
+    r = swap.swap(take, *handles_as(t, *cylinder(0.04, 0.14)), physics_every=10, grip_search=False)
+    rep = r.report
+    assert len(r.grasp_frames["right"]) == len(r.grasp_frames["left"]) == rep["grasp_frames"] >= 60
+    assert all(any(x.startswith("right_") for x in fc) and any(x.startswith("left_") for x in fc)
+               for fc in rep["per_frame"]["fingers_in_contact"])
+    assert rep["contact_ratio"] == 1.0 and rep["stable_ratio"] == 1.0
+    assert rep["penetration_depth_mm"] <= 2.0 and rep["penetration_volume_cm3"] <= 1.95
+    assert rep["targets_within_3mm"] >= 0.8 and rep["away_frames_change_mm"] <= 0.1
+    assert rep["finger_acceleration"] <= rep["finger_acceleration_source"]
+
+
 def test_swap_on_smplx_left_hand(tmp_path):
     """The same pipeline on an SMPL-X-format body and its left hand."""
     from hoikit.testbody import write_test_body

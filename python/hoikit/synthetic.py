@@ -6,6 +6,8 @@ on. Everything is built from the body model and the grasp solver, nothing is key
 
     take = synthetic.pick_and_carry()        # dict of write_take's arguments
     contact.write_take("carry.npz", **take)
+
+``carry_with_both_hands`` does the same with both hands on one prop (a handle in each).
 """
 from __future__ import annotations
 
@@ -72,19 +74,7 @@ def pick_and_carry(model=None, size=(0.06, 0.14, 0.06), side: str = "right", fps
     from . import open_body
     model = model or open_body()
     box_v, box_f = box_mesh(size)
-    centre, normal, fingers = grasp.palm_frame(model, side)
-    long_axis = np.cross(normal, fingers)
-    rot = np.stack([fingers, long_axis, normal], axis=1)  # box x across the palm, y along it
-    # the box axes: its size[1] (long) along long_axis, size[0] along fingers, size[2] along normal
-    rest_centre = centre + normal * (size[2] / 2 + 0.012)
-    zero, hand_v = np.zeros((model.num_joints, 3)), grasp.hand_vertices(model, side)
-    for _ in range(20):  # the rest thumb stands out of the palm: move the box off until clear
-        world_box = box_v @ rot.T + rest_centre
-        depth = grasp.start_depth(model, grasp.MeshIndex(world_box.astype(np.float32), box_f), hand_v, zero, np.zeros(3))
-        if depth <= 0.0:
-            break
-        rest_centre = rest_centre + normal * (depth + 0.002)
-    closed = grasp.auto_grasp(model, world_box, box_f, pose=np.zeros((model.num_joints, 3)), side=side)
+    rot, rest_centre, closed = _box_in_hand(model, side, size, box_v, box_f)
     hand = [model.joint_names.index(n) for n in grasp.hand_joint_names(model.joint_names, side)]
 
     n_walk, n_close, n_carry = int(fps), int(fps / 3), int(carry_s * fps)
@@ -125,6 +115,68 @@ def pick_and_carry(model=None, size=(0.06, 0.14, 0.06), side: str = "right", fps
     return {"model": "open", "poses": pose.astype(np.float32), "trans": trans.astype(np.float32),
             "object_vertices": box_v, "object_faces": box_f, "object_name": "box",
             "object_rotations": obj_r, "object_translations": obj_t, "framerate": fps}
+
+
+def _box_in_hand(model, side: str, size, box_v, box_f):
+    """(rotation, centre, grasp): the box standing 12 mm in front of the rest pose's ``side``
+    palm (moved off until the hand is clear of it), its long side across the fingers, and the
+    hand's auto-grasp on it."""
+    centre, normal, fingers = grasp.palm_frame(model, side)
+    long_axis = np.cross(normal, fingers)
+    rot = np.stack([fingers, long_axis, normal], axis=1)  # box x across the palm, y along it
+    # the box axes: its size[1] (long) along long_axis, size[0] along fingers, size[2] along normal
+    rest_centre = centre + normal * (size[2] / 2 + 0.012)
+    zero, hand_v = np.zeros((model.num_joints, 3)), grasp.hand_vertices(model, side)
+    for _ in range(20):  # the rest thumb stands out of the palm: move the box off until clear
+        world_box = box_v @ rot.T + rest_centre
+        depth = grasp.start_depth(model, grasp.MeshIndex(world_box.astype(np.float32), box_f), hand_v, zero, np.zeros(3))
+        if depth <= 0.0:
+            break
+        rest_centre = rest_centre + normal * (depth + 0.002)
+    return rot, rest_centre, grasp.auto_grasp(model, world_box, box_f, pose=zero, side=side)
+
+
+def carry_with_both_hands(model=None, size=(0.06, 0.14, 0.06), fps: float = 30.0, carry_s: float = 2.0,
+                          walk_m: float = 0.6) -> dict:
+    """A two-handed take (``contact.write_take`` keywords): one rigid prop with a handle box in
+    front of each rest palm (as ``pick_and_carry`` places its box), both hands closing on it
+    together, carrying it ``carry_s`` seconds while walking ``walk_m``, and letting go. The arms
+    stay as they rest (only the legs walk), so the prop moves with the body."""
+    from . import open_body
+    model = model or open_body()
+    box_v, box_f = box_mesh(size)
+    verts, faces, pose_closed = [], [], np.zeros((model.num_joints, 3))
+    for side in ("right", "left"):
+        rot, centre, closed = _box_in_hand(model, side, size, box_v, box_f)
+        faces.append(box_f + sum(len(v) for v in verts))
+        verts.append(box_v @ rot.T + centre)
+        hand = [model.joint_names.index(n) for n in grasp.hand_joint_names(model.joint_names, side)]
+        pose_closed[hand] = closed.pose[hand]
+    n_walk, n_close, n_carry = int(fps), int(fps / 3), int(carry_s * fps)
+    frames = 2 * n_walk + 2 * n_close + n_carry
+    pose = _walk(model, frames)
+    speed = np.zeros(frames)
+    speed[:n_walk] = walk_m / n_walk
+    speed[n_walk + n_close:n_walk + n_close + n_carry] = walk_m / n_carry
+    speed[frames - n_walk:] = walk_m / n_walk
+    pose[speed == 0] = 0.0
+    travel = np.concatenate([[0.0], np.cumsum(speed)[:-1]])
+    trans = (travel - walk_m)[:, None] * np.array([0.0, 0.0, 1.0])
+    amount = np.zeros(frames)
+    a, b = n_walk, n_walk + n_close
+    amount[a:b] = _smooth(n_close)
+    amount[b:b + n_carry] = 1.0
+    amount[b + n_carry:b + n_carry + n_close] = _smooth(n_close)[::-1]
+    hands = np.flatnonzero(np.abs(pose_closed).sum(axis=1) > 0)
+    pose[:, hands] = amount[:, None, None] * pose_closed[hands]
+    # the prop stands where the hands close on it, moves with the body while held, then stays
+    obj_t = np.zeros((frames, 3))
+    obj_t[b:b + n_carry] = trans[b:b + n_carry] - trans[b]
+    obj_t[b + n_carry:] = obj_t[b + n_carry - 1]
+    return {"model": "open", "poses": pose.astype(np.float32), "trans": trans.astype(np.float32),
+            "object_vertices": np.concatenate(verts), "object_faces": np.concatenate(faces), "object_name": "handles",
+            "object_rotations": np.repeat(np.eye(3)[None], frames, axis=0), "object_translations": obj_t,
+            "framerate": fps}
 
 
 def _palm_vertices(model, side: str) -> np.ndarray:
