@@ -229,12 +229,20 @@ def handles_as(take, v, f):
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
-def test_both_hands_swap_together(body, tmp_path):
+@pytest.mark.parametrize("kind", ["open", "smplx"])
+def test_both_hands_swap_together(body, tmp_path, kind):
     """Both hands hold one prop (a handle in each, carried while walking): swapped onto 8 cm
     cylinder handles, both are re-solved in the same frames, each holds its handle in every
-    grasp frame, and the issue's limits hold (measured: 62 grasp frames, 1.29 mm / 0.17 cm³,
-    targets 0.84 of a 0.98 bound, every judged frame stable)."""
-    t = synthetic.carry_with_both_hands(body)
+    grasp frame, and the issue's limits hold (measured, open body / SMPL-X test body: 62 grasp
+    frames, 1.29 / 1.40 mm, 0.17 / 0.36 cm³, targets 0.84 / 0.91, every judged frame stable)."""
+    model = body
+    if kind == "smplx":
+        from hoikit.testbody import write_test_body
+        path = write_test_body(tmp_path / "SMPLX_FULL.npz", size="full")
+        model = hoikit.load_model(path)
+    t = synthetic.carry_with_both_hands(model)
+    if kind == "smplx":
+        t["model"] = str(path)
     take = contact.write_take(tmp_path / "both.npz", **t)
     r = swap.swap(take, *handles_as(t, *cylinder(0.04, 0.14)), physics_every=10, grip_search=False)
     rep = r.report
