@@ -115,6 +115,21 @@ def test_swap_to_other_props(body, take_path, data_dir, name):
     np.testing.assert_allclose(back.poses, r.poses, atol=1e-6)
 
 
+def test_transitions_last_the_same_time_at_any_frame_rate(body, tmp_path):
+    """The take at 60 fps: the transitions around the grasp last a third of a second as at 30 fps
+    (20 frames, not 10), so the fingers accelerate no more than the captured ones (measured 0.999×;
+    10 frames gave 1.35×: the fingers closed onto the cylinder twice as fast as captured)."""
+    take = contact.write_take(tmp_path / "carry60.npz", **synthetic.pick_and_carry(body, fps=60.0))
+    src = contact.read_take(take).poses
+    r = swap.swap(take, *cylinder(0.04, 0.14), align_how="principal", physics=False)
+    rep = r.report
+    assert rep["finger_acceleration"] <= rep["finger_acceleration_source"]
+    changed = np.flatnonzero(np.abs(r.poses - src).max(axis=(1, 2)) > 1e-6)
+    grasp_frames = r.grasp_frames["right"]
+    assert changed[0] == grasp_frames[0] - 20 and changed[-1] == grasp_frames[-1] + 20
+    assert rep["penetration_depth_mm"] <= 2.0 and rep["contact_ratio"] == 1.0 and rep["away_frames_change_mm"] <= 0.1
+
+
 def test_the_segment_bound_is_what_a_rigid_segment_can_reach():
     """Per hand segment, the best rigid motion of its target vertices onto their targets: a
     segment whose targets are a rigid motion of it reaches them all; one whose two targets lie

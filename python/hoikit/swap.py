@@ -29,17 +29,19 @@ PRESS_BAND_M = 0.0005  # a vertex this close to the dummy (or inside it) touched
 TRANSFER_M = 0.004  # hand vertices this close to the dummy carry a contact over (GRAB's ε is 4.5 mm)
 CONTACT_M = grasp.CONTACT_M  # a digit within 2 mm of the prop touches it (the issue's report)
 REACHED_M = 0.003  # a transferred target counts as reached within 3 mm
-RAMP_FRAMES = 10  # frames of transition from the captured hand to the solved one before a grasp, and back after it
+# The transition from the captured hand to the solved one before a grasp (and back after it), and
+# the Gaussian over the change inside a grasp (no jitter), in seconds: 10 and 2 frames at 30 fps.
+# In frames they would make a 120 fps capture close its fingers four times as fast.
+RAMP_S = 1.0 / 3.0
+SMOOTH_SIGMA_S = 1.0 / 15.0
 KEY_ROUNDS = 40  # rounds for each grasp's key frame (the others start from it)
-EDGE_PROBE = 4  # frames into a grasp where its first and last probes sit (the smoothing's reach, 2σ)
 MARGIN_M = 0.0006  # a grip whose probes all move less than this is taken at once (else the best of all)
-PROBES = 7  # frames of each grasp judged per grip: its middle, and evenly to EDGE_PROBE in from its ends
+PROBES = 7  # frames of each grasp judged per grip: its middle, and evenly to 2σ of the smoothing in from its ends
 # Grips a swap can take, the least change first: (how deep the vertices that touched the dummy
 # press into the replacement, how far inside the push-only rounds may leave any vertex), metres.
 # With the physics check on, each grasp takes the first whose probe frames all hold (docs/swap.md).
 GRIPS = ((0.0, 0.0012), (0.0003, 0.0012), (0.0006, 0.0012), (0.001, 0.0012), (0.0003, 0.0002), (0.0006, 0.0002))
 PHYSICS_CHUNK = 8  # grasp frames per physics call (progress and cancel between calls)
-SMOOTH_SIGMA = 2.0  # frames: the Gaussian over the change inside a grasp (no jitter)
 
 
 class SwapError(ValueError):
@@ -273,7 +275,7 @@ def _gaussian_smooth(x: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarra
 
 def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how: str = "as_is",
          offset=(0.0, 0.0, 0.0), sides=("right", "left"), transfer_m: float = TRANSFER_M,
-         rounds: int = 4, stay: float = 0.01, wrist_range_rad: float = 0.0, ramp_frames: int = RAMP_FRAMES, smooth_sigma: float = SMOOTH_SIGMA,
+         rounds: int = 4, stay: float = 0.01, wrist_range_rad: float = 0.0, ramp_frames: int | None = None, smooth_sigma: float | None = None,
          physics: bool = True, physics_every: int = 1, progress=None, name: str = "replacement",
          method: str = "solve", grip_assets=None, grip_search: bool = True) -> SwapResult:
     """Swap the take's dummy prop for the replacement (``align_how``: see ``align``).
@@ -284,6 +286,8 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
     an SMPL-X body). The report is the same for both.
 
     ``wrist_range_rad``: how far the wrists may turn (0: the arms stay as captured).
+    ``ramp_frames``, ``smooth_sigma``: the transitions' length and the smoothing inside a grasp,
+    in frames (default ``RAMP_S`` and ``SMOOTH_SIGMA_S`` at the take's frame rate).
     ``grip_search`` (with ``physics``): each grasp tries the ``GRIPS`` in turn on ``PROBES`` of
     its frames in the physics check and takes the first that holds them all (else the best).
     ``progress(done, total) -> bool``: called between stages and chunks of frames; returning
@@ -306,6 +310,8 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
     R, T = np.asarray(take.object_rotations, np.float64), np.asarray(take.object_translations, np.float64)
     src = np.asarray(take.poses, np.float64)
     trans = np.asarray(take.trans, np.float64)
+    ramp_frames = max(1, round(RAMP_S * take.framerate)) if ramp_frames is None else int(ramp_frames)
+    smooth_sigma = SMOOTH_SIGMA_S * take.framerate if smooth_sigma is None else float(smooth_sigma)
 
     def tick(done, total):
         if progress is not None and progress(done, total) is False:
@@ -421,7 +427,8 @@ def _solve(model, rep, src, trans, R, T, betas, sides, solve, targets, held, rou
         # where they held the dummy); every frame of the grasp then starts from its solution.
         key = (a + b) // 2
         half = PROBES // 2 + 1
-        probes = np.unique(np.r_[np.linspace(min(a + EDGE_PROBE, key), key, half), np.linspace(key, max(b - EDGE_PROBE, key), half)]
+        edge = round(2 * smooth_sigma)  # the smoothing's reach into the grasp
+        probes = np.unique(np.r_[np.linspace(min(a + edge, key), key, half), np.linspace(key, max(b - edge, key), half)]
                            .round().astype(int))
         rows = np.arange(a, b + 1)
         best = None
