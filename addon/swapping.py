@@ -208,21 +208,22 @@ def report_lines(report):
              f"Action: {report['action']}",
              f"Penetration {arrow('penetration_depth_mm', '{:.1f}')}{report['penetration_depth_mm']:.1f} mm, "
              f"{arrow('penetration_volume_cm3', '{:.2f}')}{report['penetration_volume_cm3']:.2f} cm³"]
+    # short lines: the sidebar cuts off what does not fit
     if report["contact_ratio"] is not None:
-        lines.append(f"Holds (thumb + a finger): {arrow('contact_ratio', '{:.0f}%', 100)}"
-                     f"{100 * report['contact_ratio']:.0f}% of grasp frames")
+        lines.append(f"Holds (thumb + finger): {arrow('contact_ratio', '{:.0f}%', 100)}"
+                     f"{100 * report['contact_ratio']:.0f}%")
     if report["targets_within_3mm"] is not None:
         lines.append(f"Contacts within 3 mm: {arrow('targets_within_3mm', '{:.0f}%', 100)}"
-                     f"{100 * report['targets_within_3mm']:.0f}%"
-                     + (f" (the prop's shape allows about {100 * report['targets_segment_bound']:.0f}%)"
-                        if report.get("targets_segment_bound") is not None else ""))
+                     f"{100 * report['targets_within_3mm']:.0f}%")
+        if report.get("targets_segment_bound") is not None:
+            lines.append(f"  (the prop's shape allows ~{100 * report['targets_segment_bound']:.0f}%)")
     if report.get("stable_ratio") is not None:
         lines.append(f"Physics: stable in {100 * report['stable_ratio']:.0f}% of judged frames")
     else:
         lines.append(f"Physics: {report.get('physics_problem') or 'not checked'}")
     lines.append(f"Largest finger change {report['largest_finger_change_deg']:.1f}°")
     if "finger_acceleration" in report:
-        lines.append(f"Finger jitter {report['finger_acceleration_source']:.4f} → {report['finger_acceleration']:.4f}")
+        lines.append(f"Finger acceleration {report['finger_acceleration_source']:.4f} → {report['finger_acceleration']:.4f}")
     return lines
 
 
