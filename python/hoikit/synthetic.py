@@ -77,24 +77,8 @@ def pick_and_carry(model=None, size=(0.06, 0.14, 0.06), side: str = "right", fps
     rot, rest_centre, closed = _box_in_hand(model, side, size, box_v, box_f)
     hand = [model.joint_names.index(n) for n in grasp.hand_joint_names(model.joint_names, side)]
 
-    n_walk, n_close, n_carry = int(fps), int(fps / 3), int(carry_s * fps)
-    frames = 2 * n_walk + 2 * n_close + n_carry
-    pose = _walk(model, frames)
-    forward = np.array([0.0, 0.0, 1.0])
-    # body travel: approach, stand while closing, carry walking, stand while opening, walk on
-    speed = np.zeros(frames)
-    speed[:n_walk] = walk_m / n_walk
-    speed[n_walk + n_close:n_walk + n_close + n_carry] = 1.5 * walk_m / n_carry
-    speed[frames - n_walk:] = walk_m / n_walk
-    pose[speed == 0] = 0.0
-    travel = np.concatenate([[0.0], np.cumsum(speed)[:-1]])
-    trans = travel[:, None] * forward - walk_m * forward
-    # fingers: open, closing, closed through the carry, opening, open
-    amount = np.zeros(frames)
-    a, b = n_walk, n_walk + n_close
-    amount[a:b] = _smooth(n_close)
-    amount[b:b + n_carry] = 1.0
-    amount[b + n_carry:b + n_carry + n_close] = _smooth(n_close)[::-1]
+    pose, trans, amount, (b, n_close, n_carry) = _timeline(model, fps, carry_s, walk_m, 1.5 * walk_m)
+    frames = len(pose)
     pose[:, hand] = amount[:, None, None] * closed.pose[hand].astype(np.float64)
     # lift and lower by the shoulder (the box follows the palm rigidly while it is held)
     shoulder = model.joint_names.index(f"{side}_shoulder")
@@ -115,6 +99,30 @@ def pick_and_carry(model=None, size=(0.06, 0.14, 0.06), side: str = "right", fps
     return {"model": "open", "poses": pose.astype(np.float32), "trans": trans.astype(np.float32),
             "object_vertices": box_v, "object_faces": box_f, "object_name": "box",
             "object_rotations": obj_r, "object_translations": obj_t, "framerate": fps}
+
+
+def _timeline(model, fps: float, carry_s: float, walk_m: float, carry_m: float):
+    """The takes' phases at ``fps``: approach (1 s, walking ``walk_m``), close the hand (1/3 s,
+    standing), carry (``carry_s``, walking ``carry_m``), open the hand (1/3 s, standing), walk on
+    (1 s). Returns the legs' poses (F, J, 3), the body's translation (F, 3), how far the hands are
+    closed (F,: 0 open, 1 closed) and (first carry frame, closing frames, carry frames)."""
+    n_walk, n_close, n_carry = int(fps), int(fps / 3), int(carry_s * fps)
+    frames = 2 * n_walk + 2 * n_close + n_carry
+    pose = _walk(model, frames)
+    forward = np.array([0.0, 0.0, 1.0])
+    speed = np.zeros(frames)
+    speed[:n_walk] = walk_m / n_walk
+    speed[n_walk + n_close:n_walk + n_close + n_carry] = carry_m / n_carry
+    speed[frames - n_walk:] = walk_m / n_walk
+    pose[speed == 0] = 0.0
+    travel = np.concatenate([[0.0], np.cumsum(speed)[:-1]])
+    trans = travel[:, None] * forward - walk_m * forward
+    amount = np.zeros(frames)
+    a, b = n_walk, n_walk + n_close
+    amount[a:b] = _smooth(n_close)
+    amount[b:b + n_carry] = 1.0
+    amount[b + n_carry:b + n_carry + n_close] = _smooth(n_close)[::-1]
+    return pose, trans, amount, (b, n_close, n_carry)
 
 
 def _box_in_hand(model, side: str, size, box_v, box_f):
@@ -145,30 +153,15 @@ def carry_with_both_hands(model=None, size=(0.06, 0.14, 0.06), fps: float = 30.0
     from . import open_body
     model = model or open_body()
     box_v, box_f = box_mesh(size)
-    verts, faces, pose_closed = [], [], np.zeros((model.num_joints, 3))
+    pose, trans, amount, (b, _, n_carry) = _timeline(model, fps, carry_s, walk_m, walk_m)
+    frames = len(pose)
+    verts, faces = [], []
     for side in ("right", "left"):
         rot, centre, closed = _box_in_hand(model, side, size, box_v, box_f)
         faces.append(box_f + sum(len(v) for v in verts))
         verts.append(box_v @ rot.T + centre)
         hand = [model.joint_names.index(n) for n in grasp.hand_joint_names(model.joint_names, side)]
-        pose_closed[hand] = closed.pose[hand]
-    n_walk, n_close, n_carry = int(fps), int(fps / 3), int(carry_s * fps)
-    frames = 2 * n_walk + 2 * n_close + n_carry
-    pose = _walk(model, frames)
-    speed = np.zeros(frames)
-    speed[:n_walk] = walk_m / n_walk
-    speed[n_walk + n_close:n_walk + n_close + n_carry] = walk_m / n_carry
-    speed[frames - n_walk:] = walk_m / n_walk
-    pose[speed == 0] = 0.0
-    travel = np.concatenate([[0.0], np.cumsum(speed)[:-1]])
-    trans = (travel - walk_m)[:, None] * np.array([0.0, 0.0, 1.0])
-    amount = np.zeros(frames)
-    a, b = n_walk, n_walk + n_close
-    amount[a:b] = _smooth(n_close)
-    amount[b:b + n_carry] = 1.0
-    amount[b + n_carry:b + n_carry + n_close] = _smooth(n_close)[::-1]
-    hands = np.flatnonzero(np.abs(pose_closed).sum(axis=1) > 0)
-    pose[:, hands] = amount[:, None, None] * pose_closed[hands]
+        pose[:, hand] = amount[:, None, None] * closed.pose[hand].astype(np.float64)
     # the prop stands where the hands close on it, moves with the body while held, then stays
     obj_t = np.zeros((frames, 3))
     obj_t[b:b + n_carry] = trans[b:b + n_carry] - trans[b]
