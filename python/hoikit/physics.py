@@ -877,28 +877,15 @@ def stability(hand_vertices, hand_faces, object_vertices, object_faces, *, steps
     Raises ValueError for bad input or an object starting deeper than ``max_penetration_m`` inside
     the hand; PhysicsError when pybullet fails; ImportError without pybullet.
     """
-    if rotation is not None or translation is not None:
-        seq = stability_over_frames(hand_vertices, hand_faces, object_vertices, object_faces, [0],
-                                    rotations=rotation, translations=translation, steps=steps,
-                                    threshold_m=threshold_m, gravity=gravity, density=density,
-                                    friction=friction, timestep=timestep, restitution=restitution,
-                                    margin_m=margin_m, solver_iterations=solver_iterations,
-                                    contact_erp=contact_erp, max_penetration_m=max_penetration_m,
-                                    vhacd_resolution=vhacd_resolution)
-        if seq.results[0].problem:
-            raise ValueError(seq.results[0].problem)
-        return seq.results[0]
-    p = _params(steps, threshold_m, gravity, density, friction, timestep, restitution, margin_m,
-                solver_iterations, contact_erp, max_penetration_m)
-    hv = _vertices(hand_vertices, "hand_vertices")
-    hf = _faces(hand_faces, len(hv), "hand_faces", "hand_vertices")
-    ov = _vertices(object_vertices, "object_vertices")
-    of = _faces(object_faces, len(ov), "object_faces", "object_vertices")
-    _pybullet()
-    d = _decompose(ov, of, int(vhacd_resolution), VHACD_CONCAVITY, VHACD_MAX_HULL_VERTICES)
-    R, t, _ = _kabsch(d.vertices, ov)  # the computation every frame of a sequence goes through
-    with _quiet(), _Session() as s:
-        r = s.frame(d, R, t, hv, hf, p)
+    # one frame: a (V, 3) hand and an (O, 3) object, not the sequences stability_over_frames takes
+    hand_vertices, object_vertices = _vertices(hand_vertices, "hand_vertices"), _vertices(object_vertices, "object_vertices")
+    seq = stability_over_frames(hand_vertices, hand_faces, object_vertices, object_faces, [0],
+                                rotations=rotation, translations=translation, steps=steps,
+                                threshold_m=threshold_m, gravity=gravity, density=density, friction=friction,
+                                timestep=timestep, restitution=restitution, margin_m=margin_m,
+                                solver_iterations=solver_iterations, contact_erp=contact_erp,
+                                max_penetration_m=max_penetration_m, vhacd_resolution=vhacd_resolution)
+    r = seq.results[0]
     if r.problem:
         raise ValueError(r.problem)
     return r
