@@ -191,8 +191,18 @@ struct Contact {
 /// Closest points are searched within `radius` (m): farther vertices get ±∞ and themselves as
 /// their closest point (the search is most of a round's time, and a swap's targets are given).
 fn contact(object: &MeshIndex, p: Vec<[f32; 3]>, radius: f32) -> Contact {
-    let inside: Vec<bool> = object.winding_numbers(&p).into_iter().map(|w| w > 0.5).collect();
-    signed(object, p, inside, radius)
+    let inside = object.winding_numbers(&p);
+    let (sd, closest) = object
+        .closest_points(&p, radius)
+        .into_iter()
+        .zip(&p)
+        .zip(inside)
+        .map(|((c, q), w)| {
+            let d = c.map_or(f64::INFINITY, |c| f64::from(c.distance));
+            (if w > 0.5 { -d } else { d }, DVec3::from_array(c.map_or(*q, |c| c.point).map(f64::from)))
+        })
+        .unzip();
+    Contact { p, sd, closest, radius }
 }
 
 /// `contact` at `p`, vertex for vertex a small move from `before`'s, with the same numbers:
@@ -229,20 +239,6 @@ fn contact_after(object: &MeshIndex, before: &Contact, p: Vec<[f32; 3]>, radius:
             let c = object.closest_within(q, limit);
             let d = c.map_or(f64::INFINITY, |c| f64::from(c.distance));
             (if inside { -d } else { d }, c.map_or(x, |c| DVec3::from_array(c.point.map(f64::from))))
-        })
-        .unzip();
-    Contact { p, sd, closest, radius }
-}
-
-fn signed(object: &MeshIndex, p: Vec<[f32; 3]>, inside: Vec<bool>, radius: f32) -> Contact {
-    let (sd, closest) = object
-        .closest_points(&p, radius)
-        .into_iter()
-        .zip(&p)
-        .zip(inside)
-        .map(|((c, q), inside)| {
-            let d = c.map_or(f64::INFINITY, |c| f64::from(c.distance));
-            (if inside { -d } else { d }, DVec3::from_array(c.map_or(*q, |c| c.point).map(f64::from)))
         })
         .unzip();
     Contact { p, sd, closest, radius }
@@ -642,7 +638,6 @@ pub fn resolve_frames(
         .collect())
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -673,17 +668,14 @@ mod tests {
 
     /// Points around the sphere's surface (up to 15 mm in or out) and the same moved up to 2 mm.
     fn points(r: f32) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
-        let mut seed = 7u64;
-        let mut next = move || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 40) as f32 / (1u64 << 24) as f32 - 0.5
-        };
+        let mut rng = crate::testmodel::Rng::new(7);
+        let mut next = move || rng.next() as f32;
         let (mut a, mut b) = (Vec::new(), Vec::new());
         for _ in 0..2000 {
             let d = glam::Vec3::new(next(), next(), next()).normalize();
-            let p = d * (r + 0.03 * next());
+            let p = d * (r + 0.015 * next());
             a.push(p.to_array());
-            b.push((p + glam::Vec3::new(next(), next(), next()) * 0.004).to_array());
+            b.push((p + glam::Vec3::new(next(), next(), next()) * 0.002).to_array());
         }
         (a, b)
     }
