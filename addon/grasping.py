@@ -19,7 +19,9 @@ from .operators import report_failure
 PROP_REPORT = "hoikit_grasp_report"  # JSON of the last grasp (body mesh object)
 SIDE_ITEMS = (('RIGHT', "Right", "The right hand"), ('LEFT', "Left", "The left hand"))
 KIND_ITEMS = (('POWER', "Power", "The whole hand closes on the object"),
-              ('PINCH', "Pinch", "Thumb, index and middle finger close; the others curl and stop short of it"))
+              ('PINCH', "Pinch", "Thumb, index and middle finger close; the others curl and stop short of it"),
+              ('LATERAL', "Lateral", "The fingers make a fist; the thumb presses a thin object against the side "
+                                     "of the index finger (a key grip)"))
 ERRORS = (ValueError, OSError, models.BodyModelError)
 
 

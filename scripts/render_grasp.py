@@ -2,7 +2,7 @@
 """Auto-grasp renders (issue 11, to look at): the open body's right hand closed on each shipped
 YCB mesh and the tea cup from an approach, the hand and the object seen from three sides.
 
-    .venv/bin/python scripts/render_grasp.py [--out out/grasp] [--approach 1,0,0] [--kind power|pinch]
+    .venv/bin/python scripts/render_grasp.py [--out out/grasp] [--approach 1,0,0] [--kind power|pinch|lateral]
 
 Writes one PNG per object (hand and object only, Workbench) and prints each grasp's report line.
 """
@@ -57,7 +57,11 @@ def main(argv=None):
     for name, node in OBJECTS:
         v, f = mesh.load_mesh(MESHES / name, node)
         v = v - (v.min(axis=0) + v.max(axis=0)) / 2
-        g = grasp.auto_grasp(model, v, f, approach=approach, kind=args.kind)
+        try:
+            g = grasp.auto_grasp(model, v, f, approach=approach, kind=args.kind)
+        except ValueError as err:  # e.g. a lateral grasp of a thick object
+            print(f"{name}: {err}")
+            continue
         r = grasp.report(model, g, v, f)
         both = hand_and_object(model, g, v, f, "right")
         png = args.out.resolve() / f"{Path(name).stem}{'_' + node if node else ''}{'' if args.kind == 'power' else '_' + args.kind}.png"

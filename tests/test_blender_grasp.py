@@ -64,3 +64,33 @@ def test_hand_inside_the_object_is_reported_and_changes_nothing(addon, scene):
     with pytest.raises(RuntimeError, match="inside the object"):
         bpy.ops.hoikit.auto_grasp()
     assert datablock_counts() == before and "hoikit_grasp_report" not in body
+
+
+def test_a_lateral_grasp_makes_a_fist_and_closes_the_thumb_on_a_plate(addon, scene):
+    """Grasp "Lateral" on a plate lying on the side of the rest hand's index finger (where
+    hoikit.grasp.place_lateral puts one, moved with the hand back to rest): the keyed fingers
+    are the fist, and the thumb and the index hold the plate."""
+    import hoikit
+    from hoikit import grasp, rotations
+    from hoikit.synthetic import box_mesh
+
+    armature, body = add_body()
+    model = hoikit.open_body()
+    v, f = box_mesh((0.05, 0.025, 0.003))
+    pose, transl = grasp.place_lateral(model, v, f, approach=(1, 0, 0), inset=0.015)
+    turn, pelvis = rotations.aa_to_matrix(pose[0].astype(np.float32)).astype(np.float64), model.joints_rest()[0]
+    rest = (v - pelvis - transl) @ turn + pelvis  # the plate in the frame of the body at rest
+    plate = bpy.data.meshes.new("plate")
+    plate.from_pydata([(x, -z, y) for x, y, z in rest], [], [tuple(int(i) for i in t) for t in f])
+    obj = bpy.data.objects.new("plate", plate)
+    scene.collection.objects.link(obj)
+    scene.hoikit_grasp.object, scene.hoikit_grasp.kind = obj, 'LATERAL'
+    bpy.context.view_layer.objects.active = armature
+    assert bpy.ops.hoikit.auto_grasp() == {'FINISHED'}
+    report = json.loads(body["hoikit_grasp_report"])
+    assert report["kind"] == "lateral" and report["holds"], report
+    assert {"thumb", "index"} <= set(report["fingers_in_contact"]) and report["penetration_depth_mm"] <= 1.0
+    bone = armature.pose.bones["right_middle2"]
+    fist = grasp.curled(model, np.zeros((model.num_joints, 3)))[model.joint_names.index("right_middle2")]
+    angle = 2 * np.degrees(np.arccos(min(1.0, abs(bone.rotation_quaternion[0]))))
+    assert abs(angle - np.degrees(np.linalg.norm(fist))) < 0.5, angle

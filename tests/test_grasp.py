@@ -69,6 +69,7 @@ def test_place_hand_puts_the_palm_in_front_of_the_object(body):
 OBJECTS = [("ycb_006_mustard_bottle.obj", None), ("ycb_011_banana.obj", None), ("ycb_035_power_drill.obj", None),
            ("ycb_037_scissors.obj", None), ("tea_set_polyhaven/tea_set_01_1k.gltf", "cup_small_01")]
 APPROACHES = [(0, 0, -1), (1, 0, 0), (-1, 0, 0), (0, -1, 0), (0.7, 0, -0.7)]
+PLATE_M = (0.05, 0.025, 0.003)  # a key-sized plate, thin along z (the lateral grasp's tests)
 
 
 # Stable grasps per object in the physics check, of the five approaches (measured: 5 each, the
@@ -181,6 +182,20 @@ def test_auto_grasp_on_smplx_hands(smplx_body, side):
         assert r["penetration_depth_mm"] <= 2.0 and r["penetration_volume_cm3"] <= 1.95
 
 
+@pytest.mark.parametrize("model", ["open", "smplx"])
+def test_a_lateral_grasp_with_either_hand_of_either_body(body, smplx_body, model):
+    """The key grip on the plate with the left hand too, and with the SMPL-X (MANO) hands."""
+    from hoikit.synthetic import box_mesh
+
+    m = body if model == "open" else smplx_body
+    v, f = box_mesh(PLATE_M)
+    for side in ("right", "left"):
+        g = grasp.auto_grasp(m, v, f, approach=(1, 0, 0), side=side, kind="lateral", physics=False)
+        r = grasp.report(m, g, v, f, physics=False)
+        assert r["holds"] and {"thumb", "index"} <= set(r["fingers_in_contact"]), (side, r)
+        assert r["penetration_depth_mm"] <= 1.0, (side, r)
+
+
 @pytest.mark.parametrize("name, node, approach", [("tea_set_polyhaven/tea_set_01_1k.gltf", "cup_small_01", (1, 0, 0)),
                                                   ("ycb_006_mustard_bottle.obj", None, (0, 0, -1))])
 def test_a_pinch_closes_thumb_index_and_middle_and_curls_the_others_short(body, data_dir, name, node, approach):
@@ -207,4 +222,61 @@ def test_a_pinch_closes_thumb_index_and_middle_and_curls_the_others_short(body, 
         assert 0.005 < gap(g.pose, digit) < gap(start, digit) - 0.005, digit
     assert r["penetration_depth_mm"] <= 2.0 and r["penetration_volume_cm3"] <= 1.95
     with pytest.raises(ValueError, match="unknown grasp kind"):
-        grasp.auto_grasp(body, v, f, kind="lateral")
+        grasp.auto_grasp(body, v, f, kind="hook")
+
+
+SIDE_APPROACHES = [(1, 0, 0), (-1, 0, 0), (0, -1, 0), (0.7, 0, -0.7)]  # all but face on (along z)
+
+
+def test_a_lateral_grasp_presses_a_plate_between_thumb_and_the_side_of_the_index(body):
+    """kind="lateral" (a key grip): the fingers stay curled in a fist, the thumb pad and the side
+    of the index finger's middle segment touch the plate's two faces (z = ±1.5 mm, analytic),
+    nothing goes deeper than 1 mm, and the plate holds in the physics check."""
+    from hoikit.synthetic import box_mesh
+
+    v, f = box_mesh(PLATE_M)
+    names, dominant = body.joint_names, np.asarray(body.weights).argmax(axis=1)
+    stable = 0
+    for approach in SIDE_APPROACHES:
+        g = grasp.auto_grasp(body, v, f, approach=approach, kind="lateral")
+        r = grasp.report(body, g, v, f)
+        assert r["kind"] == "lateral" and r["holds"] and {"thumb", "index"} <= set(r["fingers_in_contact"]), r
+        assert r["penetration_depth_mm"] <= 1.0, r
+        fist = grasp.curled(body, np.zeros((body.num_joints, 3)))
+        for d in ("middle", "ring", "pinky"):
+            joints = [names.index(f"right_{d}{k}") for k in (1, 2, 3)]
+            np.testing.assert_allclose(g.pose[joints], fist[joints], atol=1e-5)
+        verts, _ = body.forward(g.pose[None], transl=np.asarray(g.transl, np.float32)[None])
+        inside = np.abs(verts[0][:, :2]) <= np.array(PLATE_M[:2]) / 2  # over the plate's faces
+        over = inside.all(axis=1)
+        gap = np.abs(verts[0][:, 2]) - PLATE_M[2] / 2
+        sides = {}
+        for digit, segments in (("thumb", (2, 3)), ("index", (2,))):
+            ids = np.flatnonzero(over & np.isin(dominant, [names.index(f"right_{digit}{k}") for k in segments]))
+            nearest = ids[np.argmin(gap[ids])]
+            assert gap[nearest] <= 0.002, (approach, digit, gap[nearest])
+            sides[digit] = np.sign(verts[0][nearest, 2])
+        assert sides["thumb"] == -sides["index"], approach  # opposite faces
+        stable += r["stable"]
+    assert stable >= 3, f"{stable} of 4 approaches stable"
+
+
+def test_a_lateral_grasp_holds_the_scissors_and_refuses_what_it_cannot_hold(body, data_dir):
+    """The YCB scissors from the side approaches: thumb and index hold them every time, no deeper
+    than 1 mm (3 of 4 stable when measured; one below here, as for the power grasps). A thick
+    object, or an approach that meets a flat side face on, is refused with the reason."""
+    pytest.importorskip("pybullet")
+    v, f = mesh.load_mesh(data_dir / MESHES / "ycb_037_scissors.obj")
+    v = v - (v.min(axis=0) + v.max(axis=0)) / 2
+    stable = 0
+    for approach in SIDE_APPROACHES:
+        g = grasp.auto_grasp(body, v, f, approach=approach, kind="lateral")
+        r = grasp.report(body, g, v, f)
+        assert r["holds"] and r["penetration_depth_mm"] <= 1.0, (approach, r)
+        stable += r["stable"]
+    assert stable >= 2, f"{stable} of 4 approaches stable"
+    with pytest.raises(ValueError, match="face on"):
+        grasp.auto_grasp(body, v, f, approach=(0, 0, -1), kind="lateral")
+    m, mf = mesh.load_mesh(data_dir / MESHES / "ycb_006_mustard_bottle.obj")
+    with pytest.raises(ValueError, match=r"5\d mm thick .* up to 20 mm"):
+        grasp.auto_grasp(body, m, mf, approach=(1, 0, 0), kind="lateral")

@@ -247,7 +247,10 @@ def _grasp(args) -> int:
     if len(approach) != 3:
         raise ValueError(f"--approach {args.approach!r}: give X,Y,Z")
     model = load_model(args.body)
-    g = grasp.auto_grasp(model, vertices, triangles, side=args.hand, approach=approach, kind=args.kind)
+    try:
+        g = grasp.auto_grasp(model, vertices, triangles, side=args.hand, approach=approach, kind=args.kind)
+    except ValueError as err:
+        raise ValueError(f"{args.mesh}: {err}") from err
     report = {"mesh": str(args.mesh), "body": model.kind, "approach": approach, **grasp.report(model, g, vertices, triangles)}
     arrays = {"poses": g.pose.reshape(1, -1), "trans": np.asarray(g.transl, np.float32)[None],
               "betas": np.asarray(g.betas, np.float32), "mocap_framerate": np.float64(30.0), "gender": "neutral",
@@ -266,9 +269,11 @@ def _add_grasp_verb(verbs) -> None:
     g.add_argument("--node", default=None, help="glTF node to grasp (default: the whole scene)")
     g.add_argument("--body", default="open", help="'open' or an SMPL-X .npz")
     g.add_argument("--hand", choices=("right", "left"), default="right")
-    g.add_argument("--kind", choices=("auto", "power", "pinch"), default="auto",
-                   help="power: the whole hand closes; pinch: thumb, index and middle finger; auto (default): "
-                        "the power placements, then the pinch ones (docs/grasp.md)")
+    g.add_argument("--kind", choices=("auto", "power", "pinch", "lateral"), default="auto",
+                   help="power: the whole hand closes; pinch: thumb, index and middle finger; lateral: a thin "
+                        "object pressed between the thumb and the side of the curled index finger; auto (default): "
+                        "the power placements, then the pinch ones, then (a thin object) the lateral ones "
+                        "(docs/grasp.md)")
     g.add_argument("--approach", default="0,0,-1", help="direction from the hand to the object, X,Y,Z (default 0,0,-1)")
     g.add_argument("--out", required=True, metavar="GRASP.npz")
     g.add_argument("--report", metavar="REPORT.json")

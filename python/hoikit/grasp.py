@@ -10,8 +10,10 @@ Coordinates are model coordinates (metres, Y up), for the body and the object al
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,10 +33,31 @@ PALM_GAP_M = 0.012  # place_hand puts the palm this far in front of the object
 PALM_RADIUS_M = 0.03  # place_hand puts the palm over the object's material within this of its centre line
 SQUEEZE_M: float = _native.GRASP_SQUEEZE_M  # how deep the fingertips press in (the solver's default)
 PINCH_GAP_M = 0.03  # a pinch's palm is held this far off: only the fingertips reach
-# Grasp kinds: which digits close (DIGITS order) and how far the palm is placed from the object.
+LATERAL_GAP_M = 0.001  # a lateral grasp's index finger is placed this far below the object
+LATERAL_MAX_THICKNESS_M = 0.02  # what fits between the thumb and the curled index
+LATERAL_REACH_M = 0.06  # how far into the object from its end a lateral grasp may hold it
+# A lateral grasp's fingers curled into a fist: flexion (rad) of each finger's joints 1-3, the
+# index a little more open (the object lies on the side of its middle segment)
+CURL_RAD = {"index": (1.2, 1.5, 0.6), "middle": (1.4, 1.6, 0.8), "ring": (1.4, 1.6, 0.8), "pinky": (1.4, 1.6, 0.8)}
+# How the curled index's middle segment meets the object: the object leaves the fist this far
+# (degrees) from the fingers' direction towards the palm's normal
+LATERAL_EXIT_DEG = 60.0
+# (how far in from the object's end the index holds it (m), the thumb below the object), tried in turn
+LATERAL_PLACEMENTS = ((0.03, False), (0.015, False), (0.045, False), (0.03, True), (0.015, True), (0.045, True))
+
+
+class Kind(NamedTuple):
+    digits: tuple  # which digits close onto the object (DIGITS order)
+    gap: float  # how far from the object the hand is placed
+    held: tuple = (False,) * 5  # which digits keep their start pose (a lateral grasp's fist)
+
+
 # A power grasp closes the whole hand with the palm near the object; a pinch (precision) grasp
-# closes the thumb, index and middle finger with the palm held off, so only the fingertips reach.
-KINDS = {"power": ((True,) * 5, PALM_GAP_M), "pinch": ((True, True, True, False, False), PINCH_GAP_M)}
+# closes the thumb, index and middle finger with the palm held off, so only the fingertips reach;
+# a lateral (key) grasp curls the fingers into a fist and presses a thin object between the thumb
+# pad and the side of the index finger.
+KINDS = {"power": Kind((True,) * 5, PALM_GAP_M), "pinch": Kind((True, True, True, False, False), PINCH_GAP_M),
+         "lateral": Kind((True, True, False, False, False), LATERAL_GAP_M, (False, False, True, True, True))}
 
 
 @dataclass
@@ -52,10 +75,15 @@ class Grasp:
     def touching(self, contact_m: float = CONTACT_M) -> list[str]:
         return [d for d, x in zip(DIGITS, self.digit_distance_m) if x <= contact_m]
 
+    def _enough(self, digits: list[str]) -> bool:
+        """Thumb plus two fingers (a lateral grasp: thumb and index)."""
+        if self.info.get("kind") == "lateral":
+            return "thumb" in digits and "index" in digits
+        return "thumb" in digits and len(digits) >= 3
+
     def holds(self, contact_m: float = CONTACT_M) -> bool:
-        """Thumb plus at least two fingers touch."""
-        t = self.touching(contact_m)
-        return "thumb" in t and len(t) >= 3
+        """Thumb plus at least two fingers touch (a lateral grasp: thumb and index)."""
+        return self._enough(self.touching(contact_m))
 
     def pressed(self) -> list[str]:
         """The digits pressing into the object (at least half the squeeze): a digit that only
@@ -64,9 +92,8 @@ class Grasp:
         return [d for d, x in zip(DIGITS, self.info.get("digit_signed_m", ())) if x <= min(depth, 0.0)]
 
     def grips(self) -> bool:
-        """Holds, and the thumb and two fingers press."""
-        p = self.pressed()
-        return self.holds() and "thumb" in p and len(p) >= 3
+        """Holds, and the digits it holds by press."""
+        return self.holds() and self._enough(self.pressed())
 
 
 def _object_index(vertices, triangles) -> MeshIndex:
@@ -148,6 +175,89 @@ def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str 
     return pose, transl
 
 
+def curled(model, pose, side: str = "right", betas=None) -> np.ndarray:
+    """``pose`` (J, 3) with the ``side`` hand's fingers curled into a fist (``CURL_RAD``), each
+    joint flexed about its hinge: across its bone, towards the palm (the limits' convention)."""
+    names = model.joint_names
+    rest = model.joints_rest(betas).astype(np.float64)
+    normal = palm_frame(model, side, betas)[1]
+    out = np.array(pose, np.float64).reshape(model.num_joints, 3)
+    for digit, angles in CURL_RAD.items():
+        chain = [names.index(f"{side}_{digit}{k}") for k in (1, 2, 3)]
+        for k, (j, angle) in enumerate(zip(chain, angles)):
+            bone = rest[chain[k + 1]] - rest[j] if k < 2 else rest[j] - rest[chain[k - 1]]
+            hinge = np.cross(bone, normal)
+            out[j] = angle * hinge / np.linalg.norm(hinge)
+    return out
+
+
+def _lateral_axes(vertices, approach):
+    """(thin axis pointing up, the approach across it) for a lateral grasp of the object from
+    ``approach``, or ValueError when the object is too thick where the hand would hold it."""
+    v = np.asarray(vertices, np.float64)
+    a = np.asarray(approach, np.float64).reshape(3)
+    if not np.linalg.norm(a) > 0 or not np.all(np.isfinite(a)):
+        raise ValueError(f"approach {tuple(a)} is not a direction")
+    a = a / np.linalg.norm(a)
+    thin = np.linalg.eigh(np.cov((v - v.mean(axis=0)).T))[1][:, 0]
+    if abs(thin @ a) > 0.9:
+        raise ValueError("a lateral grasp holds a thin object by its flat sides: this approach meets one of "
+                         "them face on (approach along the object's length or width instead)")
+    thin = thin if thin @ -DOWN >= 0 else -thin
+    across = a - thin * (a @ thin)
+    across /= np.linalg.norm(across)
+    along = v @ across
+    end = v[along <= along.min() + LATERAL_REACH_M]
+    thick = float(np.ptp(end @ thin))
+    if thick > LATERAL_MAX_THICKNESS_M:
+        raise ValueError(f"the object is {thick * 1e3:.0f} mm thick where a lateral grasp would hold it; "
+                         f"it holds things up to {LATERAL_MAX_THICKNESS_M * 1e3:.0f} mm thick between the thumb "
+                         "and the side of the index finger")
+    return thin, across
+
+
+def place_lateral(model, vertices, triangles, approach=(1.0, 0.0, 0.0), side: str = "right", betas=None,
+                  inset: float = 0.03, thumb_below: bool = False, index: MeshIndex | None = None):
+    """A body pose ``(pose (J, 3), transl (3,))`` for a lateral grasp: the fingers curled into a
+    fist, the side of the index finger's middle segment ``LATERAL_GAP_M`` under the thin object's
+    flat side, ``inset`` metres in from its end nearest the hand (coming along ``approach``), the
+    thumb above the object (``thumb_below``: turned over). ValueError when the object is too
+    thick or the approach meets its flat side face on."""
+    v = np.asarray(vertices, dtype=np.float64)
+    thin, across = _lateral_axes(v, approach)
+    if thumb_below:
+        thin = -thin
+    names = model.joint_names
+    pose = curled(model, np.zeros((model.num_joints, 3)), side, betas)
+    verts, _ = model.forward(pose[None].astype(np.float32), betas=betas)
+    centre, normal, fingers = palm_frame(model, side, betas)
+    joints = model.joints_rest(betas).astype(np.float64)
+    radial = joints[names.index(f"{side}_index1")] - joints[names.index(f"{side}_middle1")]
+    radial -= normal * (radial @ normal) + fingers * (radial @ fingers)
+    radial /= np.linalg.norm(radial)
+    # where the object rests: the most radial points of the curled index's middle segment
+    middle = verts[0][np.asarray(model.weights).argmax(axis=1) == names.index(f"{side}_index2")].astype(np.float64)
+    out = (middle - centre) @ radial
+    rest_point = middle[out >= out.max() - 0.002].mean(axis=0)
+    exit_ = math.cos(math.radians(LATERAL_EXIT_DEG)) * fingers + math.sin(math.radians(LATERAL_EXIT_DEG)) * normal
+    rot = _frame(thin, across) @ _frame(radial, exit_ / np.linalg.norm(exit_)).T
+    along = v @ across
+    held = v[along <= along.min() + 2 * inset]
+    lowest = float((held @ thin).min())
+    target = v.mean(axis=0) + across * (along.min() + inset - v.mean(axis=0) @ across)
+    target += thin * (lowest - target @ thin - LATERAL_GAP_M)
+    pelvis = joints[0]
+    transl = target - pelvis - rot @ (rest_point - pelvis)
+    pose[0] = rotations.matrix_to_aa(rot.astype(np.float32)).astype(np.float64)
+    index, body = index or _object_index(vertices, triangles), np.arange(model.num_vertices)
+    for _ in range(20):  # the thumb or a knuckle in the object: slide the hand back off its end
+        depth = start_depth(model, index, body, pose, transl, betas)
+        if depth <= 0.0:
+            break
+        transl = transl - across * (depth + 0.002)
+    return pose, transl
+
+
 def hand_joint_names(names, side: str) -> list[str]:
     """The ``side`` hand's joints among ``names``: the wrist and the digits' three joints each."""
     return [n for n in names if n == f"{side}_wrist" or
@@ -189,16 +299,21 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
     placements are tried in turn until one grips or, with ``physics`` (and pybullet installed),
     until one holds the object in the thesis' physics check. A hand that starts more than 1 cm
     inside the object is refused (ValueError). ``kind`` (``KINDS``): "power" closes the whole hand,
-    "pinch" the thumb, index and middle finger with the palm held off the object; "auto" tries
-    the power placements, then the pinch ones (a given ``pose``: power)."""
+    "pinch" the thumb, index and middle finger with the palm held off the object, "lateral" curls
+    the fingers into a fist and closes the thumb on a thin object lying on the side of the index
+    (``place_lateral``; a given ``pose`` keeps its thumb and wrist, its fingers made a fist);
+    "auto" tries the power placements, then the pinch ones, then, when the object is thin enough,
+    the lateral ones (a given ``pose``: power)."""
     if kind not in KINDS and kind != "auto":
         raise ValueError(f"unknown grasp kind {kind!r}; use one of auto, {', '.join(KINDS)}")
     kinds = tuple(KINDS) if kind == "auto" else (kind,)
     index = _object_index(vertices, triangles)
     betas = np.zeros(0) if betas is None else np.asarray(betas, np.float64).ravel()
     solve = lambda p, t, n, k: _close(model, index, p, t, betas, side, n, contact_m, wrist_range_rad,  # noqa: E731
-                                      squeeze_m, correctives, KINDS[k][0])
+                                      squeeze_m, correctives, KINDS[k].digits, KINDS[k].held)
     if pose is not None:
+        if kinds[0] == "lateral":  # the user's hand and thumb, the fingers made a fist
+            pose = curled(model, pose, side, betas if len(betas) else None)
         g = solve(pose, transl, rounds, kinds[0])
         g.info["kind"] = kinds[0]
         return g
@@ -210,13 +325,19 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
     half = 0.5 * float(np.ptp(np.asarray(vertices, np.float64), axis=0).max())
     score = lambda x: (x.info.get("stable", False), x.grips(), x.holds(contact_m), len(x.pressed()),  # noqa: E731
                        len(x.touching(contact_m)), -x.penetration_depth_m)
+    if "lateral" in kinds:
+        try:
+            _lateral_axes(vertices, a)
+        except ValueError:
+            if kind == "lateral":
+                raise
+            kinds = tuple(k for k in kinds if k != "lateral")  # "auto": the object does not allow one
     # A candidate is judged once it holds (thumb plus two fingers within contact_m), taken once it
     # grips (they press) or, judged, once it holds the object in the physics check.
-    for name, (k, (wrap, shift, up)) in ((n, c) for n in kinds for c in enumerate(PLACEMENTS)):
-        p, t = place_hand(model, vertices, triangles, a, side, betas if len(betas) else None, gap=KINDS[name][1],
-                          index=index, wrap=wrap, shift=shift * half, fingers_up=up)
+    for name, k, placement in _candidates(kinds):
+        p, t, g_info = _place(model, vertices, triangles, a, side, betas if len(betas) else None, index, name, placement, half)
         g = solve(p, t, rounds if k == 0 else max(1, rounds // 2), name)  # the fallbacks get half the rounds
-        g.info["placement"] = {"candidate": k, "wrap": wrap, "shift_m": round(shift * half, 4), "fingers_up": up}
+        g.info["placement"] = {"candidate": k, **g_info}
         g.info["kind"] = name
         if judge and g.holds(contact_m):
             g.info["physics"] = _physics(model, g, vertices, triangles)
@@ -227,6 +348,25 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
             break
     best.seconds = time.perf_counter() - started
     return best
+
+
+def _candidates(kinds):
+    """(kind, number, placement) in the order they are tried."""
+    for name in kinds:
+        for k, placement in enumerate(LATERAL_PLACEMENTS if name == "lateral" else PLACEMENTS):
+            yield name, k, placement
+
+
+def _place(model, vertices, triangles, approach, side, betas, index, name, placement, half):
+    """(pose, transl, what the report says of the placement) of one candidate."""
+    if name == "lateral":
+        inset, below = placement
+        p, t = place_lateral(model, vertices, triangles, approach, side, betas, inset=inset, thumb_below=below, index=index)
+        return p, t, {"inset_m": inset, "thumb_below": below}
+    wrap, shift, up = placement
+    p, t = place_hand(model, vertices, triangles, approach, side, betas, gap=KINDS[name].gap, index=index, wrap=wrap,
+                      shift=shift * half, fingers_up=up)
+    return p, t, {"wrap": wrap, "shift_m": round(shift * half, 4), "fingers_up": up}
 
 
 def _physics(model, g: Grasp, vertices, triangles) -> dict:
@@ -243,13 +383,13 @@ def _physics(model, g: Grasp, vertices, triangles) -> dict:
 
 
 def _close(model, index, pose, transl, betas, side, rounds, contact_m, wrist_range_rad, squeeze_m, correctives,
-           digits=KINDS["power"][0]) -> Grasp:
+           digits=KINDS["power"].digits, held=KINDS["power"].held) -> Grasp:
     pose = np.ascontiguousarray(np.asarray(pose, np.float64).reshape(model.num_joints, 3))
     transl = np.zeros(3) if transl is None else np.asarray(transl, np.float64).reshape(3)
     started = time.perf_counter()
     d = _native.grasp_auto(model._m, index._native, pose, betas.tolist(), transl.tolist(), side=side, rounds=rounds,
                            contact_m=contact_m, wrist_range_rad=wrist_range_rad, squeeze_m=squeeze_m,
-                           correctives=correctives, digits=list(digits))
+                           correctives=correctives, digits=list(digits), held=list(held))
     return Grasp(np.asarray(d["pose"], np.float32), betas, transl, side, np.asarray(d["digit_distance_m"]),
                  float(d["penetration_depth_m"]), int(d["rounds"]), time.perf_counter() - started,
                  {"digit_signed_m": [float(x) for x in d["digit_signed_m"]], "squeeze_m": float(squeeze_m)})

@@ -44,14 +44,16 @@ pub struct GraspOptions {
     /// After the closing, push-only rounds bring every vertex to within this of the grip (m).
     pub clean_m: f64,
     pub correctives: bool,
-    /// The digits that close onto the object (`DIGITS` order); the others keep their start pose
-    /// (a pinch closes the thumb, index and middle finger only).
+    /// The digits that close onto the object (`DIGITS` order); the others curl towards it and
+    /// stop short (a pinch closes the thumb, index and middle finger only).
     pub digits: [bool; 5],
+    /// Digits whose joints stay as they start (a lateral grasp's fingers, curled into a fist).
+    pub held: [bool; 5],
 }
 
 impl Default for GraspOptions {
     fn default() -> Self {
-        GraspOptions { side: "right".into(), rounds: 40, contact_m: 0.002, wrist_range_rad: 0.15, squeeze_m: SQUEEZE_M, clean_m: CLEAN_TOLERANCE_M, correctives: true, digits: [true; 5] }
+        GraspOptions { side: "right".into(), rounds: 40, contact_m: 0.002, wrist_range_rad: 0.15, squeeze_m: SQUEEZE_M, clean_m: CLEAN_TOLERANCE_M, correctives: true, digits: [true; 5], held: [false; 5] }
     }
 }
 
@@ -276,7 +278,7 @@ enum Goal<'a> {
 }
 
 /// The targets of one round: (observations, weights) per hand vertex (NaN = not a target).
-fn round_targets(hand: &Hand, c: &Contact, squeeze: f64, goal: Option<&Goal>, tolerance: f64, active: &[bool; 5]) -> (Vec<f32>, Vec<f64>) {
+fn round_targets(hand: &Hand, c: &Contact, squeeze: f64, goal: Option<&Goal>, tolerance: f64, (active, held): (&[bool; 5], &[bool; 5])) -> (Vec<f32>, Vec<f64>) {
     let n = hand.vertices.len();
     let (mut obs, mut weight) = (vec![f32::NAN; 3 * n], vec![0.0; n]);
     let mut set = |i: usize, x: DVec3, w: f64| {
@@ -314,7 +316,7 @@ fn round_targets(hand: &Hand, c: &Contact, squeeze: f64, goal: Option<&Goal>, to
         }
         return (obs, weight);
     }
-    for digit in 0..DIGITS.len() {
+    for digit in (0..DIGITS.len()).filter(|&d| !held[d]) {
         let mut pads: Vec<usize> = (0..n).filter(|&i| hand.part[i] == Some((digit, 3)) && c.sd[i] >= -squeeze).collect();
         pads.sort_by(|&a, &b| c.sd[a].total_cmp(&c.sd[b]));
         // A digit left out of the grasp curls towards the object too, but stops short of it (a
@@ -364,7 +366,9 @@ struct HandSolver {
 impl HandSolver {
     fn new(model: &BodyModel, body: &Body, betas: &[f64], opts: &GraspOptions) -> Result<HandSolver, FitError> {
         let hand = Hand::of(model, &opts.side)?;
-        let active: Vec<usize> = hand.joints.iter().copied().filter(|&j| opts.wrist_range_rad > 0.0 || j != hand.wrist).collect();
+        let held: Vec<usize> = (0..DIGITS.len()).filter(|&d| opts.held[d]).flat_map(|d| hand.joints[1 + 3 * d..4 + 3 * d].to_vec()).collect();
+        let active: Vec<usize> =
+            hand.joints.iter().copied().filter(|&j| (opts.wrist_range_rad > 0.0 || j != hand.wrist) && !held.contains(&j)).collect();
         let spec = RigSpec { num_shape: 0, num_expr: 0, correctives: opts.correctives, active };
         let placements: Vec<Placement> = hand
             .vertices
@@ -452,7 +456,7 @@ impl HandSolver {
     fn round(&self, object: &MeshIndex, anchor: &State, s: &mut State, work: &mut Work, c: &Contact, goal: Option<&Goal>,
              (tolerance, radius, bounds): (f64, f32, &[bool]), w: Weights, opts: &GraspOptions) -> Contact {
         let (hand, rig) = (&self.hand, &self.rig);
-        let (obs, weight) = round_targets(hand, c, opts.squeeze_m, goal, tolerance, &opts.digits);
+        let (obs, weight) = round_targets(hand, c, opts.squeeze_m, goal, tolerance, (&opts.digits, &opts.held));
         let problem = Problem { rig, limits: &self.limits, obs: &obs, target_weight: Some(&weight), anchor: Some(anchor), w };
         let before = s.clone();
         solve(&problem, s, work, ITERATIONS_PER_ROUND);

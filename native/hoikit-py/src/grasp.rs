@@ -12,7 +12,7 @@ use pyo3::types::PyDict;
 #[pyfunction]
 #[pyo3(signature = (model, object, pose, betas, transl, side = "right", rounds = 40, contact_m = 0.002,
                     wrist_range_rad = 0.15, squeeze_m = hoikit_fit::grasp::SQUEEZE_M, correctives = true,
-                    digits = [true; 5]))]
+                    digits = [true; 5], held = [false; 5]))]
 #[allow(clippy::too_many_arguments)]
 fn grasp_auto<'py>(
     py: Python<'py>,
@@ -28,6 +28,7 @@ fn grasp_auto<'py>(
     squeeze_m: f64,
     correctives: bool,
     digits: [bool; 5],
+    held: [bool; 5],
 ) -> PyResult<Bound<'py, PyDict>> {
     let sh = pose.shape();
     if sh.len() != 2 || sh[1] != 3 {
@@ -35,7 +36,7 @@ fn grasp_auto<'py>(
     }
     let pose: Vec<[f64; 3]> = pose.as_slice().map_err(|_| value_err("pose must be C-contiguous"))?
         .chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-    let opts = GraspOptions { side: side.to_string(), rounds, contact_m, wrist_range_rad, squeeze_m, clean_m: CLEAN_TOLERANCE_M, correctives, digits };
+    let opts = GraspOptions { side: side.to_string(), rounds, contact_m, wrist_range_rad, squeeze_m, clean_m: CLEAN_TOLERANCE_M, correctives, digits, held };
     let (m, index) = (model.get().inner.clone(), object.get().inner.clone());
     let g = py.detach(|| auto_grasp(&m, &pose, &betas, transl, &index, &opts)).map_err(|e| value_err(e.to_string()))?;
     let d = PyDict::new(py);
