@@ -42,7 +42,7 @@ def forward_seconds(model, repeat: int) -> float:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="runs of the whole set (the best is kept per grasp)")
-    parser.add_argument("--kind", choices=("auto", *grasp.KINDS), default="auto", help="grasp kind (hoikit.grasp.auto_grasp)")
+    parser.add_argument("--kind", choices=("auto", "power", "pinch"), default="auto", help="grasp kind (hoikit.grasp.auto_grasp)")
     args = parser.parse_args(argv)
     model = hoikit.open_body()
     base = forward_seconds(model, args.repeat)
