@@ -9,7 +9,9 @@
 //!   closest surface points (weight `PULL`) until the finger touches (within `contact_m`), and
 //!   are then held there;
 //! - the pose prior (towards the flat hand) and the soft joint limits keep the hand natural; the
-//!   wrist may turn within `wrist_range_rad` of where the user put it, the arm stays.
+//!   wrist may turn within `wrist_range_rad` of where the user put it, the arm stays;
+//! - digits left out of the grasp (`digits`) curl towards the object and stop short of it; `held`
+//!   digits are not solved at all (a lateral grasp's fist stays as it starts).
 //!
 //! Which fingers reach depends on where the hand was placed: an object the fingers cannot reach
 //! leaves them short, and the result says which fingers touch.
