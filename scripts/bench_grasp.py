@@ -2,7 +2,8 @@
 """Auto-grasp benchmark (run by hand): seconds per grasp on the shipped YCB meshes and the tea cup,
 5 approaches each (the acceptance set of tests/test_grasp.py), against the issue 11 target of
 ≤ 0.2 s per grasp, with the candidates judged in the physics check (the default) and without
-(the first that grips is taken), and how many of each are stable. The machine is shared and
+(the first that grips is taken), and how many of each are stable; and a hand the user placed
+closed once (the Blender operator's path, no placement search). The machine is shared and
 noisy, so the open body's forward pass (a full posed mesh, the unit of work a grasp repeats on
 its hand) is timed in the same run and each grasp is also given in forward passes.
 
@@ -69,6 +70,27 @@ def main(argv=None):
               f"median {np.median(t):.3f} s ({np.median(t) / base:.0f} forward passes), p90 {np.percentile(t, 90):.3f} s, "
               f"max {t.max():.3f} s; target <= {TARGET_S} s: {np.mean(t <= TARGET_S) * 100:.0f} % of grasps; "
               f"{held} of {len(t)} hold, {stable} stable")
+    placed_hand(model, meshes, args.repeat, base)
+
+
+def placed_hand(model, meshes, repeat, base):
+    """A hand the user placed (the Blender operator's path: a given pose, one closing, no search):
+    the first placement of each approach, closed."""
+    times, held = [], 0
+    for _, v, f in meshes:
+        for approach in APPROACHES:
+            pose, transl = grasp.place_hand(model, v, f, approach)
+            best = np.inf
+            for _ in range(repeat):  # the whole call: the object's index is built each time, as in Blender
+                started = time.perf_counter()
+                g = grasp.auto_grasp(model, v, f, pose=pose, transl=transl)
+                best = min(best, time.perf_counter() - started)
+            times.append(best)
+            held += g.holds()
+    t = np.array(times)
+    print(f"auto-grasp of a placed hand (one closing): median {np.median(t):.3f} s ({np.median(t) / base:.0f} forward "
+          f"passes), p90 {np.percentile(t, 90):.3f} s, max {t.max():.3f} s; target <= {TARGET_S} s: "
+          f"{np.mean(t <= TARGET_S) * 100:.0f} % of grasps; {held} of {len(t)} hold")
 
 
 if __name__ == "__main__":
