@@ -730,4 +730,34 @@ mod tests {
         assert_eq!(after.sd, fresh.sd);
         assert_eq!(after.closest, fresh.closest);
     }
+
+    #[test]
+    fn held_digits_keep_their_start_pose_while_the_others_close() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/hoikit/data/body_model");
+        let model = hoikit_core::open_body::build(&dir).unwrap();
+        let at = |n: &str| model.joint_names.iter().position(|x| x == n).unwrap();
+        let j = model.j_regressor.apply(&model.v_template);
+        let joint = |n: &str| DVec3::new(j[3 * at(n)] as f64, j[3 * at(n) + 1] as f64, j[3 * at(n) + 2] as f64);
+        // a 4 cm sphere 12 mm in front of the rest palm, as the Python tests place it
+        let (wrist, index1, pinky1, middle1) = (joint("right_wrist"), joint("right_index1"), joint("right_pinky1"), joint("right_middle1"));
+        let normal = (index1 - wrist).cross(pinky1 - wrist).normalize();
+        let centre = (wrist + middle1) / 2.0 + normal * 0.052;
+        let (v, f) = sphere(0.04, 24, 32);
+        let moved: Vec<[f32; 3]> = v.iter().map(|p| (DVec3::from_array(p.map(f64::from)) + centre).as_vec3().to_array()).collect();
+        let object = MeshIndex::new(&moved, &f);
+        let mut pose = vec![[0.0; 3]; model.num_joints()];
+        pose[at("right_middle2")] = [0.0, 0.0, -0.8]; // a curl to keep
+        let opts = GraspOptions { digits: [true, true, false, false, false], held: [false, false, true, true, true], ..GraspOptions::default() };
+        let g = auto_grasp(&model, &pose, &[], [0.0; 3], &object, &opts).unwrap();
+        for d in ["middle", "ring", "pinky"] {
+            for k in 1..=3 {
+                let n = format!("right_{d}{k}");
+                let (a, b) = (DVec3::from_array(g.pose[at(&n)]), DVec3::from_array(pose[at(&n)]));
+                assert!(a.distance(b) < 1e-9, "{n}: {a} from {b}");
+            }
+        }
+        let moved_by = |n: &str| DVec3::from_array(g.pose[at(n)]).length();
+        assert!(moved_by("right_thumb2") > 0.05 && moved_by("right_index2") > 0.05, "the closing digits move");
+        assert!(g.touching(opts.contact_m).contains(&"thumb"), "{:?}", g.digit_signed_m);
+    }
 }
