@@ -280,3 +280,31 @@ def test_a_lateral_grasp_holds_the_scissors_and_refuses_what_it_cannot_hold(body
     m, mf = mesh.load_mesh(data_dir / MESHES / "ycb_006_mustard_bottle.obj")
     with pytest.raises(ValueError, match=r"5\d mm thick .* up to 20 mm"):
         grasp.auto_grasp(body, m, mf, approach=(1, 0, 0), kind="lateral")
+
+
+def test_candidates_give_one_grasp_per_kind_the_object_allows(body, data_dir, tmp_path, capsys):
+    """grasp.candidates and `hoikit grasp --kind all`: a few distinct grasps to choose from, one per
+    kind (the scissors allow all three, each holding by its own digits); a kind the object does not
+    allow (a lateral grasp of the mustard bottle) is left out with the reason."""
+    import json
+
+    from hoikit import cli
+
+    v, f = mesh.load_mesh(data_dir / MESHES / "ycb_037_scissors.obj")
+    v = v - (v.min(axis=0) + v.max(axis=0)) / 2
+    grasps, refused = grasp.candidates(body, v, f, approach=(0.7, 0, -0.7), physics=False)
+    assert [g.info["kind"] for g in grasps] == ["power", "pinch", "lateral"] and refused == {}
+    assert all(g.holds() for g in grasps)
+    assert set(grasps[1].touching()) >= {"thumb", "index", "middle"} and set(grasps[2].touching()) >= {"thumb", "index"}
+    assert min(np.abs(a.pose - b.pose).max() for a, b in ((grasps[0], grasps[1]), (grasps[1], grasps[2]),
+                                                          (grasps[0], grasps[2]))) > 0.3  # distinct hand shapes
+    out, report = tmp_path / "g.npz", tmp_path / "g.json"
+    mustard = data_dir / MESHES / "ycb_006_mustard_bottle.obj"
+    assert cli.main(["grasp", str(mustard), "--kind", "all", "--approach", "1,0,0", "--out", str(out),
+                     "--report", str(report)]) == 0
+    r = json.loads(report.read_text())
+    assert [c["kind"] for c in r["candidates"]] == ["power", "pinch"] and "thick" in r["refused"]["lateral"]
+    for c in r["candidates"]:
+        saved = np.load(c["out"])
+        assert str(saved["hoikit_grasp_kind"]) == c["kind"] and c["holds"]
+    assert "lateral: the object is" in capsys.readouterr().out

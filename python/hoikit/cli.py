@@ -248,19 +248,39 @@ def _grasp(args) -> int:
         raise ValueError(f"--approach {args.approach!r}: give X,Y,Z")
     model = load_model(args.body)
     try:
-        g = grasp.auto_grasp(model, vertices, triangles, side=args.hand, approach=approach, kind=args.kind)
+        if args.kind == "all":
+            grasps, refused = grasp.candidates(model, vertices, triangles, side=args.hand, approach=approach)
+        else:
+            grasps, refused = [grasp.auto_grasp(model, vertices, triangles, side=args.hand, approach=approach,
+                                                kind=args.kind)], {}
     except ValueError as err:
         raise ValueError(f"{args.mesh}: {err}") from err
-    report = {"mesh": str(args.mesh), "body": model.kind, "approach": approach, **grasp.report(model, g, vertices, triangles)}
-    arrays = {"poses": g.pose.reshape(1, -1), "trans": np.asarray(g.transl, np.float32)[None],
-              "betas": np.asarray(g.betas, np.float32), "mocap_framerate": np.float64(30.0), "gender": "neutral",
-              "surface_model_type": "smplx", "hoikit_body": model.kind, "hoikit_grasp_side": args.hand,
-              "hoikit_object_vertices": np.asarray(vertices, np.float32), "hoikit_object_faces": np.asarray(triangles)}
-    _write_outputs(args, arrays, report)
-    print(f"{args.hand} hand on {Path(args.mesh).name}: {', '.join(report['fingers_in_contact']) or 'no digit'} in contact, "
-          f"penetration {report['penetration_depth_mm']:.1f} mm / {report['penetration_volume_cm3']:.2f} cm³ "
-          f"({g.seconds:.2f} s)")
+    reports = []
+    for g in grasps:
+        out = args.out if args.kind != "all" else str(Path(args.out).with_name(f"{Path(args.out).stem}_{g.info['kind']}.npz"))
+        reports.append({"mesh": str(args.mesh), "body": model.kind, "approach": approach, "out": out,
+                        **grasp.report(model, g, vertices, triangles)})
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        np.savez(out, **_grasp_arrays(args, model, g, vertices, triangles))
+        print(f"{args.hand} hand on {Path(args.mesh).name} ({g.info['kind']}): "
+              f"{', '.join(reports[-1]['fingers_in_contact']) or 'no digit'} in contact, "
+              f"penetration {reports[-1]['penetration_depth_mm']:.1f} mm / {reports[-1]['penetration_volume_cm3']:.2f} cm³ "
+              f"({g.seconds:.2f} s)")
+    for kind, why in refused.items():
+        print(f"{kind}: {why}")
+    _write_report(args.report, reports[0] if args.kind != "all" else {"candidates": reports, "refused": refused})
     return 0
+
+
+def _grasp_arrays(args, model, g, vertices, triangles) -> dict:
+    """A grasp as a one-frame AMASS-style pose file, with the object it holds."""
+    import numpy as np
+
+    return {"poses": g.pose.reshape(1, -1), "trans": np.asarray(g.transl, np.float32)[None],
+            "betas": np.asarray(g.betas, np.float32), "mocap_framerate": np.float64(30.0), "gender": "neutral",
+            "surface_model_type": "smplx", "hoikit_body": model.kind, "hoikit_grasp_side": args.hand,
+            "hoikit_grasp_kind": g.info["kind"],
+            "hoikit_object_vertices": np.asarray(vertices, np.float32), "hoikit_object_faces": np.asarray(triangles)}
 
 
 def _add_grasp_verb(verbs) -> None:
@@ -269,11 +289,12 @@ def _add_grasp_verb(verbs) -> None:
     g.add_argument("--node", default=None, help="glTF node to grasp (default: the whole scene)")
     g.add_argument("--body", default="open", help="'open' or an SMPL-X .npz")
     g.add_argument("--hand", choices=("right", "left"), default="right")
-    g.add_argument("--kind", choices=("auto", "power", "pinch", "lateral"), default="auto",
+    g.add_argument("--kind", choices=("auto", "power", "pinch", "lateral", "all"), default="auto",
                    help="power: the whole hand closes; pinch: thumb, index and middle finger; lateral: a thin "
                         "object pressed between the thumb and the side of the curled index finger; auto (default): "
-                        "the power placements, then the pinch ones, then (a thin object) the lateral ones "
-                        "(docs/grasp.md)")
+                        "the power placements, then the pinch ones, then (a thin object) the lateral ones; all: "
+                        "one grasp of each kind the object allows, to choose from (OUT_<kind>.npz, the report "
+                        "lists them) (docs/grasp.md)")
     g.add_argument("--approach", default="0,0,-1", help="direction from the hand to the object, X,Y,Z (default 0,0,-1)")
     g.add_argument("--out", required=True, metavar="GRASP.npz")
     g.add_argument("--report", metavar="REPORT.json")

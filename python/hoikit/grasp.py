@@ -350,6 +350,22 @@ def auto_grasp(model, vertices, triangles, pose=None, transl=None, betas=None, s
     return best
 
 
+def candidates(model, vertices, triangles, approach=None, side: str = "right", betas=None, **options):
+    """A few distinct grasps to choose from: one per kind the object allows (``KINDS`` order), each
+    the search ``auto_grasp`` runs for that kind. Returns ``(grasps, refused)``: the grasps, and per
+    kind the object does not allow (a lateral grasp of a thick object) the reason."""
+    grasps, refused = [], {}
+    for kind in KINDS:
+        try:
+            grasps.append(auto_grasp(model, vertices, triangles, side=side, betas=betas, approach=approach, kind=kind,
+                                     **options))
+        except ValueError as err:
+            if kind != "lateral" or not grasps:  # bad input fails the first kind already
+                raise
+            refused[kind] = str(err)
+    return grasps, refused
+
+
 def _candidates(kinds):
     """(kind, number, placement) in the order they are tried."""
     for name in kinds:
