@@ -115,6 +115,24 @@ def test_swap_to_other_props(body, take_path, data_dir, name):
     np.testing.assert_allclose(back.poses, r.poses, atol=1e-6)
 
 
+def test_any_side_of_the_prop_in_the_hand_stays_within_2mm(take_path, data_dir):
+    """The mustard bottle turned about its long axis, a quarter turn at a time, so that each of its
+    sides lies in the hand: every grasp frame holds (thumb and a finger within 2 mm) and no vertex
+    goes deeper than 2 mm. (Its narrow side took the grip search to a grip that let the hand 2.06 mm
+    in, 1.0 mm pressed plus 1.2 mm trimmed, before the search kept to the limit: now 1.34 mm.)"""
+    from hoikit import rotations
+
+    dummy = contact.read_take(take_path)
+    v, f = mesh.load_mesh(data_dir / "meshes" / "ycb_006_mustard_bottle.obj")
+    base = swap.align(v, np.asarray(dummy.object_vertices, np.float64), "principal", replacement_faces=f)
+    centre = base.mean(axis=0)
+    long_axis = np.linalg.eigh(np.cov((base - centre).T))[1][:, -1]
+    for quarter in (1, 3):
+        turn = rotations.aa_to_matrix((long_axis * quarter * np.pi / 2).astype(np.float32)).astype(np.float64)
+        rep = swap.swap(take_path, (base - centre) @ turn.T + centre, f, physics_every=8).report
+        assert rep["penetration_depth_mm"] <= 2.0 and rep["contact_ratio"] == 1.0, (quarter, rep["penetration_depth_mm"])
+
+
 def test_transitions_last_the_same_time_at_any_frame_rate(body, tmp_path):
     """The take at 60 fps: the transitions around the grasp last a third of a second as at 30 fps
     (20 frames, not 10), so the fingers accelerate no more than the captured ones (measured 0.999×;

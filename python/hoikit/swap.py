@@ -36,6 +36,7 @@ RAMP_S = 1.0 / 3.0
 SMOOTH_SIGMA_S = 1.0 / 15.0
 KEY_ROUNDS = 40  # rounds for each grasp's key frame (the others start from it)
 MARGIN_M = 0.0006  # a grip whose probes all move less than this is taken at once (else the best of all)
+MAX_DEPTH_M = 0.002  # the issue's limit: a grip that takes the hand deeper is taken only when none stays within it
 PROBES = 7  # frames of each grasp judged per grip: its middle, and evenly to 2σ of the smoothing in from its ends
 # Grips a swap can take, the least change first: (how deep the vertices that touched the dummy
 # press into the replacement, how far inside the push-only rounds may leave any vertex), metres.
@@ -439,13 +440,15 @@ def _solve(model, rep, src, trans, R, T, betas, sides, solve, targets, held, rou
                 trial[rows[c:c + 64]] = run(rows[c:c + 64], rounds, grip, np.ascontiguousarray(start[c:c + 64]))
             t1 = time.perf_counter()
             # judged as the take will have them: smoothed in time, with the transitions around the grasp
-            verdicts = [] if judge is None else judge(probes, _blend(model, src, trial, held, sides, ramp_frames,
-                                                                     smooth_sigma)[probes])
+            blended = _blend(model, src, trial, held, sides, ramp_frames, smooth_sigma)
+            verdicts = [] if judge is None else judge(probes, blended[probes])
+            # a deeper grip must not take the hand past the issue's 2 mm (press + trim reach 2.2 mm)
+            within = judge is None or _deepest(model, blended, rows, betas, trans, rep, R, T) <= MAX_DEPTH_M
             judging += time.perf_counter() - t1
-            score = (sum(r.stable for r in verdicts), -max([r.displacement_m for r in verdicts] or [0.0]))
+            score = (within, sum(r.stable for r in verdicts), -max([r.displacement_m for r in verdicts] or [0.0]))
             if best is None or score > best[2]:
                 best = (grip, trial, score, verdicts)
-            if score[0] == len(verdicts) and -score[1] < MARGIN_M:
+            if within and score[1] == len(verdicts) and -score[2] < MARGIN_M:
                 break
         grip, solved, _, verdicts = best
         grips.append({"frames": [int(a), int(b)], "press_mm": grip[0] * 1e3, "clean_mm": grip[1] * 1e3,
@@ -453,6 +456,17 @@ def _solve(model, rep, src, trans, R, T, betas, sides, solve, targets, held, rou
                       "probe_stable": [bool(r.stable) for r in verdicts]})
     solve_seconds = time.perf_counter() - t0 - judging
     return _blend(model, src, solved, held, sides, ramp_frames, smooth_sigma), solve_seconds, grips, judging
+
+
+def _deepest(model, poses, rows, betas, trans, rep, R, T) -> float:
+    """The deepest any body vertex goes into the replacement in frames ``rows`` of ``poses`` (m)."""
+    deepest = 0.0
+    for c in range(0, len(rows), 64):
+        r = rows[c:c + 64]
+        verts, _ = model.forward(poses[r].astype(np.float32), betas=betas if len(betas) else None,
+                                 transl=trans[r].astype(np.float32))
+        deepest = max(deepest, float(np.max(metrics.penetration(rep, verts, R[r], T[r])["max"])))
+    return deepest
 
 
 def _acceleration(x: np.ndarray) -> np.ndarray:
