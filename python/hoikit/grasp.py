@@ -50,6 +50,8 @@ class Kind(NamedTuple):
     digits: tuple  # which digits close onto the object (DIGITS order)
     gap: float  # how far from the object the hand is placed
     held: tuple = (False,) * 5  # which digits keep their start pose (a lateral grasp's fist)
+    needs: tuple = ("thumb",)  # the grasp holds when these digits touch...
+    count: int = 3  # ...and at least this many in all
 
 
 # A power grasp closes the whole hand with the palm near the object; a pinch (precision) grasp
@@ -57,7 +59,8 @@ class Kind(NamedTuple):
 # a lateral (key) grasp curls the fingers into a fist and presses a thin object between the thumb
 # pad and the side of the index finger.
 KINDS = {"power": Kind((True,) * 5, PALM_GAP_M), "pinch": Kind((True, True, True, False, False), PINCH_GAP_M),
-         "lateral": Kind((True, True, False, False, False), LATERAL_GAP_M, (False, False, True, True, True))}
+         "lateral": Kind((True, True, False, False, False), LATERAL_GAP_M, (False, False, True, True, True),
+                         needs=("thumb", "index"), count=2)}
 
 
 @dataclass
@@ -76,10 +79,9 @@ class Grasp:
         return [d for d, x in zip(DIGITS, self.digit_distance_m) if x <= contact_m]
 
     def _enough(self, digits: list[str]) -> bool:
-        """Thumb plus two fingers (a lateral grasp: thumb and index)."""
-        if self.info.get("kind") == "lateral":
-            return "thumb" in digits and "index" in digits
-        return "thumb" in digits and len(digits) >= 3
+        """What the grasp's kind holds by (``Kind.needs``, ``Kind.count``) is among ``digits``."""
+        kind = KINDS[self.info.get("kind", "power")]
+        return set(kind.needs) <= set(digits) and len(digits) >= kind.count
 
     def holds(self, contact_m: float = CONTACT_M) -> bool:
         """Thumb plus at least two fingers touch (a lateral grasp: thumb and index)."""
@@ -135,10 +137,7 @@ def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str 
     can (they curl under the object and carry its weight; ``fingers_up`` turns the hand over).
     The rest of the body is its rest pose turned and moved as a whole (no arm reaching is solved)."""
     v = np.asarray(vertices, dtype=np.float64)
-    a = np.asarray(approach, dtype=np.float64).reshape(3)
-    if not np.linalg.norm(a) > 0 or not np.all(np.isfinite(a)):
-        raise ValueError(f"approach {tuple(a)} is not a direction")
-    a = a / np.linalg.norm(a)
+    a = _direction(approach)
     centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
     # fingers wrap the object: across its longest principal axis that is not the approach
     axes = np.linalg.eigh(np.cov((v - v.mean(axis=0)).T))[1][:, ::-1]
@@ -159,19 +158,32 @@ def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str 
     across = np.linalg.norm(rel - np.outer(rel @ a, a), axis=1)
     near = across <= max(PALM_RADIUS_M, float(np.sort(across)[min(len(across) - 1, 16)]))
     target = centre - a * (depth[near].max() + gap)
-    joints = model.joints_rest(betas).astype(np.float64)
-    pelvis = joints[0]
-    transl = target - pelvis - rot @ (palm - pelvis)
-    pose = np.zeros((model.num_joints, 3), np.float64)
-    pose[0] = rotations.matrix_to_aa(rot.astype(np.float32)).astype(np.float64)
     # The rest hand is not flat (the thumb stands out of the palm): back off until nothing is
     # inside, the forearm included (the grasp only moves the hand).
-    index, body = index or _object_index(vertices, triangles), np.arange(model.num_vertices)
+    return _body_at(model, np.zeros((model.num_joints, 3), np.float64), rot, palm, target, -a,
+                    index or _object_index(vertices, triangles), betas)
+
+
+def _direction(approach) -> np.ndarray:
+    a = np.asarray(approach, dtype=np.float64).reshape(3)
+    if not np.linalg.norm(a) > 0 or not np.all(np.isfinite(a)):
+        raise ValueError(f"approach {tuple(a)} is not a direction")
+    return a / np.linalg.norm(a)
+
+
+def _body_at(model, pose, rot, point, target, back, index: MeshIndex, betas):
+    """``(pose, transl)``: the body in ``pose`` turned as a whole by ``rot`` about its pelvis and
+    moved so that its rest-frame ``point`` lands on ``target``, then moved along ``back`` until
+    no vertex is inside the object."""
+    pelvis = model.joints_rest(betas).astype(np.float64)[0]
+    transl = target - pelvis - rot @ (point - pelvis)
+    pose[0] = rotations.matrix_to_aa(rot.astype(np.float32)).astype(np.float64)
+    body = np.arange(model.num_vertices)
     for _ in range(20):
         depth = start_depth(model, index, body, pose, transl, betas)
         if depth <= 0.0:
             break
-        transl = transl - a * (depth + 0.002)
+        transl = transl + back * (depth + 0.002)
     return pose, transl
 
 
@@ -195,10 +207,7 @@ def _lateral_axes(vertices, approach):
     """(thin axis pointing up, the approach across it) for a lateral grasp of the object from
     ``approach``, or ValueError when the object is too thick where the hand would hold it."""
     v = np.asarray(vertices, np.float64)
-    a = np.asarray(approach, np.float64).reshape(3)
-    if not np.linalg.norm(a) > 0 or not np.all(np.isfinite(a)):
-        raise ValueError(f"approach {tuple(a)} is not a direction")
-    a = a / np.linalg.norm(a)
+    a = _direction(approach)
     thin = np.linalg.eigh(np.cov((v - v.mean(axis=0)).T))[1][:, 0]
     if abs(thin @ a) > 0.9:
         raise ValueError("a lateral grasp holds a thin object by its flat sides: this approach meets one of "
@@ -246,16 +255,8 @@ def place_lateral(model, vertices, triangles, approach=(1.0, 0.0, 0.0), side: st
     lowest = float((held @ thin).min())
     target = v.mean(axis=0) + across * (along.min() + inset - v.mean(axis=0) @ across)
     target += thin * (lowest - target @ thin - LATERAL_GAP_M)
-    pelvis = joints[0]
-    transl = target - pelvis - rot @ (rest_point - pelvis)
-    pose[0] = rotations.matrix_to_aa(rot.astype(np.float32)).astype(np.float64)
-    index, body = index or _object_index(vertices, triangles), np.arange(model.num_vertices)
-    for _ in range(20):  # the thumb or a knuckle in the object: slide the hand back off its end
-        depth = start_depth(model, index, body, pose, transl, betas)
-        if depth <= 0.0:
-            break
-        transl = transl - across * (depth + 0.002)
-    return pose, transl
+    # the thumb or a knuckle in the object: slide the hand back off its end
+    return _body_at(model, pose, rot, rest_point, target, -across, index or _object_index(vertices, triangles), betas)
 
 
 def hand_joint_names(names, side: str) -> list[str]:
