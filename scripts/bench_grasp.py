@@ -67,9 +67,7 @@ def main(argv=None):
             print(f"{name:45s} s per grasp (S: stable): {'  '.join(row)}")
         t = np.array(times)
         print(f"auto-grasp, candidates {'judged in the physics check' if physics else 'taken once they grip'}: "
-              f"median {np.median(t):.3f} s ({np.median(t) / base:.0f} forward passes), p90 {np.percentile(t, 90):.3f} s, "
-              f"max {t.max():.3f} s; target <= {TARGET_S} s: {np.mean(t <= TARGET_S) * 100:.0f} % of grasps; "
-              f"{held} of {len(t)} hold, {stable} stable")
+              f"{times_line(t, base)}; {held} of {len(t)} hold, {stable} stable")
     placed_hand(model, meshes, args.repeat, base)
 
 
@@ -87,10 +85,12 @@ def placed_hand(model, meshes, repeat, base):
                 best = min(best, time.perf_counter() - started)
             times.append(best)
             held += g.holds()
-    t = np.array(times)
-    print(f"auto-grasp of a placed hand (one closing): median {np.median(t):.3f} s ({np.median(t) / base:.0f} forward "
-          f"passes), p90 {np.percentile(t, 90):.3f} s, max {t.max():.3f} s; target <= {TARGET_S} s: "
-          f"{np.mean(t <= TARGET_S) * 100:.0f} % of grasps; {held} of {len(t)} hold")
+    print(f"auto-grasp of a placed hand (one closing): {times_line(np.array(times), base)}; {held} of {len(times)} hold")
+
+
+def times_line(t: np.ndarray, base: float) -> str:
+    return (f"median {np.median(t):.3f} s ({np.median(t) / base:.0f} forward passes), p90 {np.percentile(t, 90):.3f} s, "
+            f"max {t.max():.3f} s; target <= {TARGET_S} s: {np.mean(t <= TARGET_S) * 100:.0f} % of grasps")
 
 
 if __name__ == "__main__":

@@ -440,10 +440,12 @@ def _solve(model, rep, src, trans, R, T, betas, sides, solve, targets, held, rou
                 trial[rows[c:c + 64]] = run(rows[c:c + 64], rounds, grip, np.ascontiguousarray(start[c:c + 64]))
             t1 = time.perf_counter()
             # judged as the take will have them: smoothed in time, with the transitions around the grasp
-            blended = _blend(model, src, trial, held, sides, ramp_frames, smooth_sigma)
-            verdicts = [] if judge is None else judge(probes, blended[probes])
-            # a deeper grip must not take the hand past the 2 mm (press + trim reach 2.2 mm)
-            within = judge is None or _deepest(model, blended, rows, betas, trans, rep, R, T) <= MAX_DEPTH_M
+            verdicts, within = [], True  # (no search without the check: the first grip is taken)
+            if judge is not None:
+                blended = _blend(model, src, trial, held, sides, ramp_frames, smooth_sigma)
+                verdicts = judge(probes, blended[probes])
+                # a deeper grip must not take the hand past the 2 mm (press + trim reach 2.2 mm)
+                within = _deepest(model, blended, rows, betas, trans, rep, R, T) <= MAX_DEPTH_M
             judging += time.perf_counter() - t1
             score = (within, sum(r.stable for r in verdicts), -max([r.displacement_m for r in verdicts] or [0.0]))
             if best is None or score > best[2]:
