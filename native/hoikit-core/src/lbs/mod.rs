@@ -336,26 +336,43 @@ fn skin_matrix(a: &[f32; 12], t: [f32; 3]) -> SkinMatrix {
 }
 
 /// Skins `verts` (whole vertices, the first being vertex `first`) with the frame's matrices `a`.
+/// The arithmetic of `skin_avx512`, lane for lane: a fused multiply-add per weight, then
+/// (x·T₀ + y·T₁) + (z·T₂ + T₃). Every CPU gives the same bits, so a swap's physics verdicts (which
+/// flip on sub-micron changes of a marginal grasp) do not depend on the farm node that ran it.
+#[inline(always)]
 fn skin_vertices(weights: &SparseWeights, a: &[SkinMatrix], verts: &mut [f32], first: usize) {
     for (i, p) in verts.chunks_exact_mut(3).enumerate() {
         let mut t = [0f32; 16];
         for (ji, w) in weights.of(first + i) {
-            t.iter_mut().zip(&a[ji]).for_each(|(s, x)| *s += w * x);
+            t.iter_mut().zip(&a[ji]).for_each(|(s, x)| *s = w.mul_add(*x, *s));
         }
         let (x, y, z) = (p[0], p[1], p[2]);
         for r in 0..3 {
-            p[r] = t[r] * x + t[4 + r] * y + t[8 + r] * z + t[12 + r];
+            p[r] = (t[r] * x + t[4 + r] * y) + (t[8 + r] * z + t[12 + r]);
         }
     }
 }
 
-/// `skin_vertices` with AVX-512 when the CPU has it (runtime check; same arithmetic per lane).
+/// `skin_vertices` with AVX-512 or FMA when the CPU has them (runtime check; the same bits on each:
+/// without FMA, `mul_add` is a correctly rounded software call).
 fn skin_dispatch(weights: &SparseWeights, a: &[SkinMatrix], verts: &mut [f32], first: usize) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") {
-        // SAFETY: the CPU has AVX-512F and VL.
-        return unsafe { skin_avx512(weights, a, verts, first) };
+    {
+        if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") {
+            // SAFETY: the CPU has AVX-512F and VL.
+            return unsafe { skin_avx512(weights, a, verts, first) };
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA.
+            return unsafe { skin_fma(weights, a, verts, first) };
+        }
     }
+    skin_vertices(weights, a, verts, first)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn skin_fma(weights: &SparseWeights, a: &[SkinMatrix], verts: &mut [f32], first: usize) {
     skin_vertices(weights, a, verts, first)
 }
 

@@ -149,6 +149,53 @@ fn plan_for_another_model_is_an_error() {
     assert!(err.to_string().contains("another model"), "{err}");
 }
 
+/// The skinning kernels give the same bits (a result must not depend on the CPU it ran on), and
+/// the portable one is the published LBS sum to f32 rounding. Up to eight weights a vertex, as
+/// MakeHuman's and SMPL-X's skins have.
+#[test]
+fn skinning_gives_the_same_bits_on_every_cpu() {
+    let (v, j, mut rng) = (1001, 9, Rng(17));
+    let dense: Vec<f32> = (0..v * j).map(|i| if (i * 7 + i / j) % 3 == 0 { rng.next() + 0.6 } else { 0.0 }).collect();
+    let weights = SparseWeights::from_dense(&dense, v, j);
+    let a: Vec<SkinMatrix> = (0..j)
+        .map(|_| {
+            let m: [f32; 12] = rng.fill(12, 2.0).try_into().unwrap();
+            skin_matrix(&m, [rng.next(), rng.next(), rng.next()])
+        })
+        .collect();
+    let rest = rng.fill(3 * v, 1.5);
+    let mut portable = rest.clone();
+    skin_vertices(&weights, &a, &mut portable, 0);
+    for (i, p) in portable.chunks_exact(3).enumerate() {
+        for r in 0..3 {
+            let row = |c: usize| weights.of(i).map(|(ji, w)| w as f64 * a[ji][c * 4 + r] as f64).sum::<f64>();
+            let want = (0..3).map(|c| row(c) * rest[3 * i + c] as f64).sum::<f64>() + row(3);
+            assert!((p[r] as f64 - want).abs() < 1e-5, "vertex {i}: {} vs {want}", p[r]);
+        }
+    }
+    let mut dispatched = rest.clone();
+    skin_dispatch(&weights, &a, &mut dispatched, 0);
+    assert_eq!(dispatched.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), portable.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+    #[cfg(target_arch = "x86_64")]
+    {
+        let same = |out: &[f32]| out.iter().zip(&portable).all(|(x, y)| x.to_bits() == y.to_bits());
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            let mut out = rest.clone();
+            // SAFETY: the CPU has AVX2 and FMA.
+            unsafe { skin_fma(&weights, &a, &mut out, 0) };
+            assert!(same(&out), "the FMA kernel differs from the portable one");
+        }
+        if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") {
+            let mut out = rest.clone();
+            // SAFETY: the CPU has AVX-512F and VL.
+            unsafe { skin_avx512(&weights, &a, &mut out, 0) };
+            assert!(same(&out), "the AVX-512 kernel differs from the portable one");
+        } else {
+            eprintln!("AVX-512 kernel not compared: this CPU has none");
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 #[test]
 fn avx512_panels_match_f64_products() {
