@@ -136,14 +136,16 @@ def test_free_fall_is_semi_implicit_euler_and_unstable():
 
 def test_box_rests_on_a_floor_and_in_an_open_box():
     on_floor = physics.stability(*FLOOR, *CUBE)
-    assert on_floor.stable and on_floor.displacement_m < 2e-5  # measured 7 µm
+    # measured 27 µm: Bullet keeps 4 of the face's contacts and the cube rocks 0.07° (7-45 µm over
+    # its 24 equivalent body frames; the frame is the canonical one, the identity)
+    assert on_floor.stable and on_floor.displacement_m < 5e-5
     in_cup = physics.stability(*CUP, *CUBE)
-    assert in_cup.stable and in_cup.displacement_m < 5e-5  # measured 14 µm
+    assert in_cup.stable and in_cup.displacement_m < 5e-5  # measured 35 µm
     # turned 20° about Y
     c, s = math.cos(math.radians(20)), math.sin(math.radians(20))
     turned = moved(CUBE, [[c, 0, s], [0, 1, 0], [-s, 0, c]], (0.0, 0.0, 0.0))
     r = physics.stability(*CUP, *turned)
-    assert r.stable and r.displacement_m < 1e-4
+    assert r.stable and r.displacement_m < 1e-4  # measured 36 µm
     # the contact is measured, never deep
     assert 0 < in_cup.penetration_m < 1e-4  # the two 10 µm collision margins
     # the floor removed: the cup's walls alone do not hold it (they are 1 cm away)
@@ -154,7 +156,7 @@ def test_box_rests_on_a_floor_and_in_an_open_box():
 def test_pinch_between_plates_holds_by_friction():
     held = physics.stability(*SQUEEZE, *CUBE)
     assert held.stable
-    assert held.displacement_m < 4e-4  # measured 0.22 mm (Bullet tilts it 0.18°, see docs)
+    assert held.displacement_m < 4e-4  # measured 0.16 mm (Bullet tilts it 0.16°, see docs)
     assert held.penetration_m == pytest.approx(0.0002 + 2e-5, abs=2e-6)
     spread = physics.stability(*SPREAD, *CUBE)
     assert not spread.stable
@@ -229,6 +231,31 @@ def test_convex_object_is_its_own_hull_with_exact_mass():
     # principal moments per unit density of a 2 × 4 × 6 cm box: V (b² + c²) / 12
     want = sorted(4.8e-5 * (a * a + b * b) / 12 for a, b in ((0.04, 0.06), (0.02, 0.06), (0.02, 0.04)))
     np.testing.assert_allclose(sorted(d.inertia_m5), want, rtol=1e-9)
+
+
+def test_equal_moments_get_the_world_axes_whatever_basis_eigh_returns():
+    """A cube's, sphere's or cylinder's axes are not eigh's (its last bits differ between CPUs)."""
+    rng = np.random.default_rng(3)
+    for moments, free in (([1.0, 1.0, 1.0], slice(0, 3)), ([0.4, 1.0, 1.0 + 1e-12], slice(1, 3))):
+        want = None
+        for _ in range(5):
+            q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+            axes = np.eye(3)[:, [1, 0, 2]] if free.start else q  # a cylinder along y: its axis first
+            if free.start:  # any basis of the plane across it
+                a = rng.uniform(0, 2 * np.pi)
+                axes[:, 1:] = axes[:, 1:] @ np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+            got = physics._canonical_axes(np.array(moments), axes)
+            np.testing.assert_allclose(got.T @ got, np.eye(3), atol=1e-12)
+            if want is None:
+                want = got
+            np.testing.assert_allclose(got, want, atol=1e-12)
+        np.testing.assert_allclose(np.abs(want[:, free]), np.eye(3)[:, [0, 2]] if free.start else np.eye(3), atol=1e-12)
+    # distinct moments keep eigh's axes
+    q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    np.testing.assert_array_equal(physics._canonical_axes(np.array([0.2, 0.5, 1.0]), q), q)
+    # the same cube turned a quarter about Y: eigh gave it a frame turned 27° (CPU-dependent)
+    turned = moved(CUBE, [[0, 0, 1], [0, 1, 0], [-1, 0, 0]])
+    np.testing.assert_allclose(physics.decompose(*turned).axes, np.eye(3), atol=1e-12)
 
 
 def test_density_scales_out_with_a_static_hand():
