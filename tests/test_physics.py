@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from hoikit import physics
+from hoikit import physics, spatial
 
 DT = 1.0 / 240.0
 G = 9.81
@@ -244,7 +244,7 @@ def test_equal_moments_get_the_world_axes_whatever_basis_eigh_returns():
             if free.start:  # any basis of the plane across it
                 a = rng.uniform(0, 2 * np.pi)
                 axes[:, 1:] = axes[:, 1:] @ np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-            got = physics._canonical_axes(np.array(moments), axes)
+            got = spatial.canonical_axes(np.array(moments), axes)
             np.testing.assert_allclose(got.T @ got, np.eye(3), atol=1e-12)
             if want is None:
                 want = got
@@ -252,10 +252,14 @@ def test_equal_moments_get_the_world_axes_whatever_basis_eigh_returns():
         np.testing.assert_allclose(np.abs(want[:, free]), np.eye(3)[:, [0, 2]] if free.start else np.eye(3), atol=1e-12)
     # distinct moments keep eigh's axes
     q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
-    np.testing.assert_array_equal(physics._canonical_axes(np.array([0.2, 0.5, 1.0]), q), q)
+    np.testing.assert_array_equal(spatial.canonical_axes(np.array([0.2, 0.5, 1.0]), q), q)
     # the same cube turned a quarter about Y: eigh gave it a frame turned 27° (CPU-dependent)
     turned = moved(CUBE, [[0, 0, 1], [0, 1, 0], [-1, 0, 0]])
     np.testing.assert_allclose(physics.decompose(*turned).axes, np.eye(3), atol=1e-12)
+    # a sphere's vertices, as a swap aligns it (eigh turned it 4° on an AMD EPYC)
+    from test_spatial import icosphere
+    v = icosphere(3, 0.045)[0]
+    np.testing.assert_allclose(spatial.principal_axes(np.cov((v - v.mean(axis=0)).T))[1], np.eye(3), atol=1e-12)
 
 
 def test_density_scales_out_with_a_static_hand():

@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import _native, rotations
-from .spatial import MeshIndex
+from .spatial import MeshIndex, principal_axes
 
 DIGITS = ("thumb", "index", "middle", "ring", "pinky")
 CONTACT_M = 0.002  # a digit this close to the surface touches it (the issue's 2 mm)
@@ -140,7 +140,7 @@ def place_hand(model, vertices, triangles, approach=(0.0, 0.0, -1.0), side: str 
     a = _direction(approach)
     centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
     # fingers wrap the object: across its longest principal axis that is not the approach
-    axes = np.linalg.eigh(np.cov((v - v.mean(axis=0)).T))[1][:, ::-1]
+    axes = principal_axes(np.cov((v - v.mean(axis=0)).T))[1][:, ::-1]
     usable = [x for x in axes.T if abs(x @ a) < 0.9] or [axes[:, 0]]
     long_axis = usable[min(wrap, len(usable) - 1)]
     long_axis = long_axis - a * (long_axis @ a)
@@ -208,7 +208,7 @@ def _lateral_axes(vertices, approach):
     ``approach``, or ValueError when the object is too thick where the hand would hold it."""
     v = np.asarray(vertices, np.float64)
     a = _direction(approach)
-    thin = np.linalg.eigh(np.cov((v - v.mean(axis=0)).T))[1][:, 0]
+    thin = principal_axes(np.cov((v - v.mean(axis=0)).T))[1][:, 0]
     if abs(thin @ a) > 0.9:
         raise ValueError("a lateral grasp holds a thin object by its flat sides: this approach meets one of "
                          "them face on (approach along the object's length or width instead)")

@@ -51,7 +51,6 @@ PATCH_M = 0.015  # the fixed mesh is split into static patches this size (one co
 SHELL_CELL_M = 0.006  # the side of a closed object's convex pieces near the hand (_shell)
 SHELL_THICKNESS_M = 0.004  # how far they reach inwards (at most)
 NEAR_M = 0.02  # fixed triangles this far from the object's box are left out of the simulation
-DEGENERATE_MOMENTS = 1e-9  # principal moments this close (relative) have no axes of their own
 
 _pb = None
 
@@ -318,42 +317,13 @@ def _mass_properties(v: np.ndarray, f: np.ndarray):
 
 
 def _principal(volume: float, cov_c: np.ndarray):
+    from .spatial import principal_axes
     inertia = np.trace(cov_c) * np.eye(3) - cov_c
-    w, axes = np.linalg.eigh(0.5 * (inertia + inertia.T))
-    axes = _canonical_axes(w, axes)
+    w, axes = principal_axes(inertia)
     if np.linalg.det(axes) < 0:
         axes[:, 2] = -axes[:, 2]
     floor = 1e-12 * max(float(w.max()), 1e-300)
     return np.maximum(w, floor), axes
-
-
-def _canonical_axes(moments: np.ndarray, axes: np.ndarray) -> np.ndarray:
-    """``axes`` with each group of equal moments (a cube's three, a cylinder's or a box's two
-    across) given the world axes' projections into the group's subspace, in x, y, z order.
-
-    Where moments coincide, eigh's axes are whatever the last bits of the inertia make them, and
-    those differ between CPUs (OpenBLAS picks its kernels at run time). Bullet's contacts depend
-    on the body frame: a cube on a floor moved 7-45 µm in 5 steps over its 24 equivalent frames.
-    So the frame is made a function of the object alone."""
-    axes = axes.copy()
-    tol = DEGENERATE_MOMENTS * max(float(np.max(np.abs(moments))), 1e-300)
-    start = 0
-    for end in range(1, 4):
-        if end < 3 and moments[end] - moments[end - 1] <= tol:
-            continue
-        if end - start > 1:
-            basis = axes[:, start:end]
-            chosen = []
-            for _ in range(end - start):
-                left = basis @ (basis.T @ np.eye(3))  # each world axis in the subspace, then
-                for c in chosen:                      # less what the chosen axes already span
-                    left -= np.outer(c, c @ left)
-                lengths = np.round(np.linalg.norm(left, axis=0), 6)  # ties go to the first axis
-                k = int(np.argmax(lengths))
-                chosen.append(left[:, k] / np.linalg.norm(left[:, k]))
-            axes[:, start:end] = np.stack(chosen, axis=1)
-        start = end
-    return axes
 
 
 def _locally_convex(v: np.ndarray, f: np.ndarray, tol: float) -> bool:

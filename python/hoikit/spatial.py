@@ -97,3 +97,45 @@ class MeshIndex:
         """(K, 2) int32 pairs ``(triangle of self, triangle of other)`` whose closed triangles share
         a point (exact test; touching counts), sorted."""
         return self._native.intersecting_triangle_pairs(other._native)
+
+
+EQUAL_MOMENTS = 1e-9  # eigenvalues this close (relative to the largest) have no axes of their own
+
+
+def principal_axes(m) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending) and unit eigenvectors (columns) of a symmetric 3 × 3 ``m``, as
+    ``np.linalg.eigh`` gives them, except that each group of equal eigenvalues (a cube's or a
+    sphere's three, a cylinder's or a square box's two across) gets the world axes projected into
+    its subspace, in x, y, z order (``canonical_axes``)."""
+    m = np.asarray(m, np.float64)
+    w, axes = np.linalg.eigh(0.5 * (m + m.T))
+    return w, canonical_axes(w, axes)
+
+
+def canonical_axes(moments: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """``axes`` (eigenvectors of ascending ``moments``) with every group of equal moments given
+    the world axes projected into the group's subspace, in x, y, z order.
+
+    Within such a group eigh's axes are whatever the last bits of the matrix make them, and those
+    differ between CPUs (OpenBLAS picks its kernels at run time): a cube's body frame in the
+    physics check, a square box's axes in a prop swap's alignment, a cylinder's in a grasp's
+    placement would then differ by machine. Distinct eigenvalues keep eigh's axes."""
+    axes = np.array(axes, np.float64)
+    tol = EQUAL_MOMENTS * max(float(np.max(np.abs(moments))), 1e-300)
+    start = 0
+    for end in range(1, 4):
+        if end < 3 and moments[end] - moments[end - 1] <= tol:
+            continue
+        if end - start > 1:
+            basis = axes[:, start:end]
+            chosen = []
+            for _ in range(end - start):
+                left = basis @ basis.T  # each world axis in the subspace, then
+                for c in chosen:         # less what the chosen axes already span
+                    left -= np.outer(c, c @ left)
+                lengths = np.round(np.linalg.norm(left, axis=0), 6)  # ties go to the first axis
+                k = int(np.argmax(lengths))
+                chosen.append(left[:, k] / np.linalg.norm(left[:, k]))
+            axes[:, start:end] = np.stack(chosen, axis=1)
+        start = end
+    return axes

@@ -21,7 +21,7 @@ import numpy as np
 
 from . import _native, contact, grasp, metrics, rotations
 from .physics import _kabsch
-from .spatial import MeshIndex
+from .spatial import MeshIndex, principal_axes
 
 ALIGNMENTS = ("as_is", "principal", "bounds")
 METHODS = ("solve", "grip")  # the hands re-solved onto the transferred contacts, or made by GRIP
@@ -76,7 +76,7 @@ def _model_ref(t: contact.Take) -> str:
 
 def _principal_axes(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     c = v.mean(axis=0)
-    w, axes = np.linalg.eigh(np.cov((v - c).T))
+    w, axes = principal_axes(np.cov((v - c).T))
     axes = axes[:, ::-1]
     if np.linalg.det(axes) < 0:
         axes[:, 2] = -axes[:, 2]
