@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
 """Build the Blender extension zip: native wheel + add-on + manifest → dist/hoikit-<version>.zip.
 
-    .venv/bin/python scripts/build_extension.py [--if-stale] [--no-zig]
+    .venv/bin/python scripts/build_extension.py [--if-stale] [--no-zig] [--profile dev-fast]
 
 1. `maturin build --release --zig --compatibility manylinux_2_28` (Blender's glibc baseline;
    a plain build gets the host's newer tag). Falls back to a plain build, loudly, if zig fails.
+   `--profile dev-fast` builds without the release profile's LTO (2 minutes less on 2 cores: what
+   the install test uses) into dist/dev-fast/, so it is never taken for the release zip.
 2. Stages `addon/*`, the root manifest with `wheels` filled in, and `wheels/*.whl`.
 3. Validates and builds with `blender_ext.py` from the installed bpy wheel (not vendored).
 4. Checks the zip has a wheel for every declared platform (`--split-platforms` once produced a
@@ -24,8 +26,6 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 DIST = REPO / "dist"
-WHEEL_DIR = DIST / "wheels"
-STAGING = DIST / "staging" / "hoikit"
 MANIFEST = REPO / "blender_manifest.toml"
 ASSETS = REPO / "python" / "hoikit" / "data" / "body_model"
 ASSET_FILES = ("makehuman_base.obj", "rig.default.json", "weights.default.json", "LICENSE-CC0.md")
@@ -53,8 +53,12 @@ def manifest_version() -> str:
     return tomllib.loads(MANIFEST.read_text())["version"]
 
 
-def zip_path() -> Path:
-    return DIST / f"hoikit-{manifest_version()}.zip"
+def out_dir(profile: str = "release") -> Path:
+    return DIST if profile == "release" else DIST / profile
+
+
+def zip_path(profile: str = "release") -> Path:
+    return out_dir(profile) / f"hoikit-{manifest_version()}.zip"
 
 
 def newest_mtime(sources) -> float:
@@ -91,27 +95,28 @@ def ensure_assets():
         sys.exit(f"open-body assets missing in {ASSETS}: {', '.join(missing)} (restore them with git checkout)")
 
 
-def build_wheel(use_zig: bool) -> Path:
+def build_wheel(use_zig: bool, wheel_dir: Path, profile: str) -> Path:
     ensure_assets()
-    shutil.rmtree(WHEEL_DIR, ignore_errors=True)
+    shutil.rmtree(wheel_dir, ignore_errors=True)
     venv_bin = str(Path(sys.executable).parent)
     env = dict(os.environ, PATH=venv_bin + os.pathsep + os.environ.get("PATH", ""))  # zig lives here
     maturin = shutil.which("maturin", path=env["PATH"]) or sys.exit("maturin not found")
-    command = [maturin, "build", "--release", "-o", str(WHEEL_DIR)]
+    command = [maturin, "build", *(["--release"] if profile == "release" else ["--profile", profile]),
+               "-o", str(wheel_dir)]
     if use_zig:
         zig = command + ["--zig", "--compatibility", "manylinux_2_28"]
         if subprocess.run(zig, cwd=REPO, env=env).returncode == 0:
-            return single_wheel()
+            return single_wheel(wheel_dir)
         log("WARNING: the zig (manylinux_2_28) build failed; building for the host glibc instead. "
             "That wheel may not load in official Blender builds (glibc 2.28).")
     subprocess.run(command, cwd=REPO, env=env, check=True)
-    return single_wheel()
+    return single_wheel(wheel_dir)
 
 
-def single_wheel() -> Path:
-    wheels = sorted(WHEEL_DIR.glob("hoikit-*.whl"))
+def single_wheel(wheel_dir: Path) -> Path:
+    wheels = sorted(wheel_dir.glob("hoikit-*.whl"))
     if len(wheels) != 1:
-        sys.exit(f"expected one hoikit wheel in {WHEEL_DIR}, found {wheels}")
+        sys.exit(f"expected one hoikit wheel in {wheel_dir}, found {wheels}")
     return wheels[0]
 
 
@@ -124,20 +129,20 @@ def check_wheel(wheel: Path):
         sys.exit(f"{wheel.name} lacks open-body assets: {missing}")
 
 
-def stage(wheel=None):
-    """addon/* + manifest (+ the wheel, listed in `wheels`) in STAGING."""
-    shutil.rmtree(STAGING, ignore_errors=True)
-    shutil.copytree(REPO / "addon", STAGING, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+def stage(staging: Path, wheel=None):
+    """addon/* + manifest (+ the wheel, listed in `wheels`) in ``staging``."""
+    shutil.rmtree(staging, ignore_errors=True)
+    shutil.copytree(REPO / "addon", staging, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     wheels = ""
     if wheel is not None:
-        (STAGING / "wheels").mkdir()
-        shutil.copy2(wheel, STAGING / "wheels" / wheel.name)
+        (staging / "wheels").mkdir()
+        shutil.copy2(wheel, staging / "wheels" / wheel.name)
         wheels = f'"./wheels/{wheel.name}"'
     text, count = re.subn(r"(?m)^wheels\s*=\s*\[[^\]]*\]", f"wheels = [{wheels}]",
                           MANIFEST.read_text())
     if count != 1:
         sys.exit(f"{MANIFEST} needs exactly one `wheels = [...]` line to fill in")
-    (STAGING / "blender_manifest.toml").write_text(text)
+    (staging / "blender_manifest.toml").write_text(text)
 
 
 def blender_ext(*args):
@@ -175,26 +180,29 @@ def main(argv=None):
     parser.add_argument("--if-stale", action="store_true",
                         help="keep a zip / wheel that is newer than every file it is made of")
     parser.add_argument("--no-zig", action="store_true", help="plain maturin build (host glibc tag)")
+    parser.add_argument("--profile", default="release",
+                        help="cargo profile of the wheel (dev-fast: no LTO, quicker; into dist/dev-fast/)")
     args = parser.parse_args(argv)
-    target = zip_path()
+    target = zip_path(args.profile)
+    wheel_dir, staging = out_dir(args.profile) / "wheels", out_dir(args.profile) / "staging" / "hoikit"
     if args.if_stale and is_fresh(target, ZIP_SOURCES):
         log(f"{target} is up to date")
         return target
     start = time.perf_counter()
-    stage()  # validate the manifest before the slow wheel build
-    blender_ext("validate", str(STAGING))
-    wheels = sorted(WHEEL_DIR.glob("hoikit-*.whl"))
+    stage(staging)  # validate the manifest before the slow wheel build
+    blender_ext("validate", str(staging))
+    wheels = sorted(wheel_dir.glob("hoikit-*.whl"))
     if args.if_stale and len(wheels) == 1 and is_fresh(wheels[0], WHEEL_SOURCES):
         wheel = wheels[0]
         log(f"reusing up-to-date {wheel.name}")
     else:
-        wheel = build_wheel(use_zig=not args.no_zig)
+        wheel = build_wheel(not args.no_zig, wheel_dir, args.profile)
         log(f"wheel {wheel.name} built in {time.perf_counter() - start:.1f} s")
     check_wheel(wheel)
-    stage(wheel)
-    blender_ext("validate", str(STAGING))
+    stage(staging, wheel)
+    blender_ext("validate", str(staging))
     target.unlink(missing_ok=True)
-    blender_ext("build", "--source-dir", str(STAGING), "--output-filepath", str(target))
+    blender_ext("build", "--source-dir", str(staging), "--output-filepath", str(target))
     blender_ext("validate", str(target))
     check_zip_platforms(target)
     log(f"{target} ({target.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - start:.1f} s")

@@ -4,9 +4,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
-cargo test -p hoikit-core -p hoikit-fit -p hoikit-contact
-# candle is already built in this profile by setup (scripts/dev_build.sh): no second build of it
-cargo test --profile dev-fast -p hoikit-nets
+# In the profile setup built (scripts/dev_build.sh), so no dependency is built a second time
+# (the test profile's own build of them took 4 minutes of CI); a plain `cargo test` adds overflow
+# checks and debug assertions.
+cargo test --profile dev-fast -p hoikit-core -p hoikit-fit -p hoikit-contact -p hoikit-nets
 .venv/bin/python -m pytest -q "$@"
 # Older Blender releases (4.2 LTS, 4.5 LTS) for the add-on's version-specific paths.
 scripts/test_blender_versions.sh

@@ -1,7 +1,8 @@
 """The built extension zip installs headlessly and its bundled native wheel works.
 
-Slow: the first run builds the wheel with zig (1-2 min); later runs reuse dist/ while it is newer
-than every source (`build_extension.py --if-stale`). One build per session.
+Slow: the first run builds the wheel with zig (4-5 min on 2 cores; the dev-fast profile, without
+the release build's LTO, into dist/dev-fast/); later runs reuse it while it is newer than every
+source (`build_extension.py --if-stale`). One build per session.
 """
 import importlib.util
 import json
@@ -16,6 +17,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 BUILD_SCRIPT = REPO / "scripts" / "build_extension.py"
+PROFILE = "dev-fast"  # the release profile's LTO adds 2 minutes to CI, and packaging is the same
 
 # Runs in a fresh interpreter: a new Blender with user resources in a temp dir.
 INSTALL_SCRIPT = r'''
@@ -57,11 +59,11 @@ def load_build_script():
 @pytest.fixture(scope="session")
 def extension_zip():
     start = time.perf_counter()
-    result = subprocess.run([sys.executable, str(BUILD_SCRIPT), "--if-stale"], cwd=REPO,
+    result = subprocess.run([sys.executable, str(BUILD_SCRIPT), "--if-stale", "--profile", PROFILE], cwd=REPO,
                             capture_output=True, text=True, timeout=1200)
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
-    print(f"build_extension.py --if-stale: {time.perf_counter() - start:.1f} s")
-    return load_build_script().zip_path()
+    print(f"build_extension.py --if-stale --profile {PROFILE}: {time.perf_counter() - start:.1f} s")
+    return load_build_script().zip_path(PROFILE)
 
 
 def test_zip_validates_and_has_a_wheel_per_platform(extension_zip):
