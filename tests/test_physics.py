@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from hoikit import physics, spatial
+from test_spatial import icosphere
 
 DT = 1.0 / 240.0
 G = 9.81
@@ -257,7 +258,6 @@ def test_equal_moments_get_the_world_axes_whatever_basis_eigh_returns():
     turned = moved(CUBE, [[0, 0, 1], [0, 1, 0], [-1, 0, 0]])
     np.testing.assert_allclose(physics.decompose(*turned).axes, np.eye(3), atol=1e-12)
     # a sphere's vertices, as a swap aligns it (eigh turned it 4° on an AMD EPYC)
-    from test_spatial import icosphere
     v = icosphere(3, 0.045)[0]
     np.testing.assert_allclose(spatial.principal_axes(np.cov((v - v.mean(axis=0)).T))[1], np.eye(3), atol=1e-12)
 
