@@ -8,6 +8,8 @@ scripts/setup.sh
 # (the test profile's own build of them took 4 minutes of CI); a plain `cargo test` adds overflow
 # checks and debug assertions.
 cargo test --profile dev-fast -p hoikit-core -p hoikit-fit -p hoikit-contact -p hoikit-nets
-.venv/bin/python -m pytest -q --durations=15 "$@"  # the slowest tests named: CI runs close to its 30 minutes
+# Two workers, a test file each at a time (module fixtures are built once); the 15 slowest tests
+# are named, as CI runs close to its 30 minutes on a 2-core machine.
+.venv/bin/python -m pytest -q -n 2 --dist loadfile --durations=15 "$@"
 # Older Blender releases (4.2 LTS, 4.5 LTS) for the add-on's version-specific paths.
 scripts/test_blender_versions.sh

@@ -25,6 +25,15 @@ def test_body_path(tmp_path_factory) -> Path:
     return path
 
 
+# Started first, so under two workers (scripts/test.sh) their long waits (a wheel build, renders)
+# overlap the rest of the suite instead of ending it.
+SLOW_FIRST = ("test_extension_install.py", "test_guide.py")
+
+
+def pytest_collection_modifyitems(items):
+    items.sort(key=lambda item: item.path.name not in SLOW_FIRST)  # stable: file order otherwise kept
+
+
 _EXIT_STATUS = {}
 
 
