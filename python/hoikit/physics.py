@@ -408,8 +408,9 @@ _CACHE_SIZE = 16
 
 
 def clear_cache() -> None:
-    """Forget every cached decomposition."""
+    """Forget every cached decomposition (and the shell pieces' text)."""
     _CACHE.clear()
+    _LINES.clear()
 
 
 def _read_obj_parts(path: str) -> list:
@@ -681,7 +682,12 @@ def _by_cell(faces, centres, cell_m: float) -> list:
     """``faces`` grouped by the ``cell_m`` cell of their ``centres``, cells in lexicographic order:
     per cell (its vertices, sorted; its faces in their given order, as indices into those), what
     ``np.unique(cell_faces, return_inverse=True)`` gives, for all cells in one pass."""
-    _, label = np.unique(np.floor(centres / cell_m).astype(np.int64), axis=0, return_inverse=True)
+    cell = np.floor(centres / cell_m).astype(np.int64)
+    cell -= cell.min(axis=0)
+    span = cell.max(axis=0) + 1
+    # one integer per cell, in the cells' lexicographic order (np.unique over rows sorted the same,
+    # a fifth of a physics check's time)
+    _, label = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_inverse=True)
     label = label.reshape(-1)
     order = np.argsort(label, kind="stable")
     faces, label = faces[order].astype(np.int64), label[order]
@@ -708,13 +714,34 @@ def _patches(hand_v, hand_f, box, size_m: float, near_m: float):
     ``near_m`` from the object's starting box cannot be reached in 5 steps and are left out.
     """
     lo, hi = box[0] - near_m, box[1] + near_m
-    tri = hand_v[hand_f]
-    near = ((tri.max(axis=1) >= lo) & (tri.min(axis=1) <= hi)).all(axis=1)
+    # a triangle's box meets it where, per axis, a corner is above lo and a corner below hi
+    above, below = hand_v >= lo, hand_v <= hi
+    a, b, c = hand_f.T
+    near = ((above[a] | above[b] | above[c]) & (below[a] | below[b] | below[c])).all(axis=1)
     faces = hand_f[near]
     if not len(faces):
         return
     for used, local in _by_cell(faces, hand_v[faces].mean(axis=1), size_m):
         yield hand_v[used], local
+
+
+_LINES: "OrderedDict[bytes, str]" = OrderedDict()  # a shell piece's "v" lines, by its coordinates
+_LINES_SIZE = 50_000
+
+
+def _vertex_lines(h) -> str:
+    """The OBJ "v" lines of one convex piece. A shell piece is the same in the object's frame from
+    one check to the next wherever the hand stays near it (a grasp search, a take's frames), and
+    its text was a tenth of a check's time."""
+    h = np.ascontiguousarray(h, dtype=np.float64)
+    key = h.tobytes()
+    text = _LINES.get(key)
+    if text is None:
+        text = ("v %.12g %.12g %.12g\n" * len(h)) % tuple(h.ravel().tolist())
+        _LINES[key] = text
+        if len(_LINES) > _LINES_SIZE:
+            _LINES.popitem(last=False)
+    return text
 
 
 class _Session:
@@ -759,7 +786,7 @@ class _Session:
                 fan = np.stack([np.zeros(len(h) - 2, np.int64), np.arange(1, len(h) - 1),
                                 np.arange(2, len(h))], axis=1) + base
                 # one %-format per group: a line-by-line f-string took a third of a shell's build
-                parts += [f"o hull_{i}\n", ("v %.12g %.12g %.12g\n" * len(h)) % tuple(np.asarray(h, float).ravel()),
+                parts += [f"o hull_{i}\n", _vertex_lines(h),
                           ("f %d %d %d\n" * len(fan)) % tuple(fan.ravel().tolist())]
                 base += len(h)
             with open(path, "w") as fh:
