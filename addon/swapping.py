@@ -14,7 +14,7 @@ import json
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, EnumProperty, FloatVectorProperty, IntProperty, PointerProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, PointerProperty
 from mathutils import Matrix
 
 from . import contacts, jobs, keyframes, models, rig
@@ -26,6 +26,10 @@ ERRORS = (ValueError, OSError, models.BodyModelError)  # hoikit.swap.SwapError i
 METHOD_ITEMS = (
     ('SOLVE', "Re-solve", "Re-solve the hands onto the contacts moved from the dummy (no checkpoint)"),
     ('GRIP', "GRIP", "GRIP makes both hands anew for the replacement (the GRIP checkpoints, an SMPL-X body)"),
+)
+TRANSFER_ITEMS = (
+    ('PATCHES', "Patches", "Each finger segment's contacts go over as one rigid patch, seated on the replacement"),
+    ('POINTS', "Points", "Each contact goes to the replacement's closest point"),
 )
 ALIGN_ITEMS = (
     ('AS_IS', "As is", "The replacement as placed on the dummy at the current frame"),
@@ -52,6 +56,10 @@ class SwapSettings(bpy.types.PropertyGroup):
     offset: FloatVectorProperty(name="Offset", size=3, subtype='TRANSLATION',
                                 description="Moves the aligned replacement, in the dummy's local axes")
     method: EnumProperty(name="Method", items=METHOD_ITEMS, default='SOLVE')
+    transfer: EnumProperty(name="Transfer", items=TRANSFER_ITEMS, default='PATCHES')
+    wrist_range: FloatProperty(name="Wrist range", subtype='ANGLE', default=0.0, min=0.0, max=3.14159265,
+                               description="How far the wrists may turn to reach the replacement "
+                                           "(0: the arms stay as captured)")
     physics: BoolProperty(name="Physics check", default=True,
                           description="Judge with pybullet whether the hands hold the replacement")
     physics_every: IntProperty(name="Every", default=1, min=1,
@@ -76,7 +84,8 @@ class SwapCapture(contacts.Capture):
         self.replacement_vertices, self.replacement_faces, self.dummy_scale = in_dummy_frame(self.object, self.replacement)
         self.settings = {"align_how": settings.align.lower(), "offset": tuple(settings.offset),
                          "physics": settings.physics, "physics_every": settings.physics_every,
-                         "grip_search": settings.grip_search,
+                         "grip_search": settings.grip_search, "transfer": settings.transfer.lower(),
+                         "wrist_range_rad": settings.wrist_range,
                          "method": settings.method.lower()}
         if settings.method == 'GRIP':
             from . import gripping
@@ -215,7 +224,7 @@ def report_lines(report):
     if report["targets_within_3mm"] is not None:
         lines.append(f"Contacts within 3 mm: {arrow('targets_within_3mm', '{:.0f}%', 100)}"
                      f"{100 * report['targets_within_3mm']:.0f}%")
-        if report.get("targets_segment_bound") is not None:
+        if report.get("transfer") == "points" and report.get("targets_segment_bound") is not None:  # patches: ~100 %
             lines.append(f"  (the prop's shape allows ~{100 * report['targets_segment_bound']:.0f}%)")
     if report.get("stable_ratio") is not None:
         lines.append(f"Physics: stable in {100 * report['stable_ratio']:.0f}% of judged frames")
@@ -290,6 +299,9 @@ class HOIKIT_PT_swap(bpy.types.Panel):
         layout.prop(settings, "align")
         layout.prop(settings, "offset")
         layout.prop(settings, "method")
+        row = layout.row(align=True)
+        row.prop(settings, "transfer")
+        row.prop(settings, "wrist_range")
         row = layout.row(align=True)
         row.prop(settings, "physics")
         row.prop(settings, "physics_every")

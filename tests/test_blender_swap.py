@@ -205,6 +205,14 @@ def test_modal_swap_with_physics_reports_progress_and_stability(addon, setup):
     assert any(t.startswith("Physics: ") for t in texts) and any("Largest finger change" in t for t in texts)
 
 
+def test_the_transfer_and_the_wrist_range_go_to_the_swap(addon, setup):
+    settings = bpy.context.scene.hoikit_swap
+    assert (settings.transfer, settings.wrist_range) == ('PATCHES', 0.0)  # the arms stay by default
+    settings.transfer, settings.wrist_range = 'POINTS', 0.1
+    chosen = addon.swapping.SwapCapture(bpy.context).settings
+    assert chosen["transfer"] == "points" and chosen["wrist_range_rad"] == pytest.approx(0.1)
+
+
 def test_escape_cancels_and_changes_nothing(addon, setup):
     before = state(setup)
     fake, result = drive(addon, bpy.context, ['ESC'])

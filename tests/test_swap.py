@@ -99,9 +99,11 @@ def test_swap_to_other_props(body, take_path, data_dir, name):
     # the cylinder, 0.98× mustard and banana, 0.99× sphere: the transitions take as much of the
     # least-acceleration path as that needs)
     assert rep["finger_acceleration"] <= rep["finger_acceleration_source"]
-    # no pose reaches more targets than each hand segment moved rigidly on its own (measured: the
-    # cylinder 0.84 of 0.98, mustard 0.75 of 0.96, banana 0.55 of 0.85, sphere 0.46 of 0.82)
+    # no pose reaches more targets than each hand segment moved rigidly on its own; the patches
+    # are rigid, so each segment can reach them all (measured: the cylinder 0.87, mustard 0.79,
+    # banana 0.56, sphere 0.59 reached, each of 1.00)
     assert rep["targets_within_3mm"] <= rep["targets_segment_bound"] <= 1.0
+    assert rep["transfer"] == "patches" and rep["targets_segment_bound"] > 0.99
     if name == "cylinder":
         assert rep["targets_within_3mm"] >= 0.8
         # before: the captured hands against the (thicker) cylinder sink into it
@@ -166,6 +168,54 @@ def test_the_segment_bound_is_what_a_rigid_segment_can_reach():
     dominant = np.array([4] * 5 + [7, 7, 9, 9])
     tr = swap._Transfer(np.arange(9, dtype=np.uint32), points, points, np.zeros((9, 3)), np.zeros(9, bool))
     assert swap._segment_bound(local, tr, dominant).tolist() == [True] * 5 + [False, False, True, True]
+
+
+def test_patches_seat_each_segment_rigidly_on_the_replacement():
+    """A flat pad (12 mm, pressed on a 6 cm box's face, plus a row 2 mm off it) swapped onto a
+    9 cm sphere: per vertex, the closest points spread the pad over the sphere's curve (the best
+    rigid motion of it leaves 3.3 mm); as a patch, the targets are one rigid motion of the pad to
+    within the sphere's sagitta over it (0.8 mm across the pad; 0.40 mm left), the pressed ones on
+    the sphere, the row off it still about 2 mm outside."""
+    from hoikit.physics import _kabsch
+    from hoikit.spatial import MeshIndex
+    from test_spatial import icosphere
+
+    rv, rf = icosphere(4, 0.045)
+    rep = MeshIndex(rv.astype(np.float32), rf)
+    y, z = np.meshgrid(np.linspace(-0.006, 0.006, 5), np.linspace(0.004, 0.016, 5))
+    pad = np.stack([np.full(y.size, 0.03), y.ravel(), z.ravel()], axis=1)
+    local = np.concatenate([pad, pad[:5] + [0.002, 0, 0]])
+    pressed = np.arange(len(local)) < len(pad)
+    on = rep.closest_points(local.astype(np.float32)).points.astype(np.float64)
+    normals = on / np.linalg.norm(on, axis=1, keepdims=True)
+    points = np.where(pressed[:, None], on, on + 0.002 * normals)
+    tr = swap._Transfer(np.arange(len(local), dtype=np.uint32), points, local, normals, pressed)
+
+    def rigid_residual(targets):
+        R, t, _ = _kabsch(local, targets)
+        return np.linalg.norm(local @ R.T + t - targets, axis=1).max()
+
+    assert rigid_residual(tr.points) > 2e-3
+    patch = swap._as_patches(tr, local, np.zeros(len(local), int), rep, rv, rf)
+    assert rigid_residual(patch.points) < 6e-4
+    radius = np.linalg.norm(patch.points, axis=1)
+    assert np.abs(radius[pressed] - 0.045).max() < 2e-4  # on the (faceted) sphere
+    assert (rep.signed_distances(patch.points[~pressed].astype(np.float32)) > 1e-3).all()
+    np.testing.assert_allclose(np.einsum("ij,ij->i", patch.normals, patch.points / radius[:, None]), 1.0, atol=0.02)
+
+
+def test_patches_with_the_wrist_free_reach_more_of_a_sphere(take_path):
+    """The 9 cm sphere (docs/swap.md): with the wrists free to turn 0.15 rad, rigid patches reach
+    more of the transferred targets than points do, every grasp frame still holds, within 2 mm."""
+    from test_spatial import icosphere
+
+    v, f = icosphere(3, 0.045)
+    r = {t: swap.swap(take_path, v, f, align_how="principal", physics=False, wrist_range_rad=0.15, transfer=t).report
+         for t in swap.TRANSFERS}
+    assert r["patches"]["targets_within_3mm"] > r["points"]["targets_within_3mm"] + 0.05
+    assert r["patches"]["targets_segment_bound"] > 0.99  # each segment's targets are one rigid motion
+    assert r["patches"]["contact_ratio"] == 1.0 and r["patches"]["penetration_depth_mm"] <= 2.0
+    assert r["patches"]["transfer"] == "patches" and r["patches"]["wrist_range_rad"] == 0.15
 
 
 def test_a_transition_is_the_path_of_least_acceleration():
@@ -236,13 +286,16 @@ def test_cli_swap(take_path, tmp_path, capsys):
     obj.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in v) + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in f))
     out, report = tmp_path / "new.npz", tmp_path / "r.json"
     assert main(["swap", str(take_path), "--replacement", str(obj), "--align", "principal", "--no-physics",
-                 "--out", str(out), "--report", str(report)]) == 0
+                 "--transfer", "points", "--wrist-range", "0.1", "--out", str(out), "--report", str(report)]) == 0
     r = json.loads(report.read_text())
+    assert r["transfer"] == "points" and r["wrist_range_rad"] == 0.1
     for key in ("penetration_volume_cm3", "penetration_depth_mm", "contact_ratio", "stable", "stable_ratio", "per_frame"):
         assert key in r
     assert "fingers_in_contact" in r["per_frame"] and contact.read_take(out).num_frames == r["frames"]
     assert "grasp frames swapped" in capsys.readouterr().out
     assert main(["swap", str(take_path), "--replacement", str(tmp_path / "none.obj"), "--out", str(out)]) != 0
+    assert main(["swap", str(take_path), "--replacement", str(obj), "--wrist-range", "-1", "--out", str(out)]) == 1
+    assert "give a turn from 0 to pi radians" in capsys.readouterr().err
     assert main(["swap", str(take_path), "--replacement", str(obj), "--method", "grip", "--out", str(out)]) == 1
     assert "--checkpoints" in capsys.readouterr().err
     assert main(["swap", str(take_path), "--replacement", str(obj), "--method", "grip", "--checkpoints",

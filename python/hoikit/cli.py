@@ -318,7 +318,8 @@ def _swap(args) -> int:
         assets = grip.load_assets(args.checkpoints)
     result = swap.swap(args.take, vertices, triangles, model=args.model, align_how=args.align, offset=offset,
                        physics=not args.no_physics, physics_every=args.physics_every, name=Path(args.replacement).name,
-                       method=args.method, grip_assets=assets, grip_search=not args.no_grip_search)
+                       method=args.method, grip_assets=assets, grip_search=not args.no_grip_search,
+                       wrist_range_rad=args.wrist_range, transfer=args.transfer)
     result.write(args.out, Path(args.replacement).stem)
     r = result.report
     _write_report(args.report, {"take": str(args.take), **r})
@@ -330,7 +331,7 @@ def _swap(args) -> int:
 
 
 def _add_swap_verb(verbs) -> None:
-    from .swap import ALIGNMENTS, METHODS
+    from .swap import ALIGNMENTS, METHODS, TRANSFERS
 
     g = verbs.add_parser("swap", help="prop swap: the take's grasps moved from the dummy onto a replacement mesh")
     g.add_argument("take", metavar="TAKE", help="a hoikit take .npz or a GRAB sequence (docs/take-format.md)")
@@ -339,6 +340,11 @@ def _add_swap_verb(verbs) -> None:
     g.add_argument("--model", default=None, help="'open' or an SMPL-X .npz (default: the take's)")
     g.add_argument("--align", choices=ALIGNMENTS, default="as_is", help="how the replacement sits on the dummy (docs/swap.md)")
     g.add_argument("--offset", default="0,0,0", help="moves the aligned replacement, X,Y,Z metres in the dummy's frame")
+    g.add_argument("--transfer", choices=TRANSFERS, default="patches",
+                   help="patches (default): each hand segment's contacts as one rigid patch; points: each contact "
+                        "to the replacement's closest point (docs/swap.md)")
+    g.add_argument("--wrist-range", type=float, default=0.0, metavar="RAD",
+                   help="how far the wrists may turn to reach the replacement (default 0: the arms stay as captured)")
     g.add_argument("--method", choices=METHODS, default="solve",
                    help="solve: re-solve the hands onto the transferred contacts (no checkpoint); grip: GRIP makes them")
     g.add_argument("--checkpoints", metavar="DIR", help="the GRIP files, for --method grip")

@@ -24,6 +24,7 @@ from .physics import _kabsch
 from .spatial import MeshIndex, principal_axes
 
 ALIGNMENTS = ("as_is", "principal", "bounds")
+TRANSFERS = ("points", "patches")  # per vertex to its closest point, or per hand segment as one rigid patch
 METHODS = ("solve", "grip")  # the hands re-solved onto the transferred contacts, or made by GRIP
 PRESS_BAND_M = 0.0005  # a vertex this close to the dummy (or inside it) touched it: it may press
 TRANSFER_M = 0.004  # hand vertices this close to the dummy carry a contact over (GRAB's ε is 4.5 mm)
@@ -37,6 +38,7 @@ SMOOTH_SIGMA_S = 1.0 / 15.0
 KEY_ROUNDS = 40  # rounds for each grasp's key frame (the others start from it)
 MARGIN_M = 0.0006  # a grip whose probes all move less than this is taken at once (else the best of all)
 MAX_DEPTH_M = 0.002  # the issue's limit: a grip that takes the hand deeper is taken only when none stays within it
+PATCH_ROUNDS = 4  # closest-point rounds that seat a segment's rigid contact patch on the replacement
 PROBES = 7  # frames of each grasp judged per grip: its middle, and evenly to 2σ of the smoothing in from its ends
 # Grips a swap can take, the least change first: (how deep the vertices that touched the dummy
 # press into the replacement, how far inside the push-only rounds may leave any vertex), metres.
@@ -177,10 +179,11 @@ class _Transfer:
 
 
 def _transfer(local: np.ndarray, verts_ids: np.ndarray, dummy: MeshIndex, dummy_v, dummy_f,
-              rep: MeshIndex, rep_v, rep_f, transfer_m: float) -> _Transfer:
+              rep: MeshIndex, rep_v, rep_f, transfer_m: float, segments=None) -> _Transfer:
     """One frame and hand: its vertices near the dummy (``local``: object-frame positions of
     ``verts_ids``) and their targets on the replacement, which is aligned in the same frame: a
-    touch point goes to the replacement's closest surface point."""
+    touch point goes to the replacement's closest surface point. With ``segments`` (per vertex
+    its dominant joint) each segment's targets are then made one rigid patch (``_as_patches``)."""
     cp = dummy.closest_points(local.astype(np.float32), transfer_m)
     near = np.isfinite(cp.distances)
     if not near.any():
@@ -196,7 +199,32 @@ def _transfer(local: np.ndarray, verts_ids: np.ndarray, dummy: MeshIndex, dummy_
     rc = rep.closest_points(at.astype(np.float32))
     on = rc.points.astype(np.float64)
     n_r = _outward(rep, on, _normals(rep_v, rep_f, rc.triangles))
-    return _Transfer(verts_ids[near].astype(np.uint32), on + _turn(n_d, n_r, off), at, n_r, signed <= PRESS_BAND_M)
+    tr = _Transfer(verts_ids[near].astype(np.uint32), on + _turn(n_d, n_r, off), at, n_r, signed <= PRESS_BAND_M)
+    return tr if segments is None else _as_patches(tr, p, segments[near], rep, rep_v, rep_f)
+
+
+def _as_patches(tr: _Transfer, local: np.ndarray, segment: np.ndarray, rep: MeshIndex, rep_v, rep_f) -> _Transfer:
+    """The targets of each hand segment (``segment``: per target its dominant joint) made one rigid
+    motion of its captured vertices (``local``), seated on the replacement by closest-point rounds
+    from the per-vertex targets: a segment is rigid, and a pad that lay flat on the dummy keeps its
+    shape instead of its contacts spreading over a curve. The vertices that touched end on the
+    surface, the others where the motion takes them, or on the surface where that is inside."""
+    points, normals = tr.points.copy(), tr.normals.copy()
+    for j in np.unique(segment):
+        m = np.flatnonzero(segment == j)
+        if len(m) < 4:  # too few points to fix a rotation: the per-vertex targets stay
+            continue
+        goal = points[m]
+        for _ in range(PATCH_ROUNDS):
+            R, t, _ = _kabsch(local[m], goal)
+            moved = local[m] @ R.T + t
+            rc = rep.closest_points(moved.astype(np.float32))
+            on = rc.points.astype(np.float64)
+            inside = rep.signed_distances(moved.astype(np.float32), REACHED_M) < 0
+            goal = np.where((tr.pressed[m] | inside)[:, None], on, moved)
+        points[m] = goal
+        normals[m] = _outward(rep, on, _normals(rep_v, rep_f, rc.triangles))
+    return _Transfer(tr.vertices, points, tr.dummy_points, normals, tr.pressed)
 
 
 def _turn(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -278,7 +306,7 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
          offset=(0.0, 0.0, 0.0), sides=("right", "left"), transfer_m: float = TRANSFER_M,
          rounds: int = 4, stay: float = 0.01, wrist_range_rad: float = 0.0, ramp_frames: int | None = None, smooth_sigma: float | None = None,
          physics: bool = True, physics_every: int = 1, progress=None, name: str = "replacement",
-         method: str = "solve", grip_assets=None, grip_search: bool = True) -> SwapResult:
+         method: str = "solve", grip_assets=None, grip_search: bool = True, transfer: str = "patches") -> SwapResult:
     """Swap the take's dummy prop for the replacement (``align_how``: see ``align``).
 
     ``method`` "solve" re-solves the hands onto the contacts transferred from the dummy (no
@@ -287,6 +315,10 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
     an SMPL-X body). The report is the same for both.
 
     ``wrist_range_rad``: how far the wrists may turn (0: the arms stay as captured).
+    ``transfer`` (``TRANSFERS``): "points" takes each touching vertex's target to the replacement's
+    closest point; "patches" (the default) then makes each hand segment's targets one rigid patch
+    seated on the replacement (docs/swap.md: as many or more targets reached on every replacement
+    measured, the same frames stable).
     ``ramp_frames``, ``smooth_sigma``: the transitions' length and the smoothing inside a grasp,
     in frames (default ``RAMP_S`` and ``SMOOTH_SIGMA_S`` at the take's frame rate).
     ``grip_search`` (with ``physics``): each grasp tries the ``GRIPS`` in turn on ``PROBES`` of
@@ -297,6 +329,10 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
     started = time.perf_counter()
     if method not in METHODS:
         raise SwapError(f"unknown method '{method}' (one of {', '.join(METHODS)})")
+    if not (np.isfinite(wrist_range_rad) and 0.0 <= wrist_range_rad <= np.pi):
+        raise SwapError(f"wrist_range_rad {wrist_range_rad!r}: give a turn from 0 to pi radians")
+    if transfer not in TRANSFERS:
+        raise SwapError(f"unknown transfer '{transfer}' (one of {', '.join(TRANSFERS)})")
     if method == "grip" and grip_assets is None:
         raise SwapError("the GRIP method needs its checkpoints: grip_assets=hoikit.grip.load_assets(folder)")
     take = take if isinstance(take, contact.Take) else contact.read_take(take)
@@ -320,6 +356,8 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
 
     hand_ids = {s: grasp.hand_vertices(model, s) for s in sides}
     digits = {s: grasp.digit_vertices(model, s) for s in sides}
+    dominant = np.asarray(model.weights).argmax(axis=1)
+    segments = {s: dominant[hand_ids[s]] if transfer == "patches" else None for s in sides}
     targets = {s: [None] * frames for s in sides}
     held = {s: np.zeros(frames, bool) for s in sides}
     touching_src = {s: [[] for _ in range(frames)] for s in sides}
@@ -335,7 +373,8 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
                 h, touching = _holds([local[d] for d in digits[s]], dummy, CONTACT_M)
                 held[s][f], touching_src[s][f] = h, touching
                 if h:
-                    targets[s][f] = _transfer(local[hand_ids[s]], hand_ids[s], dummy, dv, df, rep, rv, rf, transfer_m)
+                    targets[s][f] = _transfer(local[hand_ids[s]], hand_ids[s], dummy, dv, df, rep, rv, rf, transfer_m,
+                                              segments[s])
     if not any(m.any() for m in held.values()):
         raise SwapError(f"{take.path}: no frame has a hand holding the dummy (thumb and a finger within "
                         f"{CONTACT_M * 1e3:g} mm of it): nothing to swap")
@@ -359,6 +398,7 @@ def swap(take, replacement_vertices, replacement_faces, *, model=None, align_how
                             physics_every, ramp_frames, lambda done, total: tick(2 * frames + done * frames // max(total, 1),
                                                                                 3 * frames))
     result.report.update({"alignment": align_how, "offset": [float(x) for x in offset], "replacement": name,
+                          "transfer": transfer, "wrist_range_rad": float(wrist_range_rad),
                           "method": method, **extra,
                           "solve_frames": int(len(solve)), "solve_seconds": round(solve_seconds, 3),
                           "solve_frames_per_second": round(len(solve) / max(solve_seconds, 1e-9), 1),
