@@ -7,7 +7,7 @@ physics check on every grasp frame, the grip search on. Prints per replacement t
 contact ratio, targets reached (and the most a rigid motion of each hand segment reaches), finger
 acceleration against the source, the stable share, the unstable frames and the grip taken.
 
-    .venv/bin/python scripts/swap_table.py [--every 1] [--no-smplx]
+    .venv/bin/python scripts/swap_table.py [--every 1] [--no-smplx] [--wrist-range 0.15] [--transfer points]
 """
 from __future__ import annotations
 
@@ -29,8 +29,11 @@ from test_swap import cylinder, handles_as  # noqa: E402
 MESHES = REPO / "tests" / "data" / "meshes"
 
 
+OPTIONS = {}  # the swap's options from the command line (wrist range, transfer)
+
+
 def row(name, take, v, f, every):
-    r = swap.swap(take, v, f, align_how="principal", physics_every=every).report
+    r = swap.swap(take, v, f, align_how="principal", physics_every=every, **OPTIONS).report
     bad = [fr for fr, ok in zip(r["stable_frames"], r["stable"]) if not ok]
     grips = ", ".join(f"{g['press_mm']:g}/{g['clean_mm']:g}" for g in r["grips"])
     print(f"{name:32s} depth {r['penetration_depth_mm']:.2f} mm  vol {r['penetration_volume_cm3']:.3f} cm³  "
@@ -43,7 +46,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--every", type=int, default=1, help="judge every k-th grasp frame")
     parser.add_argument("--no-smplx", action="store_true", help="leave out the SMPL-X test body's row")
+    parser.add_argument("--wrist-range", type=float, default=0.0, help="how far the wrists may turn (rad)")
+    parser.add_argument("--transfer", choices=swap.TRANSFERS, default="patches")
     args = parser.parse_args(argv)
+    OPTIONS.update(wrist_range_rad=args.wrist_range, transfer=args.transfer)
     with tempfile.TemporaryDirectory() as d:
         take = contact.write_take(Path(d) / "carry.npz", **synthetic.pick_and_carry(hoikit.open_body()))
         dummy = contact.read_take(take)
