@@ -11,6 +11,7 @@ A failure or a cancel changes nothing.
 """
 import functools
 import json
+import math
 
 import bpy
 import numpy as np
@@ -57,7 +58,7 @@ class SwapSettings(bpy.types.PropertyGroup):
                                 description="Moves the aligned replacement, in the dummy's local axes")
     method: EnumProperty(name="Method", items=METHOD_ITEMS, default='SOLVE')
     transfer: EnumProperty(name="Transfer", items=TRANSFER_ITEMS, default='PATCHES')
-    wrist_range: FloatProperty(name="Wrist range", subtype='ANGLE', default=0.0, min=0.0, max=3.14159265,
+    wrist_range: FloatProperty(name="Wrist range", subtype='ANGLE', default=0.0, min=0.0, max=math.pi,
                                description="How far the wrists may turn to reach the replacement "
                                            "(0: the arms stay as captured)")
     physics: BoolProperty(name="Physics check", default=True,

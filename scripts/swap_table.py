@@ -29,11 +29,8 @@ from test_swap import cylinder, handles_as  # noqa: E402
 MESHES = REPO / "tests" / "data" / "meshes"
 
 
-OPTIONS = {}  # the swap's options from the command line (wrist range, transfer)
-
-
-def row(name, take, v, f, every):
-    r = swap.swap(take, v, f, align_how="principal", physics_every=every, **OPTIONS).report
+def row(name, take, v, f, every, options):
+    r = swap.swap(take, v, f, align_how="principal", physics_every=every, **options).report
     bad = [fr for fr, ok in zip(r["stable_frames"], r["stable"]) if not ok]
     grips = ", ".join(f"{g['press_mm']:g}/{g['clean_mm']:g}" for g in r["grips"])
     print(f"{name:32s} depth {r['penetration_depth_mm']:.2f} mm  vol {r['penetration_volume_cm3']:.3f} cm³  "
@@ -49,24 +46,24 @@ def main(argv=None):
     parser.add_argument("--wrist-range", type=float, default=0.0, help="how far the wrists may turn (rad)")
     parser.add_argument("--transfer", choices=swap.TRANSFERS, default="patches")
     args = parser.parse_args(argv)
-    OPTIONS.update(wrist_range_rad=args.wrist_range, transfer=args.transfer)
+    options = {"wrist_range_rad": args.wrist_range, "transfer": args.transfer}
     with tempfile.TemporaryDirectory() as d:
         take = contact.write_take(Path(d) / "carry.npz", **synthetic.pick_and_carry(hoikit.open_body()))
         dummy = contact.read_take(take)
-        row("the dummy itself", take, dummy.object_vertices, dummy.object_faces, args.every)
-        row("cylinder 8 cm", take, *cylinder(0.04, 0.14), args.every)
-        row("sphere 9 cm", take, *icosphere(3, 0.045), args.every)
+        row("the dummy itself", take, dummy.object_vertices, dummy.object_faces, args.every, options)
+        row("cylinder 8 cm", take, *cylinder(0.04, 0.14), args.every, options)
+        row("sphere 9 cm", take, *icosphere(3, 0.045), args.every, options)
         for name in ("ycb_006_mustard_bottle.obj", "ycb_011_banana.obj"):
-            row(name, take, *mesh.load_mesh(MESHES / name), args.every)
+            row(name, take, *mesh.load_mesh(MESHES / name), args.every, options)
         both = synthetic.carry_with_both_hands(hoikit.open_body())
         row("both hands, 8 cm cylinder handles", contact.write_take(Path(d) / "both.npz", **both),
-            *handles_as(both, *cylinder(0.04, 0.14)), args.every)
+            *handles_as(both, *cylinder(0.04, 0.14)), args.every, options)
         if not args.no_smplx:
             path = write_test_body(Path(d) / "SMPLX_FULL.npz", size="full")
             t = synthetic.pick_and_carry(hoikit.load_model(path), side="left")
             t["model"] = str(path)
             row("cylinder, SMPL-X test body, left", contact.write_take(Path(d) / "left.npz", **t),
-                *cylinder(0.04, 0.14), args.every)
+                *cylinder(0.04, 0.14), args.every, options)
 
 
 if __name__ == "__main__":

@@ -726,7 +726,7 @@ def _patches(hand_v, hand_f, box, size_m: float, near_m: float):
 
 
 _LINES: "OrderedDict[bytes, str]" = OrderedDict()  # a shell piece's "v" lines, by its coordinates
-_LINES_SIZE = 50_000
+_LINES_SIZE = 5_000  # a few kB each: a grasp search's pieces, not a whole session's
 
 
 def _vertex_lines(h) -> str:
